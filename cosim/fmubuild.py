@@ -1,0 +1,180 @@
+"""Builds the FingerPlant and BacksteppingController FMUs with pythonfmu.
+
+pythonfmu packs the slave class; this module then replaces its modelDescription.xml by
+one written from fmu_src.interface (units, descriptions, variability, real output and
+initial dependencies, DefaultExperiment), which validates with fmpy. Each FMU carries
+its model code as a package whose name is unique to that FMU and that source version,
+because all pythonfmu FMUs in one process share one interpreter and import by name.
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import shutil
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from xml.dom.minidom import parseString
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+import fmu_src
+from fmu_src import interface
+from fmu_src.interface import UNITS, Var
+
+SOURCE_DIR = Path(fmu_src.__file__).parent
+SOURCE_FILES = ("__init__.py", "model.py", "interface.py", "slaves.py")
+
+FMUS = {
+    "FingerPlant": (interface.PLANT_VARIABLES, interface.PLANT_DESCRIPTION),
+    "BacksteppingController": (interface.CONTROLLER_VARIABLES, interface.CONTROLLER_DESCRIPTION),
+}
+
+LOG_CATEGORIES = {
+    "logStatusWarning": "Log messages with fmi2Warning status.",
+    "logStatusDiscard": "Log messages with fmi2Discard status.",
+    "logStatusError": "Log messages with fmi2Error status.",
+    "logStatusFatal": "Log messages with fmi2Fatal status.",
+    "logAll": "Log all messages.",
+}
+
+
+def source_digest() -> str:
+    """Short hash of the model sources, part of the in-FMU package name."""
+    h = hashlib.sha256()
+    for name in SOURCE_FILES:
+        h.update((SOURCE_DIR / name).read_bytes())
+    return h.hexdigest()[:10]
+
+
+def _fmt(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def model_description(
+    model_name: str, variables: tuple[Var, ...], description: str, guid: str,
+    generation_tool: str,
+) -> bytes:
+    """modelDescription.xml for one FMU of the contract (FMI 2.0 co-simulation)."""
+    stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    root = Element("fmiModelDescription", {
+        "fmiVersion": "2.0",
+        "modelName": model_name,
+        "guid": guid,
+        "description": description,
+        "generationTool": generation_tool,
+        "generationDateAndTime": stamp.replace("+00:00", "Z"),
+        "variableNamingConvention": "flat",
+        "numberOfEventIndicators": "0",
+    })
+    SubElement(root, "CoSimulation", {
+        "modelIdentifier": model_name,
+        "needsExecutionTool": "true",
+        "canHandleVariableCommunicationStepSize": "true",
+        "canInterpolateInputs": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canNotUseMemoryManagementFunctions": "true",
+        "canGetAndSetFMUstate": "false",
+        "canSerializeFMUstate": "false",
+    })
+    units = SubElement(root, "UnitDefinitions")
+    used = sorted({v.unit for v in variables if v.unit is not None})
+    for name in used:
+        exps, shown = UNITS[name]
+        u = SubElement(units, "Unit", {"name": name})
+        SubElement(u, "BaseUnit", {k: str(e) for k, e in exps.items()})
+        for dname, factor in shown:
+            SubElement(u, "DisplayUnit", {"name": dname, "factor": repr(factor)})
+    cats = SubElement(root, "LogCategories")
+    for name, text in LOG_CATEGORIES.items():
+        SubElement(cats, "Category", {"name": name, "description": text})
+    SubElement(root, "DefaultExperiment", {
+        "startTime": "0.0", "stopTime": "10.0", "stepSize": "0.01",
+    })
+    mv = SubElement(root, "ModelVariables")
+    index = {v.name: i + 1 for i, v in enumerate(variables)}
+    for vr, v in enumerate(variables):
+        attrs = {
+            "name": v.name,
+            "valueReference": str(vr),
+            "description": v.description,
+            "causality": v.causality,
+            "variability": v.fmi_variability,
+        }
+        if v.causality == "parameter":
+            attrs["initial"] = "exact"
+        sv = SubElement(mv, "ScalarVariable", attrs)
+        tattrs = {}
+        if v.unit is not None:
+            tattrs["unit"] = v.unit
+            if v.display_unit is not None:
+                tattrs["displayUnit"] = v.display_unit
+        if v.start is not None:
+            tattrs["start"] = _fmt(v.start)
+        SubElement(sv, v.type, tattrs)
+    ms = SubElement(root, "ModelStructure")
+    outs = [v for v in variables if v.causality == "output"]
+    if outs:
+        o = SubElement(ms, "Outputs")
+        for v in outs:
+            deps = sorted(index[d] for d in v.depends)
+            SubElement(o, "Unknown", {"index": str(index[v.name]),
+                                      "dependencies": " ".join(map(str, deps))})
+        iu = SubElement(ms, "InitialUnknowns")
+        for v in outs:
+            deps = sorted({index[d] for d in v.depends + v.init_depends})
+            SubElement(iu, "Unknown", {"index": str(index[v.name]),
+                                       "dependencies": " ".join(map(str, deps))})
+    return parseString(tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
+
+
+def _replace_in_zip(fmu: Path, name: str, data: bytes) -> None:
+    tmp = fmu.with_suffix(".tmp")
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if item.filename != name:
+                dst.writestr(item, src.read(item.filename))
+        dst.writestr(name, data)
+    tmp.replace(fmu)
+
+
+def build_fmu(model_name: str, out_dir: Path) -> Path:
+    """Build one FMU of the contract into out_dir and return its path."""
+    from pythonfmu import FmuBuilder
+    from pythonfmu import __version__ as pythonfmu_version
+
+    variables, description = FMUS[model_name]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pkg = f"_{model_name.lower()}_{source_digest()}"
+    with tempfile.TemporaryDirectory(prefix="fingerfmu_") as tmp:
+        tmp = Path(tmp)
+        pkg_dir = tmp / pkg
+        pkg_dir.mkdir()
+        for name in SOURCE_FILES:
+            shutil.copy2(SOURCE_DIR / name, pkg_dir / name)
+        script = tmp / f"{pkg}_slave.py"
+        script.write_text(
+            f'"""FMU entry point: the {model_name} slave class."""\n'
+            f"from {pkg}.slaves import {model_name}\n\n__all__ = [\"{model_name}\"]\n"
+        )
+        fmu = Path(FmuBuilder.build_FMU(script, dest=out_dir, project_files=[pkg_dir]))
+    target = out_dir / f"{model_name}.fmu"
+    if fmu != target:
+        fmu.replace(target)
+    xml = model_description(
+        model_name, variables, description, "{" + str(uuid.uuid4()) + "}",
+        f"fingerfmu build_fmu.py (pythonfmu {pythonfmu_version})",
+    )
+    _replace_in_zip(target, "modelDescription.xml", xml)
+    return target
+
+
+def build_all(out_dir: Path) -> list[Path]:
+    """Build both FMUs into out_dir."""
+    return [build_fmu(name, out_dir) for name in FMUS]

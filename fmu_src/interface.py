@@ -1,0 +1,209 @@
+"""The interface contract of both FMUs (DESIGN §2), as data.
+
+One description of every FMI variable: name, type, causality, variability, start value,
+unit, description and dependencies. The slave classes register their variables from it
+(in this order, so value references are the list index) and the build writes the
+modelDescription.xml from it, so the two cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from .model import ControllerGains, FingerParameters, ReferenceSettings
+
+DEG = 180.0 / math.pi  # deg per rad
+
+# Unit name -> (SI base-unit exponents, display units as (name, factor)).
+UNITS: dict[str, tuple[dict[str, int], tuple[tuple[str, float], ...]]] = {
+    "V": ({"kg": 1, "m": 2, "s": -3, "A": -1}, ()),
+    "rad": ({"rad": 1}, (("deg", DEG),)),
+    "rad/s": ({"rad": 1, "s": -1}, (("deg/s", DEG),)),
+    "rad/s2": ({"rad": 1, "s": -2}, (("deg/s2", DEG),)),
+    "rad/s3": ({"rad": 1, "s": -3}, (("deg/s3", DEG),)),
+    "N.m": ({"kg": 1, "m": 2, "s": -2}, ()),
+    "N.m/s": ({"kg": 1, "m": 2, "s": -3}, ()),
+    "A": ({"A": 1}, ()),
+    "N": ({"kg": 1, "m": 1, "s": -2}, ()),
+    "m": ({"m": 1}, (("mm", 1000.0),)),
+    "kg": ({"kg": 1}, (("g", 1000.0),)),
+    "kg.m2": ({"kg": 1, "m": 2}, ()),
+    "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, ()),
+    "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, ()),
+    "m/s2": ({"m": 1, "s": -2}, ()),
+    "H": ({"kg": 1, "m": 2, "s": -2, "A": -2}, (("mH", 1000.0),)),
+    "Ohm": ({"kg": 1, "m": 2, "s": -3, "A": -2}, ()),
+    "N.m/A": ({"kg": 1, "m": 2, "s": -2, "A": -1}, ()),
+    "V.s/rad": ({"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1}, ()),
+    "s": ({"s": 1}, ()),
+    "1/s": ({"s": -1}, ()),
+}
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMI scalar variable of the contract."""
+
+    name: str
+    type: str  # "Real", "Integer" or "Boolean"
+    causality: str  # "parameter", "input" or "output"
+    description: str
+    start: float | int | bool | None = None
+    unit: str | None = None
+    variability: str | None = None  # None: "fixed" for parameters, "continuous" else
+    depends: tuple[str, ...] = ()  # outputs: the inputs they depend on at an instant
+    init_depends: tuple[str, ...] = ()  # outputs: extra exact-initial variables at init
+
+    @property
+    def display_unit(self) -> str | None:
+        if self.unit is None:
+            return None
+        shown = UNITS[self.unit][1]
+        return shown[0][0] if shown else None
+
+    @property
+    def fmi_variability(self) -> str:
+        if self.variability is not None:
+            return self.variability
+        if self.causality == "parameter":
+            return "fixed"
+        return "continuous" if self.type == "Real" else "discrete"
+
+
+# Plant parameter units and descriptions, in FingerParameters' field order.
+_PLANT_PARAMS: dict[str, tuple[str, str]] = {
+    "m1": ("kg", "proximal link mass"),
+    "m2": ("kg", "distal link mass"),
+    "l1": ("m", "proximal link length"),
+    "l2": ("m", "distal link length"),
+    "r1": ("m", "proximal joint pulley radius"),
+    "r2": ("m", "distal joint pulley radius (theta2 = (r1/r2)*theta1)"),
+    "ra": ("m", "motor pulley radius"),
+    "J": ("kg.m2", "motor rotor inertia"),
+    "B": ("N.m.s/rad", "motor viscous damping"),
+    "m_slider": ("kg", "slider mass"),
+    "k_s1": ("N.m/rad", "proximal joint torsional spring stiffness"),
+    "k_s2": ("N.m/rad", "distal joint torsional spring stiffness"),
+    "g": ("m/s2", "gravity along -y in the finger plane (0 for a horizontal finger)"),
+    "L": ("H", "armature inductance"),
+    "Ra": ("Ohm", "armature resistance"),
+    "Kt": ("N.m/A", "motor torque constant"),
+    "Kb": ("V.s/rad", "back-EMF constant"),
+}
+assert tuple(_PLANT_PARAMS) == tuple(f.name for f in fields(FingerParameters))
+
+PLANT_PARAMETER_NAMES = tuple(_PLANT_PARAMS)
+_DEFAULT_PLANT = FingerParameters()
+
+
+def _plant_parameters(prefix: str = "") -> list[Var]:
+    return [
+        Var(name, "Real", "parameter", f"{prefix}{text}", getattr(_DEFAULT_PLANT, name), unit)
+        for name, (unit, text) in _PLANT_PARAMS.items()
+    ]
+
+
+# Which plant parameters each initial output depends on (through the initial state).
+_GEOMETRY = ("m1", "m2", "l1", "l2", "r1", "r2", "ra", "k_s1", "k_s2", "g")
+_START = ("theta1_start", "omega1_start", "start_at_equilibrium")
+_INIT_TAU = ("theta1_start", "start_at_equilibrium") + _GEOMETRY
+_INIT_ALL = _START + PLANT_PARAMETER_NAMES
+
+PLANT_VARIABLES: tuple[Var, ...] = (
+    Var("E", "Real", "input", "motor input voltage, held over the communication step", 0.0, "V"),
+    Var("theta1", "Real", "output", "proximal joint angle from the x axis", None, "rad",
+        init_depends=("theta1_start",)),
+    Var("omega1", "Real", "output", "proximal joint angular velocity", None, "rad/s",
+        init_depends=("omega1_start",)),
+    Var("tau_a", "Real", "output", "motor torque Kt*i", None, "N.m", init_depends=_INIT_TAU),
+    Var("theta2", "Real", "output", "distal joint angle relative to link 1", None, "rad",
+        init_depends=("theta1_start", "r1", "r2")),
+    Var("current", "Real", "output", "armature current", None, "A",
+        init_depends=_INIT_TAU + ("Kt",)),
+    Var("tendon_tension", "Real", "output",
+        "tendon tension f1 + f2; negative means the tendon would go slack", None, "N",
+        init_depends=_INIT_ALL),
+    Var("slider_x", "Real", "output", "slider displacement r1*theta1", None, "m",
+        init_depends=("theta1_start", "r1")),
+    *_plant_parameters(),
+    Var("theta1_start", "Real", "parameter", "initial proximal joint angle", 0.0, "rad"),
+    Var("omega1_start", "Real", "parameter", "initial proximal joint velocity", 0.0, "rad/s"),
+    Var("start_at_equilibrium", "Boolean", "parameter",
+        "start with the motor torque that holds the finger at rest at theta1_start "
+        "(false: start with zero current)", True),
+    Var("theta1_limit", "Real", "parameter",
+        "joint-angle bound: a step that leaves |theta1| <= theta1_limit is discarded",
+        math.pi, "rad"),
+)
+
+_DEFAULT_GAINS = ControllerGains()
+_DEFAULT_REF = ReferenceSettings()
+_SENSORS = ("theta1", "omega1", "tau_a")
+_REF_INPUTS = ("theta1_ref", "dtheta1_ref", "ddtheta1_ref", "dddtheta1_ref")
+_CTRL_ALL_PARAMS = (
+    "lambda", "k1", "k2", *PLANT_PARAMETER_NAMES, "law", "Ts", "E_max",
+    "reference", "step_amplitude", "step_time", "cubic_a2", "cubic_a3",
+)
+_REF_PARAMS = ("reference", "step_amplitude", "step_time", "cubic_a2", "cubic_a3")
+_E_DEPENDS = _SENSORS + _REF_INPUTS
+
+CONTROLLER_VARIABLES: tuple[Var, ...] = (
+    Var("theta1", "Real", "input", "measured proximal joint angle", 0.0, "rad"),
+    Var("omega1", "Real", "input", "measured proximal joint velocity", 0.0, "rad/s"),
+    Var("tau_a", "Real", "input", "measured motor torque", 0.0, "N.m"),
+    Var("theta1_ref", "Real", "input", "external reference angle (reference = 0)", 0.0, "rad"),
+    Var("dtheta1_ref", "Real", "input", "first derivative of the external reference",
+        0.0, "rad/s"),
+    Var("ddtheta1_ref", "Real", "input", "second derivative of the external reference",
+        0.0, "rad/s2"),
+    Var("dddtheta1_ref", "Real", "input", "third derivative of the external reference",
+        0.0, "rad/s3"),
+    Var("E", "Real", "output", "motor voltage command, limited to +-E_max", None, "V",
+        depends=_E_DEPENDS, init_depends=_CTRL_ALL_PARAMS),
+    Var("E_demand", "Real", "output", "voltage the law asks for before the +-E_max limit",
+        None, "V", depends=_E_DEPENDS, init_depends=_CTRL_ALL_PARAMS),
+    Var("theta1_d", "Real", "output", "reference angle in use", None, "rad",
+        depends=("theta1_ref",), init_depends=_REF_PARAMS),
+    Var("e", "Real", "output", "tracking error theta1 - theta1_d", None, "rad",
+        depends=("theta1", "theta1_ref"), init_depends=_REF_PARAMS),
+    Var("s", "Real", "output", "error surface de/dt + lambda*e", None, "rad/s",
+        depends=("theta1", "omega1", "theta1_ref", "dtheta1_ref"),
+        init_depends=("lambda",) + _REF_PARAMS),
+    Var("eta", "Real", "output", "error in virtual control tau_a - x3d", None, "N.m",
+        depends=_SENSORS + _REF_INPUTS[:3], init_depends=_CTRL_ALL_PARAMS),
+    Var("x3d", "Real", "output", "virtual control, the desired motor torque (eq. 23)", None,
+        "N.m", depends=_SENSORS[:2] + _REF_INPUTS[:3], init_depends=_CTRL_ALL_PARAMS),
+    Var("lambda", "Real", "parameter", "error surface slope", _DEFAULT_GAINS.lam, "1/s"),
+    Var("k1", "Real", "parameter", "decay rate of s", _DEFAULT_GAINS.k1, "1/s"),
+    Var("k2", "Real", "parameter", "decay rate of eta (law 1)", _DEFAULT_GAINS.k2, "1/s"),
+    *_plant_parameters("controller model: "),
+    Var("law", "Integer", "parameter",
+        "1 = the paper's eq. (31), 2 = sampled-data backstepping for a held voltage", 2),
+    Var("Ts", "Real", "parameter", "sampling period law 2 holds the voltage for",
+        _DEFAULT_GAINS.Ts, "s"),
+    Var("E_max", "Real", "parameter", "voltage limit", _DEFAULT_GAINS.E_max, "V"),
+    Var("reference", "Integer", "parameter",
+        "0 = external inputs, 1 = step, 2 = cubic polynomial", _DEFAULT_REF.kind),
+    Var("step_amplitude", "Real", "parameter", "step reference amplitude",
+        _DEFAULT_REF.step_amplitude, "rad"),
+    Var("step_time", "Real", "parameter", "step reference time", _DEFAULT_REF.step_time, "s"),
+    Var("cubic_a2", "Real", "parameter", "cubic reference a2 in a2*t^2 + a3*t^3",
+        _DEFAULT_REF.cubic_a2, "rad/s2"),
+    Var("cubic_a3", "Real", "parameter", "cubic reference a3 in a2*t^2 + a3*t^3",
+        _DEFAULT_REF.cubic_a3, "rad/s3"),
+)
+
+PLANT_DESCRIPTION = (
+    "Two-link tendon-driven finger with slider and DC motor, reduced by the tendon "
+    "constraint theta1 = (r2/r1)*theta2; input: motor voltage held over each step"
+)
+CONTROLLER_DESCRIPTION = (
+    "Backstepping controller for the motor voltage of the tendon-driven finger "
+    "(law 1: the paper's eq. 31; law 2: sampled-data variant for a held voltage)"
+)
+
+
+def by_name(variables: tuple[Var, ...]) -> dict[str, Var]:
+    """Variables keyed by name."""
+    return {v.name: v for v in variables}

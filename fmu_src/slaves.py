@@ -1,0 +1,295 @@
+"""pythonfmu slave classes: FingerPlant and BacksteppingController.
+
+They only map FMI variables (fmu_src.interface) onto the pure model (fmu_src.model):
+registration, parameter checks, the communication-step bookkeeping and logging.
+"""
+
+from __future__ import annotations
+
+import math
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real
+
+from . import model
+from .interface import (
+    CONTROLLER_DESCRIPTION,
+    CONTROLLER_VARIABLES,
+    PLANT_DESCRIPTION,
+    PLANT_PARAMETER_NAMES,
+    PLANT_VARIABLES,
+    Var,
+)
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+_CAST = {"Real": float, "Integer": int, "Boolean": bool}
+
+
+def _attr(name: str) -> str:
+    """Python attribute holding FMI variable `name` ('lambda' is a keyword)."""
+    return "lam" if name == "lambda" else name
+
+
+def time_matches(current: float, expected: float, step: float) -> bool:
+    """True when a communication point equals the slave's time within rounding."""
+    return math.isclose(current, expected, rel_tol=1e-9, abs_tol=1e-9 * max(step, 1e-300))
+
+
+class _ContractSlave(Fmi2Slave):
+    """Registers the variables of a contract list; values live in plain attributes."""
+
+    variables: tuple[Var, ...] = ()
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
+        self.time = 0.0  # s, the slave's current communication point
+        for v in self.variables:
+            attr = _attr(v.name)
+            if v.start is not None:
+                setattr(self, attr, _CAST[v.type](v.start))
+            cls = _TYPES[v.type]
+            var = cls(
+                v.name,
+                causality=getattr(Fmi2Causality, v.causality),
+                variability=getattr(Fmi2Variability, v.fmi_variability),
+                description=v.description,
+                getter=self._getter(v),
+                setter=self._setter(v) if v.causality != "output" else None,
+            )
+            self.register_variable(var)
+
+    def _getter(self, v: Var):
+        attr = _attr(v.name)
+        if v.causality == "output":
+            return lambda: self.output(v.name)
+        return lambda: getattr(self, attr)
+
+    def _setter(self, v: Var):
+        attr = _attr(v.name)
+        cast = _CAST[v.type]
+        return lambda value: self.set_value(attr, cast(value))
+
+    def set_value(self, attr: str, value) -> None:
+        setattr(self, attr, value)
+
+    def output(self, name: str) -> float:
+        raise NotImplementedError
+
+    def setup_experiment(self, start_time: float, stop_time, tolerance) -> None:
+        self.time = float(start_time)
+
+    def plant_parameters(self) -> model.FingerParameters:
+        return model.FingerParameters(**{n: getattr(self, n) for n in PLANT_PARAMETER_NAMES})
+
+    def error(self, msg: str) -> None:
+        self.log(msg, Fmi2Status.error)
+
+    def check_step(self, current_time: float, step_size: float) -> bool:
+        """Reject a wrong communication point or a step <= 0, logging both values."""
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            self.error(f"{self.instance_name}: communicationStepSize = {step_size!r} must be > 0")
+            return False
+        if not time_matches(current_time, self.time, step_size):
+            self.error(
+                f"{self.instance_name}: currentCommunicationPoint = {current_time!r} "
+                f"but the FMU is at t = {self.time!r}"
+            )
+            return False
+        return True
+
+
+class FingerPlant(_ContractSlave):
+    """Finger + slider + DC motor; integrates the reduced plant with E held per step."""
+
+    description = PLANT_DESCRIPTION
+    variables = PLANT_VARIABLES
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.modelName = "FingerPlant"
+        self.x: tuple | None = None  # (theta1, omega1, tau_a) once initialized
+        self._model: model.ReducedModel | None = None
+        self._integrator: model.HeldVoltageIntegrator | None = None
+        self._slack = False  # the tendon is currently slack (one warning per episode)
+
+    # --- initialization -----------------------------------------------------------------
+
+    def _build(self) -> tuple[model.ReducedModel, tuple]:
+        p = self.plant_parameters()
+        p.validate()
+        m = model.ReducedModel(p)
+        th0 = self.theta1_start
+        tau0 = m.equilibrium_torque(th0) if self.start_at_equilibrium else 0.0
+        return m, (th0, self.omega1_start, tau0)
+
+    def exit_initialization_mode(self) -> None:
+        try:
+            self._model, self.x = self._build()
+            for name in ("theta1_start", "omega1_start"):
+                if not math.isfinite(getattr(self, name)):
+                    raise ValueError(f"parameter {name} = {getattr(self, name)!r} is not finite")
+            if not (self.theta1_limit > 0.0):
+                raise ValueError(f"parameter theta1_limit = {self.theta1_limit!r} must be > 0")
+        except ValueError as exc:
+            self.error(f"{self.instance_name}: {exc}")
+            raise
+        self._integrator = model.HeldVoltageIntegrator(self._model)
+
+    # --- outputs --------------------------------------------------------------------------
+
+    def output(self, name: str) -> float:
+        if self.x is None:  # initialization mode: outputs follow the start parameters
+            m, x = self._build()
+        else:
+            m, x = self._model, self.x
+        th, w, tau = x
+        p = m.p
+        if name == "theta1":
+            return th
+        if name == "omega1":
+            return w
+        if name == "tau_a":
+            return tau
+        if name == "theta2":
+            return (p.r1 / p.r2) * th
+        if name == "current":
+            return m.current(tau)
+        if name == "tendon_tension":
+            return m.tendon_tension(th, w, tau)
+        if name == "slider_x":
+            return p.r1 * th
+        raise KeyError(name)
+
+    # --- stepping -------------------------------------------------------------------------
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if not self.check_step(current_time, step_size):
+            return False
+        if not math.isfinite(self.E):
+            self.error(f"{self.instance_name}: input E = {self.E!r} V at t = {current_time!r}")
+            return False
+        x = self._integrator.step(self.x, self.E, step_size)
+        t_end = current_time + step_size
+        if not all(math.isfinite(v) for v in x) or abs(x[0]) > self.theta1_limit:
+            self.log(
+                f"{self.instance_name}: plant diverged in the step to t = {t_end:.6g} s: "
+                f"theta1 = {x[0]!r} rad, omega1 = {x[1]!r} rad/s, tau_a = {x[2]!r} N.m "
+                f"(|theta1| bound theta1_limit = {self.theta1_limit!r} rad, E = {self.E!r} V)",
+                Fmi2Status.discard,
+            )
+            return False
+        self.x = x
+        self.time = t_end
+        tension = self._model.tendon_tension(*x)
+        if tension < 0.0 and not self._slack:
+            self.log(
+                f"{self.instance_name}: tendon tension {tension:.6g} N < 0 at t = {t_end:.6g} s: "
+                "the taut-tendon assumption of the model is violated",
+                Fmi2Status.warning,
+            )
+        self._slack = tension < 0.0
+        return True
+
+
+class BacksteppingController(_ContractSlave):
+    """Backstepping voltage controller; E is computed from the inputs at the same instant."""
+
+    description = CONTROLLER_DESCRIPTION
+    variables = CONTROLLER_VARIABLES
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.modelName = "BacksteppingController"
+        self._law: model.SampledLaw | None = None
+        self._model: model.ReducedModel | None = None
+        self._gains: model.ControllerGains | None = None
+        self._refset: model.ReferenceSettings | None = None
+        self._cache_key: tuple | None = None
+        self._outputs: dict[str, float] = {}
+        self._warned_step = False
+
+    def _settings(self):
+        gains = model.ControllerGains(self.lam, self.k1, self.k2, self.Ts, self.E_max)
+        refset = model.ReferenceSettings(
+            self.reference, self.step_amplitude, self.step_time, self.cubic_a2, self.cubic_a3
+        )
+        return gains, refset
+
+    def exit_initialization_mode(self) -> None:
+        try:
+            gains, refset = self._settings()
+            gains.validate()
+            p = self.plant_parameters()
+            p.validate()
+            if self.law not in (model.LAW_PAPER, model.LAW_SAMPLED):
+                raise ValueError(f"parameter law = {self.law!r} must be 1 or 2")
+            if self.reference not in (0, 1, 2):
+                raise ValueError(f"parameter reference = {self.reference!r} must be 0, 1 or 2")
+            for name in ("step_amplitude", "step_time", "cubic_a2", "cubic_a3"):
+                if not math.isfinite(getattr(self, name)):
+                    raise ValueError(f"parameter {name} = {getattr(self, name)!r} is not finite")
+        except ValueError as exc:
+            self.error(f"{self.instance_name}: {exc}")
+            raise
+        self._gains, self._refset = gains, refset
+        self._model = model.ReducedModel(p)
+        self._law = model.SampledLaw(self._model, gains)
+        self._cache_key = None
+
+    def output(self, name: str) -> float:
+        key = (
+            self.time, self.theta1, self.omega1, self.tau_a,
+            self.theta1_ref, self.dtheta1_ref, self.ddtheta1_ref, self.dddtheta1_ref,
+        )
+        if key != self._cache_key:
+            self._outputs = self._compute()
+            self._cache_key = key
+        return self._outputs[name]
+
+    def _compute(self) -> dict[str, float]:
+        if self._model is None:  # initialization mode: from the current parameters
+            gains, refset = self._settings()
+            m = model.ReducedModel(self.plant_parameters())
+            law = model.SampledLaw(m, gains)
+        else:
+            gains, refset, m, law = self._gains, self._refset, self._model, self._law
+        x = (self.theta1, self.omega1, self.tau_a)
+        external = model.Reference(
+            self.theta1_ref, self.dtheta1_ref, self.ddtheta1_ref, self.dddtheta1_ref
+        )
+        ref = model.reference(refset, self.time, external)
+        bt = model.backstepping_terms(m, gains, x, ref)
+        if self.law == model.LAW_PAPER:
+            demand = model.paper_law(m, gains, bt, x)
+        else:
+            demand = law.voltage(x, bt, model.reference_ahead(refset, self.time, ref, gains.Ts))
+        return {
+            "E": model.limit(demand, gains.E_max),
+            "E_demand": demand,
+            "theta1_d": ref.theta,
+            "e": bt.e,
+            "s": bt.s,
+            "eta": bt.eta,
+            "x3d": bt.x3d,
+        }
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if not self.check_step(current_time, step_size):
+            return False
+        for name in ("theta1", "omega1", "tau_a"):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                self.error(f"{self.instance_name}: input {name} = {value!r} at t = {current_time!r}")
+                return False
+        if not self._warned_step and not math.isclose(step_size, self.Ts, rel_tol=1e-9):
+            self.log(
+                f"{self.instance_name}: communication step {step_size!r} s differs from "
+                f"Ts = {self.Ts!r} s that law 2 holds the voltage for",
+                Fmi2Status.warning,
+            )
+            self._warned_step = True
+        self.time = current_time + step_size
+        return True
