@@ -1,0 +1,1 @@
+"""Co-simulation master for the finger plant and backstepping controller FMUs (fmpy)."""

@@ -31,6 +31,20 @@ FMUS = {
     "BacksteppingController": (interface.CONTROLLER_VARIABLES, interface.CONTROLLER_DESCRIPTION),
 }
 
+# The script pythonfmu loads. pythonfmu 0.7.0 evaluates this file again in the module's
+# namespace at every fmi2Instantiate and then releases one reference to that namespace
+# it never took; without the matching Py_IncRef below, the second instance in a process
+# finds the namespace freed ("[ctor] findClass ... bad argument to internal function").
+ENTRY_POINT = '''"""FMU entry point: the {model} slave class."""
+import ctypes
+
+from {pkg}.slaves import {model}
+
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
+
+__all__ = ["{model}"]
+'''
+
 LOG_CATEGORIES = {
     "logStatusWarning": "Log messages with fmi2Warning status.",
     "logStatusDiscard": "Log messages with fmi2Discard status.",
@@ -159,10 +173,7 @@ def build_fmu(model_name: str, out_dir: Path) -> Path:
         for name in SOURCE_FILES:
             shutil.copy2(SOURCE_DIR / name, pkg_dir / name)
         script = tmp / f"{pkg}_slave.py"
-        script.write_text(
-            f'"""FMU entry point: the {model_name} slave class."""\n'
-            f"from {pkg}.slaves import {model_name}\n\n__all__ = [\"{model_name}\"]\n"
-        )
+        script.write_text(ENTRY_POINT.format(model=model_name, pkg=pkg))
         fmu = Path(FmuBuilder.build_FMU(script, dest=out_dir, project_files=[pkg_dir]))
     target = out_dir / f"{model_name}.fmu"
     if fmu != target:

@@ -1,0 +1,169 @@
+"""Command line of the co-simulation master: `cosim run`."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+from fmu_src import model
+
+from . import reference as monolithic
+from .metrics import Metrics, compute
+from .plots import plot_run
+from .scenarios import SCENARIOS, UNLIMITED_VOLTAGE, run_scenario
+
+DEFAULT_BUILD = Path("build")
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) \
+        else format(value, spec)
+
+
+def format_table(rows: list[tuple[str, str, Metrics | None, float]]) -> str:
+    """One line per run: settling, overshoot, max |e|, final |e|, peak |E|, wall time."""
+    head = (f"{'run':<34} {'status':<7} {'t_settle 2% [s]':>15} {'overshoot [deg]':>15} "
+            f"{'max|e| [deg]':>13} {'final|e| [deg]':>14} {'peak|E| [V]':>11} {'wall [s]':>9}")
+    lines = [head, "-" * len(head)]
+    for name, status, m, wall in rows:
+        if m is None:
+            lines.append(f"{name:<34} {status:<7}")
+            continue
+        lines.append(
+            f"{name:<34} {status:<7} {_fmt(m.settling_time, '15.2f')} "
+            f"{_fmt(m.overshoot_deg, '15.3g')} {_fmt(m.max_error_deg, '13.4g')} "
+            f"{_fmt(m.final_error_deg, '14.3g')} {_fmt(m.peak_voltage, '11.2f')} {wall:9.2f}"
+        )
+    return "\n".join(lines)
+
+
+def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path) -> tuple[Path, Path]:
+    """Given FMU paths, or the default ones in build_dir, built first if missing."""
+    from .fmubuild import build_fmu
+
+    out = []
+    for given, name in ((plant, "FingerPlant"), (controller, "BacksteppingController")):
+        if given is not None:
+            if not Path(given).is_file():
+                raise FileNotFoundError(f"FMU not found: {given}")
+            out.append(Path(given))
+            continue
+        path = build_dir / f"{name}.fmu"
+        if not path.is_file():
+            print(f"building {path} ...")
+            build_fmu(name, build_dir)
+        out.append(path)
+    return out[0], out[1]
+
+
+def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: float,
+                     out: Path) -> list[tuple[str, str, Metrics | None, float]]:
+    settings = model.ReferenceSettings(kind=SCENARIOS[scenario])
+    step = (0.0, math.radians(60.0)) if scenario == "step" else None
+    rows = []
+    runs = (
+        (f"monolithic ZOH {h:g}s, law {law}", law, lambda s: monolithic.sampled(s, h, stop)),
+        ("monolithic continuous, law 1", model.LAW_PAPER,
+         lambda s: monolithic.continuous(s, stop, h)),
+    )
+    for name, run_law, fn in runs:
+        gains = model.ControllerGains(E_max=e_max if run_law == law else 24.0, Ts=h)
+        setup = monolithic.Setup(gains=gains, reference=settings, law=run_law)
+        wall = time.perf_counter()
+        tr = fn(setup)
+        wall = time.perf_counter() - wall
+        m = compute(list(tr.time), list(tr.theta1), list(tr.theta1_d), list(tr.E), step)
+        rows.append((f"{scenario}: {name}", tr.status, m, wall))
+        slug = name.split(",")[0].replace(" ", "_").replace(".", "p")
+        path = out / f"{scenario}_{slug}_law{run_law}.csv"
+        with path.open("w") as f:
+            f.write("time,theta1,omega1,tau_a,theta1_d,E\n")
+            for r in zip(tr.time, tr.theta1, tr.omega1, tr.tau_a, tr.theta1_d, tr.E):
+                f.write(",".join(repr(float(v)) for v in r) + "\n")
+    return rows
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    scenarios = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
+    e_max = args.e_max
+    if e_max is None and args.law == model.LAW_PAPER:
+        e_max = UNLIMITED_VOLTAGE
+        print(f"law 1 is the paper's eq. (31) as written: no voltage limit (E_max = {e_max:g} V);"
+              " pass --e-max to limit it")
+    rows = []
+    failed = []
+    for scenario in scenarios:
+        run = run_scenario(
+            plant, controller, scenario, args.law, args.step_size, args.stop_time, out,
+            args.name_map, e_max, args.scheme,
+        )
+        res = run.result
+        name = f"{scenario}: cosim {args.scheme} {args.step_size:g}s, law {args.law}"
+        rows.append((name, res.status, run.metrics, res.wall_time))
+        rec = res.recorder
+        if rec.rows:
+            png = plot_run(rec.columns, rec.rows, f"{name} ({res.status})",
+                           out / f"{scenario}_law{args.law}.png")
+            print(f"wrote {run.csv} ({len(rec.rows)} rows) and {png}")
+        if res.status != "ok":
+            failed.append((name, res.message))
+        if args.reference:
+            rows.extend(_monolithic_rows(scenario, args.law,
+                                         e_max if e_max is not None else 24.0,
+                                         args.step_size, args.stop_time, out))
+    print()
+    print(format_table(rows))
+    for name, message in failed:
+        print(f"\nFAILED {name}:\n{message}\nPartial results were kept on disk.", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cosim", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="co-simulate the paper's scenarios")
+    run.add_argument("--scenario", choices=[*SCENARIOS, "all"], default="all")
+    run.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
+    run.add_argument("--controller", type=Path,
+                     help="controller FMU (default: build/BacksteppingController.fmu)")
+    run.add_argument("--law", type=int, choices=[1, 2], default=2,
+                     help="1 = paper's eq. (31), 2 = sampled-data law (default)")
+    run.add_argument("--step-size", type=float, default=0.01, help="communication step [s]")
+    run.add_argument("--stop-time", type=float, default=10.0, help="stop time [s]")
+    run.add_argument("--out", type=Path, default=Path("results"), help="output directory")
+    run.add_argument("--name-map", type=Path, help="JSON name map for FMUs named otherwise")
+    run.add_argument("--e-max", type=float, help="controller voltage limit E_max [V]")
+    run.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], default="gauss-seidel",
+                     help="coupling: by declared dependencies (default) or all at once")
+    run.add_argument("--no-reference", dest="reference", action="store_false",
+                     help="skip the monolithic scipy reference runs")
+    run.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD,
+                     help="where default FMUs are built if missing")
+    run.set_defaults(func=cmd_run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "run":
+        for name in ("step_size", "stop_time"):
+            value = getattr(args, name)
+            if not (value > 0 and math.isfinite(value)):
+                print(f"cosim: --{name.replace('_', '-')} = {value!r} must be > 0",
+                      file=sys.stderr)
+                return 2
+    try:
+        return args.func(args)
+    except (FileNotFoundError, KeyError, ValueError) as exc:
+        print(f"cosim: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,121 @@
+"""Monolithic reference of the closed loop: the model module integrated with scipy.
+
+Two settings, so co-simulation results can be compared with both:
+- continuous: the controller inside the integrator (the paper's own setting), the
+  voltage computed from the state at every right-hand-side evaluation;
+- sampled: the controller evaluated at t_k = t0 + k*Ts and its voltage held (zero-order
+  hold) over the step, the plant integrated by scipy's Radau at tight tolerance (not by
+  the FMU's integrator), so it is an independent check of the co-simulation.
+Both use the same equations as the FMUs (fmu_src.model).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from fmu_src import model
+
+
+@dataclass(frozen=True)
+class Setup:
+    """Plant, controller and reference configuration of one closed-loop run."""
+
+    plant: model.FingerParameters = model.FingerParameters()
+    controller_plant: model.FingerParameters = model.FingerParameters()
+    gains: model.ControllerGains = model.ControllerGains()
+    reference: model.ReferenceSettings = model.ReferenceSettings()
+    law: int = model.LAW_SAMPLED
+    theta1_start: float = 0.0  # rad
+    omega1_start: float = 0.0  # rad/s
+    start_at_equilibrium: bool = True
+
+
+@dataclass
+class Trajectory:
+    """Sampled closed-loop trajectory: arrays over the time grid."""
+
+    time: np.ndarray  # s
+    theta1: np.ndarray  # rad
+    omega1: np.ndarray  # rad/s
+    tau_a: np.ndarray  # N.m
+    theta1_d: np.ndarray  # rad
+    E: np.ndarray  # V, applied voltage at each grid point
+    status: str = "ok"
+    message: str = ""
+
+
+def _initial_state(setup: Setup, plant: model.ReducedModel) -> tuple[float, float, float]:
+    th = setup.theta1_start
+    tau = plant.equilibrium_torque(th) if setup.start_at_equilibrium else 0.0
+    return (th, setup.omega1_start, tau)
+
+
+class _Controller:
+    def __init__(self, setup: Setup) -> None:
+        self.setup = setup
+        self.model = model.ReducedModel(setup.controller_plant)
+        self.law = model.SampledLaw(self.model, setup.gains)
+        self.none = model.Reference(0.0, 0.0, 0.0, 0.0)
+
+    def __call__(self, t: float, x: tuple) -> tuple[float, float]:
+        s = self.setup
+        ref = model.reference(s.reference, t, self.none)
+        bt = model.backstepping_terms(self.model, s.gains, x, ref)
+        if s.law == model.LAW_PAPER:
+            E = model.paper_law(self.model, s.gains, bt, x)
+        else:
+            E = self.law.voltage(x, bt, model.reference_ahead(s.reference, t, ref, s.gains.Ts))
+        return model.limit(E, s.gains.E_max), ref.theta
+
+
+def sampled(setup: Setup, step: float, stop_time: float, theta1_limit: float = math.pi,
+            rtol: float = 1e-11, atol: float = 1e-13) -> Trajectory:
+    """Controller sampled every `step` with zero-order hold; plant by Radau."""
+    plant = model.ReducedModel(setup.plant)
+    ctrl = _Controller(setup)
+    n = round(stop_time / step)
+    x = np.array(_initial_state(setup, plant))
+    rows = []
+    status, message = "ok", ""
+    for k in range(n + 1):
+        t = k * step
+        E, th_d = ctrl(t, tuple(x))
+        rows.append((t, *x, th_d, E))
+        if k == n:
+            break
+        sol = solve_ivp(lambda _t, y: plant.rhs(y, E), (t, t + step), x, method="Radau",
+                        rtol=rtol, atol=atol)
+        x = sol.y[:, -1]
+        if not (np.all(np.isfinite(x)) and abs(x[0]) <= theta1_limit):
+            status = "failed"
+            message = f"plant diverged in the step to t = {t + step:.6g} s: state {x.tolist()}"
+            break
+    a = np.array(rows)
+    return Trajectory(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5], status, message)
+
+
+def continuous(setup: Setup, stop_time: float, output_step: float = 0.01,
+               rtol: float = 1e-9, atol: float = 1e-12) -> Trajectory:
+    """Controller inside the integrator (continuous time)."""
+    plant = model.ReducedModel(setup.plant)
+    ctrl = _Controller(setup)
+
+    def rhs(t, y):
+        E, _ = ctrl(t, (y[0], y[1], y[2]))
+        return plant.rhs(y, E)
+
+    n = round(stop_time / output_step)
+    grid = np.array([k * output_step for k in range(n + 1)])
+    sol = solve_ivp(rhs, (0.0, grid[-1]), _initial_state(setup, plant), method="Radau",
+                    t_eval=grid, rtol=rtol, atol=atol)
+    E = np.empty(len(sol.t))
+    th_d = np.empty(len(sol.t))
+    for i, t in enumerate(sol.t):
+        E[i], th_d[i] = ctrl(t, tuple(sol.y[:, i]))
+    status = "ok" if sol.success else "failed"
+    return Trajectory(sol.t, sol.y[0], sol.y[1], sol.y[2], th_d, E, status, sol.message
+                      if not sol.success else "")
