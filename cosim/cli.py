@@ -19,8 +19,9 @@ DEFAULT_BUILD = Path("build")
 
 
 def _fmt(value: float | None, spec: str) -> str:
-    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) \
-        else format(value, spec)
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return format("-", ">" + spec.split(".")[0])
+    return format(value, spec)
 
 
 def format_table(rows: list[tuple[str, str, Metrics | None, float]]) -> str:

@@ -65,8 +65,9 @@ class Slave:
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:
-            from fmpy.logging import addLoggerProxy
             from ctypes import byref
+
+            from fmpy.logging import addLoggerProxy
 
             addLoggerProxy(byref(self._callbacks))
         except (ImportError, OSError, AttributeError):

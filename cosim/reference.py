@@ -4,8 +4,9 @@ Two settings, so co-simulation results can be compared with both:
 - continuous: the controller inside the integrator (the paper's own setting), the
   voltage computed from the state at every right-hand-side evaluation;
 - sampled: the controller evaluated at t_k = t0 + k*Ts and its voltage held (zero-order
-  hold) over the step, the plant integrated by scipy's Radau at tight tolerance (not by
-  the FMU's integrator), so it is an independent check of the co-simulation.
+  hold) over the step, the plant integrated by scipy's DOP853 at tight tolerance (not by
+  the FMU's integrator; the electrical mode only limits its step size), so it is an
+  independent check of the co-simulation.
 Both use the same equations as the FMUs (fmu_src.model).
 """
 
@@ -74,7 +75,7 @@ class _Controller:
 
 def sampled(setup: Setup, step: float, stop_time: float, theta1_limit: float = math.pi,
             rtol: float = 1e-11, atol: float = 1e-13) -> Trajectory:
-    """Controller sampled every `step` with zero-order hold; plant by Radau."""
+    """Controller sampled every `step` with zero-order hold; plant by DOP853."""
     plant = model.ReducedModel(setup.plant)
     ctrl = _Controller(setup)
     n = round(stop_time / step)
@@ -87,7 +88,7 @@ def sampled(setup: Setup, step: float, stop_time: float, theta1_limit: float = m
         rows.append((t, *x, th_d, E))
         if k == n:
             break
-        sol = solve_ivp(lambda _t, y: plant.rhs(y, E), (t, t + step), x, method="Radau",
+        sol = solve_ivp(lambda _t, y, E=E: plant.rhs(y, E), (t, t + step), x, method="DOP853",
                         rtol=rtol, atol=atol)
         x = sol.y[:, -1]
         if not (np.all(np.isfinite(x)) and abs(x[0]) <= theta1_limit):

@@ -214,7 +214,7 @@ class ReducedModel:
         phi = (r1/ra)*theta1; equal to eq. (8) through the reduced dynamics.
         """
         acc = self.acceleration(th, w, tau)  # rad/s^2
-        motor_side = self.n * (self.Jm * acc + self.Bm * w)  # N.m at the motor shaft
+        motor_side = self.Jm * acc + self.Bm * w  # N.m at the motor shaft
         return (tau - motor_side) / self.p.ra
 
     def equilibrium_torque(self, th: float) -> float:
@@ -488,8 +488,8 @@ class SampledLaw:
     sets the torque over the whole step; the law picks the voltage whose exact ZOH
     response of the controller's own model (same integrator as the plant) gives that
     s at the end of the step. s(E) is affine in E up to the change of gravity and
-    Coriolis terms over one step, so two predictions and one secant step solve it; a
-    third prediction refines it when the residual is not negligible.
+    Coriolis terms over one step: two predictions give the slope and a secant step,
+    a third one corrects the residual of that step.
     """
 
     def __init__(self, model: ReducedModel, gains: ControllerGains) -> None:
@@ -512,8 +512,9 @@ class SampledLaw:
         slope = (s1 - s0) / dE  # rad/s per V
         if slope <= 0.0 or not math.isfinite(slope):
             return E0
-        E = E0 + (target - s0) / slope
-        return E
+        E1 = E0 + (target - s0) / slope
+        # One Newton step with the same slope removes what the affine model missed
+        return E1 + (target - self._s_after(x, E1, ref_next)) / slope
 
 
 def limit(E: float, E_max: float) -> float:

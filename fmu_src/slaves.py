@@ -175,7 +175,7 @@ class FingerPlant(_ContractSlave):
         t_end = current_time + step_size
         if not all(math.isfinite(v) for v in x) or abs(x[0]) > self.theta1_limit:
             self.log(
-                f"{self.instance_name}: plant diverged in the step to t = {t_end:.6g} s: "
+                f"plant diverged in the step to t = {t_end:.6g} s: "
                 f"theta1 = {x[0]!r} rad, omega1 = {x[1]!r} rad/s, tau_a = {x[2]!r} N.m "
                 f"(|theta1| bound theta1_limit = {self.theta1_limit!r} rad, E = {self.E!r} V)",
                 Fmi2Status.discard,
@@ -186,7 +186,7 @@ class FingerPlant(_ContractSlave):
         tension = self._model.tendon_tension(*x)
         if tension < 0.0 and not self._slack:
             self.log(
-                f"{self.instance_name}: tendon tension {tension:.6g} N < 0 at t = {t_end:.6g} s: "
+                f"tendon tension {tension:.6g} N < 0 at t = {t_end:.6g} s: "
                 "the taut-tendon assumption of the model is violated",
                 Fmi2Status.warning,
             )
