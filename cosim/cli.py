@@ -26,15 +26,15 @@ def _fmt(value: float | None, spec: str) -> str:
 
 def format_table(rows: list[tuple[str, str, Metrics | None, float]]) -> str:
     """One line per run: settling, overshoot, max |e|, final |e|, peak |E|, wall time."""
-    head = (f"{'run':<34} {'status':<7} {'t_settle 2% [s]':>15} {'overshoot [deg]':>15} "
+    head = (f"{'run':<40} {'status':<7} {'t_settle 2% [s]':>15} {'overshoot [deg]':>15} "
             f"{'max|e| [deg]':>13} {'final|e| [deg]':>14} {'peak|E| [V]':>11} {'wall [s]':>9}")
     lines = [head, "-" * len(head)]
     for name, status, m, wall in rows:
         if m is None:
-            lines.append(f"{name:<34} {status:<7}")
+            lines.append(f"{name:<40} {status:<7}")
             continue
         lines.append(
-            f"{name:<34} {status:<7} {_fmt(m.settling_time, '15.2f')} "
+            f"{name:<40} {status:<7} {_fmt(m.settling_time, '15.2f')} "
             f"{_fmt(m.overshoot_deg, '15.3g')} {_fmt(m.max_error_deg, '13.4g')} "
             f"{_fmt(m.final_error_deg, '14.3g')} {_fmt(m.peak_voltage, '11.2f')} {wall:9.2f}"
         )
