@@ -103,7 +103,9 @@ class Reference(NamedTuple):
 # --- the finger: two-link Euler-Lagrange terms --------------------------------------------
 
 
-def link_terms(p: FingerParameters, th1: float, th2: float, w1: float, w2: float):
+def link_terms(
+    p: FingerParameters, th1: float, th2: float, w1: float, w2: float
+) -> tuple[tuple[float, float, float], tuple[float, float], tuple[float, float]]:
     """Full two-link M (3 entries), C*dtheta (2) and G (2) for the DESIGN conventions."""
     c1 = p.l1 / 2.0  # m, centre of mass of link 1
     c2 = p.l2 / 2.0  # m, centre of mass of link 2
