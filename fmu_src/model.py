@@ -227,6 +227,37 @@ class ReducedModel:
         """Armature current [A] for motor torque tau_a (eq. 16)."""
         return tau / self.p.Kt
 
+    def stored_energy(self, th: float, w: float, tau: float) -> float:
+        """Energy [J] stored in the plant: kinetic, spring, gravity and magnetic.
+
+        Kinetic energy of finger, rotor and slider is 1/2*(r1/ra)*M''*w^2 (M'' is the
+        inertia seen at the motor side scaled by ra/r1); gravity from the link centres of
+        mass, angles from the x axis; magnetic 1/2*L*i^2.
+        """
+        p = self.p
+        c1 = p.l1 / 2.0  # m
+        c2 = p.l2 / 2.0  # m
+        th2 = self.rho * th  # rad
+        M = self.n * (self.A0 + self.A1 * math.cos(th2)) + self.Jm  # kg.m^2, M''
+        kinetic = 0.5 * M / self.n * w * w  # J
+        spring = 0.5 * p.k_s1 * th * th + 0.5 * p.k_s2 * th2 * th2  # J
+        gravity = p.g * (p.m1 * c1 * math.sin(th)
+                         + p.m2 * (p.l1 * math.sin(th) + c2 * math.sin(th + th2)))  # J
+        i = tau / p.Kt  # A
+        magnetic = 0.5 * p.L * i * i  # J
+        return kinetic + spring + gravity + magnetic
+
+    def power_balance(self, w: float, tau: float, E: float) -> float:
+        """Electrical input minus resistive and viscous losses [W]; equals dE_stored/dt.
+
+        Exact when Kb = Kt (an ideal motor in SI units); otherwise the motor itself
+        creates or destroys (Kb - Kt)*i*dphi of power.
+        """
+        p = self.p
+        i = tau / p.Kt  # A
+        dphi = w / self.n  # rad/s, motor speed (r1/ra)*w
+        return E * i - p.Ra * i * i - p.B * dphi * dphi
+
     def voltage_for_torque(self, tau: float, w: float) -> float:
         """Steady-state voltage [V] for torque tau at speed w (eq. 17 with tau' = 0)."""
         return (self.p.Ra / self.p.Kt) * tau + self.p.Kb * (self.p.r1 / self.p.ra) * w

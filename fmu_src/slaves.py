@@ -133,10 +133,22 @@ class FingerPlant(_ContractSlave):
                     raise ValueError(f"parameter {name} = {getattr(self, name)!r} is not finite")
             if not (self.theta1_limit > 0.0):
                 raise ValueError(f"parameter theta1_limit = {self.theta1_limit!r} must be > 0")
+            if abs(self.theta1_start) > self.theta1_limit:
+                raise ValueError(
+                    f"parameter theta1_start = {self.theta1_start!r} rad is beyond "
+                    f"theta1_limit = {self.theta1_limit!r} rad"
+                )
         except ValueError as exc:
             self.error(f"{self.instance_name}: {exc}")
             raise
         self._integrator = model.HeldVoltageIntegrator(self._model)
+        self._slack = self._model.tendon_tension(*self.x) < 0.0
+        if self._slack:
+            self.log(
+                f"tendon tension {self._model.tendon_tension(*self.x):.6g} N < 0 at the start "
+                f"t = {self.time:.6g} s: the taut-tendon assumption of the model is violated",
+                Fmi2Status.warning,
+            )
 
     # --- outputs --------------------------------------------------------------------------
 
@@ -210,6 +222,7 @@ class BacksteppingController(_ContractSlave):
         self._cache_key: tuple | None = None
         self._outputs: dict[str, float] = {}
         self._warned_step = False
+        self._saturated = False  # E is at the limit (one warning per episode)
 
     def _settings(self):
         gains = model.ControllerGains(self.lam, self.k1, self.k2, self.Ts, self.E_max)
@@ -266,8 +279,18 @@ class BacksteppingController(_ContractSlave):
             demand = model.paper_law(m, gains, bt, x)
         else:
             demand = law.voltage(x, bt, model.reference_ahead(refset, self.time, ref, gains.Ts))
+        limited = model.limit(demand, gains.E_max)
+        saturated = limited != demand
+        if saturated and not self._saturated and self._model is not None:
+            self.log(
+                f"voltage limited at t = {self.time:.6g} s: the law asks E = {demand:.6g} V, "
+                f"beyond E_max = {gains.E_max!r} V (output E_demand shows the demand)",
+                Fmi2Status.warning,
+            )
+        if self._model is not None:
+            self._saturated = saturated
         return {
-            "E": model.limit(demand, gains.E_max),
+            "E": limited,
             "E_demand": demand,
             "theta1_d": ref.theta,
             "e": bt.e,
