@@ -133,7 +133,8 @@ PLANT_VARIABLES: tuple[Var, ...] = (
         "start with the motor torque that holds the finger at rest at theta1_start "
         "(false: start with zero current)", True),
     Var("theta1_limit", "Real", "parameter",
-        "joint-angle bound: a step that leaves |theta1| <= theta1_limit is discarded",
+        "joint-angle bound: a step that leaves |theta1| <= theta1_limit is discarded "
+        "(inf: only a non-finite state is)",
         math.pi, "rad"),
 )
 

@@ -6,7 +6,9 @@ registration, parameter checks, the communication-step bookkeeping and logging.
 
 from __future__ import annotations
 
+import ctypes
 import math
+from typing import NoReturn
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
@@ -30,6 +32,20 @@ _CAST = {"Real": float, "Integer": int, "Boolean": bool}
 def _attr(name: str) -> str:
     """Python attribute holding FMI variable `name` ('lambda' is a keyword)."""
     return "lam" if name == "lambda" else name
+
+
+def raise_in_fmu(slave: Fmi2Slave, exc: Exception) -> NoReturn:
+    """Raise exc out of a pythonfmu callback without corrupting the interpreter.
+
+    pythonfmu 0.7.0 turns an exception into fmi2Fatal and then releases its references
+    to the slave class, the instance and its log queue twice (once when it handles the
+    exception, once when the instance is freed). Taking one more reference to each
+    before raising keeps the counts balanced, so a host can free the failed instance and
+    go on creating new ones.
+    """
+    for obj in (slave, type(slave), slave.log_queue):
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+    raise exc
 
 
 def time_matches(current: float, expected: float, step: float) -> bool:
@@ -140,7 +156,7 @@ class FingerPlant(_ContractSlave):
                 )
         except ValueError as exc:
             self.error(f"{self.instance_name}: {exc}")
-            raise
+            raise_in_fmu(self, exc)
         self._integrator = model.HeldVoltageIntegrator(self._model)
         self._slack = self._model.tendon_tension(*self.x) < 0.0
         if self._slack:
@@ -246,7 +262,7 @@ class BacksteppingController(_ContractSlave):
                     raise ValueError(f"parameter {name} = {getattr(self, name)!r} is not finite")
         except ValueError as exc:
             self.error(f"{self.instance_name}: {exc}")
-            raise
+            raise_in_fmu(self, exc)
         self._gains, self._refset = gains, refset
         self._model = model.ReducedModel(p)
         self._law = model.SampledLaw(self._model, gains)

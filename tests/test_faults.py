@@ -1,0 +1,328 @@
+"""Bad input, faults and lifecycle of the real FMUs: every misuse gets a clear, logged,
+FMI-conformant answer, and nothing crashes the host or loses results."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+from pathlib import Path
+
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from cosim.master import Slave
+from cosim.scenarios import run_scenario
+from fmu_src.interface import PLANT_PARAMETER_NAMES
+
+# Parameters where zero is physically meaningful (no spring, no damping, no gravity...)
+ZERO_OK = {"k_s1", "k_s2", "g", "B", "m_slider"}
+BAD_KINDS = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "zero": 0.0, "negative": -1.0}
+
+
+def _init(slave: Slave, values: dict) -> int:
+    """Initialize with start values; return the FMI status of the first failing call."""
+    try:
+        slave.set_start_values(values)
+        slave.fmu.setupExperiment(startTime=0.0)
+        slave.fmu.enterInitializationMode()
+        slave.fmu.exitInitializationMode()
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
+def _cases(names):
+    for name in names:
+        for kind, value in BAD_KINDS.items():
+            if kind == "zero" and name in ZERO_OK:
+                continue
+            if kind == "+inf" and name == "theta1_limit":
+                continue  # an infinite joint-angle bound is documented as "no bound"
+            if kind == "negative" and name == "g":
+                continue  # g < 0 is gravity along +y: a valid orientation
+            yield name, kind, value
+
+
+PLANT_CASES = list(_cases(PLANT_PARAMETER_NAMES + ("theta1_limit",)))
+CONTROLLER_CASES = list(_cases(PLANT_PARAMETER_NAMES + ("lambda", "k1", "k2", "Ts", "E_max")))
+
+
+@pytest.mark.parametrize(("name", "kind", "value"), PLANT_CASES,
+                         ids=[f"{n}-{k}" for n, k, _ in PLANT_CASES])
+def test_plant_rejects_bad_parameter(fmus, name, kind, value):
+    s = Slave(str(fmus["plant"]), "plant", None)
+    try:
+        status = _init(s, {name: value})
+        assert status == 4  # fmi2Fatal: pythonfmu has no fmi2Error for a raised check
+        err = [e for e in s.log if e.category == "logStatusError"]
+        assert err and f"{name} = {value!r}" in err[0].message
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize(("name", "kind", "value"), CONTROLLER_CASES,
+                         ids=[f"{n}-{k}" for n, k, _ in CONTROLLER_CASES])
+def test_controller_rejects_bad_parameter(fmus, name, kind, value):
+    s = Slave(str(fmus["controller"]), "controller", None)
+    try:
+        assert _init(s, {name: value}) == 4
+        err = [e for e in s.log if e.category == "logStatusError"]
+        assert err and f"{name} = {value!r}" in err[0].message
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize(("fmu", "values", "text"), [
+    ("plant", {"theta1_start": 2.0, "theta1_limit": 1.0}, "theta1_start = 2.0"),
+    ("plant", {"theta1_start": math.nan}, "theta1_start = nan"),
+    ("controller", {"law": 3}, "law = 3"),
+    ("controller", {"reference": 7}, "reference = 7"),
+    ("controller", {"step_amplitude": math.inf}, "step_amplitude = inf"),
+])
+def test_inconsistent_or_invalid_settings_are_rejected(fmus, fmu, values, text):
+    s = Slave(str(fmus[fmu]), fmu, None)
+    try:
+        assert _init(s, values) == 4
+        assert any(text in e.message for e in s.log if e.category == "logStatusError")
+    finally:
+        s.close()
+
+
+def _initialized(fmus, which, values=None):
+    s = Slave(str(fmus[which]), which, None)
+    assert _init(s, values or {}) == 0
+    return s
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_plant_rejects_non_finite_input_at_the_step(fmus, bad):
+    s = _initialized(fmus, "plant")
+    try:
+        s.fmu.setReal([s.vr("E")], [bad])
+        with pytest.raises(FMICallException) as exc:
+            s.fmu.doStep(0.0, 0.01)
+        assert exc.value.status == 2
+        assert f"input E = {bad!r}" in s.log[-1].message
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("name", ["theta1", "omega1", "tau_a"])
+def test_controller_rejects_non_finite_sensor_at_the_step(fmus, name):
+    s = _initialized(fmus, "controller")
+    try:
+        s.fmu.setReal([s.vr(name)], [math.nan])
+        with pytest.raises(FMICallException) as exc:
+            s.fmu.doStep(0.0, 0.01)
+        assert exc.value.status == 2
+        assert f"input {name} = nan" in s.log[-1].message
+    finally:
+        s.close()
+
+
+def test_voltage_beyond_limit_is_limited_and_visible(fmus):
+    s = _initialized(fmus, "controller", {"E_max": 2.0})
+    try:
+        E, demand = s.fmu.getReal([s.vr("E"), s.vr("E_demand")])
+        assert E == 2.0 and demand > 2.0
+        assert any("voltage limited" in e.message and e.status == "WARNING" for e in s.log)
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("which", ["plant", "controller"])
+def test_step_misuse_is_rejected_with_both_values(fmus, which):
+    s = _initialized(fmus, which)
+    try:
+        with pytest.raises(FMICallException) as exc:
+            s.fmu.doStep(0.5, 0.01)
+        assert exc.value.status == 2
+        msg = s.log[-1].message
+        assert "currentCommunicationPoint = 0.5" in msg and "t = 0.0" in msg
+        for h in (0.0, -0.01):
+            with pytest.raises(FMICallException):
+                s.fmu.doStep(0.0, h)
+            assert f"communicationStepSize = {h!r}" in s.log[-1].message
+        s.fmu.doStep(0.0, 0.01)  # a right call still works afterwards
+    finally:
+        s.close()
+
+
+def test_controller_warns_once_on_a_step_other_than_ts(fmus):
+    s = _initialized(fmus, "controller")
+    try:
+        for k in range(5):
+            s.fmu.doStep(k * 0.02, 0.02)
+        assert sum("differs from" in e.message for e in s.log) == 1
+    finally:
+        s.close()
+
+
+def test_divergence_is_discarded_with_time_and_state(fmus):
+    s = _initialized(fmus, "plant", {"theta1_limit": 0.05})
+    try:
+        s.fmu.setReal([s.vr("E")], [24.0])
+        with pytest.raises(FMICallException) as exc:
+            for k in range(100):
+                s.fmu.doStep(k * 0.01, 0.01)
+        assert exc.value.status == 2
+        msg = s.log[-1].message
+        assert "plant diverged" in msg and "t = " in msg and "theta1 = " in msg
+    finally:
+        s.close()
+
+
+def test_slack_tendon_warns_once_per_episode_with_time(fmus):
+    s = _initialized(fmus, "plant")
+    try:
+        vr, vt = s.vr("E"), s.vr("tendon_tension")
+        episodes, slack_before = 0, False
+        for k in range(60):  # hard pulses of +-24 V, 0.1 s each: repeated slack episodes
+            s.fmu.setReal([vr], [24.0 if (k // 10) % 2 == 0 else -24.0])
+            s.fmu.doStep(k * 0.01, 0.01)
+            slack = s.fmu.getReal([vt])[0] < 0.0
+            episodes += slack and not slack_before
+            slack_before = slack
+        warnings = [e for e in s.log if "tendon tension" in e.message]
+        assert episodes >= 2
+        assert len(warnings) == episodes  # once per episode, not once per slack step
+        assert all(e.status == "WARNING" and "t = " in e.message for e in warnings)
+    finally:
+        s.close()
+
+
+def _run(s: Slave, E_values):
+    out = []
+    for k, E in enumerate(E_values):
+        s.fmu.setReal([s.vr("E")], [E])
+        s.fmu.doStep(k * 0.01, 0.01)
+        out.append(tuple(s.fmu.getReal([s.vr("theta1"), s.vr("omega1"), s.vr("tau_a")])))
+    return out
+
+
+PROFILE = [0.8 + 0.3 * math.sin(0.05 * k) for k in range(200)]
+
+
+def test_two_plant_instances_keep_their_own_parameters(fmus):
+    a = _initialized(fmus, "plant")
+    b = _initialized(fmus, "plant", {"m2": 0.08, "k_s1": 0.2})
+    try:
+        ra, rb = [], []
+        for k, E in enumerate(PROFILE):  # interleaved calls in one process
+            for s, r in ((a, ra), (b, rb)):
+                s.fmu.setReal([s.vr("E")], [E])
+                s.fmu.doStep(k * 0.01, 0.01)
+                r.append(s.fmu.getReal([s.vr("theta1")])[0])
+    finally:
+        a.close()
+        b.close()
+    alone = _initialized(fmus, "plant", {"m2": 0.08, "k_s1": 0.2})
+    try:
+        ref = [x[0] for x in _run(alone, PROFILE)]
+    finally:
+        alone.close()
+    assert rb == ref
+    assert max(abs(x - y) for x, y in zip(ra, rb)) > 1e-3
+
+
+def test_reset_gives_a_run_bit_identical_to_a_fresh_instance(fmus):
+    s = _initialized(fmus, "plant")
+    try:
+        first = _run(s, PROFILE)
+        s.fmu.reset()
+        assert _init(s, {}) == 0
+        again = _run(s, PROFILE)
+    finally:
+        s.close()
+    assert again == first
+
+
+def _rss_kb() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+
+
+def test_1000_lifecycles_keep_memory_flat(fmus):
+    """instantiate, initialize, step, terminate, free: 1000 times; RSS growth < 5 MB."""
+    d = extract(str(fmus["plant"]), tempfile.mkdtemp())
+    md = read_model_description(str(fmus["plant"]))
+    try:
+        def cycle():
+            f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="FingerPlant",
+                          instanceName="p")
+            f.instantiate()
+            f.setupExperiment(startTime=0.0)
+            f.enterInitializationMode()
+            f.exitInitializationMode()
+            f.doStep(0.0, 0.01)
+            f.terminate()
+            f.freeInstance()
+
+        for _ in range(50):  # warm up caches and allocator pools
+            cycle()
+        before = _rss_kb()
+        for _ in range(1000):
+            cycle()
+        growth = _rss_kb() - before
+        print(f"RSS before {before} kB, growth over 1000 cycles {growth} kB")
+        assert growth < 5 * 1024
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def host_environment() -> dict[str, str]:
+    """What a non-Python host needs to run a pythonfmu FMU on Linux."""
+    libdir = sysconfig.get_config_var("LIBDIR")
+    ldlib = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
+    env = dict(os.environ)
+    env["LD_PRELOAD"] = str(Path(libdir) / ldlib)
+    env["PYTHONHOME"] = sys.base_prefix
+    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p.endswith("site-packages"))
+    return env
+
+
+@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
+                    reason="no C compiler")
+@pytest.mark.parametrize("which", ["plant", "controller"])
+def test_c_host_loads_and_unloads_repeatedly_and_exits_cleanly(fmus, tmp_path, which):
+    import fmpy
+
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        pytest.skip("this Python has no shared libpython to preload")
+    cc = shutil.which("cc") or shutil.which("gcc")
+    host = tmp_path / "fmu_host"
+    headers = Path(fmpy.__file__).parent / "c-code"
+    src = Path(__file__).parent / "host" / "fmu_host.c"
+    subprocess.run([cc, "-O1", "-Wall", f"-I{headers}", "-o", str(host), str(src), "-ldl"],
+                   check=True)
+    md = read_model_description(str(fmus[which]))
+    d = extract(str(fmus[which]), str(tmp_path / which))
+    args = [str(host), d, md.coSimulation.modelIdentifier, md.guid, "3", "50"]
+    if which == "plant":
+        args += ["0", "0.3"]  # E
+    env = host_environment()
+    outputs = []
+    for _ in range(5):  # five processes, three load/unload cycles each
+        r = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        lines = [ln for ln in r.stdout.splitlines() if ln.startswith("cycle")]
+        assert len(lines) == 3
+        assert len({ln.split(":", 1)[1] for ln in lines}) == 1  # same result every cycle
+        outputs.append(lines[0])
+    assert len(set(outputs)) == 1
+
+
+def test_master_leaves_rows_on_disk_when_a_run_fails(fmus, tmp_path):
+    run = run_scenario(fmus["plant"], fmus["controller"], "step", 1, out_dir=tmp_path,
+                       e_max=1e9, echo=None)
+    assert run.result.status == "failed"
+    assert "plant diverged" in run.result.message
+    rows = run.csv.read_text().splitlines()
+    assert len(rows) == run.result.steps + 2  # header + every communication point reached
