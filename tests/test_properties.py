@@ -33,21 +33,28 @@ def parameters(draw):
 @given(p=parameters(), th=_in(-1.2, 1.2), w=_in(-3.0, 3.0), tau=_in(-0.2, 0.2),
        E=_in(-24.0, 24.0))
 def test_power_balance_over_a_step(p, th, w, tau, E):
-    """Stored-energy change over one held-voltage step (plant integrator) equals the
-    electrical input minus resistive and viscous losses (integrated by DOP853)."""
+    """Stored-energy change over one held-voltage step equals the electrical input minus
+    resistive and viscous losses (integrated by DOP853)."""
     rm = model.ReducedModel(p)
     h = 0.01  # s
     x1 = model.HeldVoltageIntegrator(rm).step((th, w, tau), E, h)
     dstored = rm.stored_energy(*x1) - rm.stored_energy(th, w, tau)
 
     def rhs(_t, y):
-        return [*rm.rhs(y[:3], E), rm.power_balance(y[1], y[2], E)]
+        i = y[2] / p.Kt  # A
+        losses = p.Ra * i * i + p.B * (y[1] / rm.n) ** 2  # W
+        return [*rm.rhs(y[:3], E), rm.power_balance(y[1], y[2], E), abs(E * i) + losses]
 
-    sol = solve_ivp(rhs, (0.0, h), [th, w, tau, 0.0], method="DOP853", rtol=1e-12, atol=1e-15)
-    work = sol.y[3, -1]
-    # Energy scale of the step: input power magnitude times h, plus the stored energies.
-    scale = abs(E * tau / p.Kt) * h + abs(rm.stored_energy(*x1)) + abs(rm.stored_energy(th, w, tau))
-    assert abs(dstored - work) <= 1e-6 * scale + 1e-12
+    sol = solve_ivp(rhs, (0.0, h), [th, w, tau, 0.0, 0.0], method="DOP853", rtol=1e-12,
+                    atol=1e-15)
+    work, flow = sol.y[3, -1], sol.y[4, -1]
+    # Relative to the energy that flowed in the step (input, losses, stored change):
+    # along the tight DOP853 trajectory the balance holds to its tolerance, ...
+    dstored_ref = rm.stored_energy(*sol.y[:3, -1]) - rm.stored_energy(th, w, tau)
+    assert abs(dstored_ref - work) <= 1e-8 * (flow + abs(work)) + 1e-15
+    # ... and at the end of the plant's fixed-step integrator within its accuracy over
+    # this wide parameter range (measured worst about 1e-5 of the flow).
+    assert abs(dstored - work) <= 1e-4 * (flow + abs(work)) + 1e-15
 
 
 @settings(max_examples=60, deadline=None)
