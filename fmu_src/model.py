@@ -265,23 +265,33 @@ class ReducedModel:
 
 # --- fixed-step exponential integrator for the held-voltage step --------------------------
 
-_SERIES_RADIUS = 0.5  # below |z|, phi functions by Taylor series (no cancellation)
+_SERIES_RADIUS = 0.1  # below |z|, phi functions by Taylor series (no cancellation)
+_SERIES_TERMS = 10  # 0.1^10/10! < 1e-16
 
 
-def _phi(z: complex) -> tuple[complex, complex, complex, complex]:
-    """phi1..phi4 of z, phi_k(z) = sum_j z^j/(j+k)!, so phi_k(z) = (phi_{k-1}(z) - 1/(k-1)!)/z."""
+def _exp(z: float | complex) -> float | complex:
+    return cmath.exp(z) if isinstance(z, complex) else math.exp(z)
+
+
+def _phi(z: float | complex) -> tuple:
+    """phi1..phi4 of z, phi_k(z) = sum_j z^j/(j+k)!, so phi_k(z) = (phi_{k-1}(z) - 1/(k-1)!)/z.
+
+    Real z stays in float arithmetic (the usual case: real eigenvalues).
+    """
     if abs(z) < _SERIES_RADIUS:
         p1 = p2 = p3 = p4 = 0.0
         term = 1.0  # z^j / j!
-        for j in range(18):
+        for j in range(_SERIES_TERMS):
             d1 = j + 1.0
+            d2 = d1 * (j + 2)
+            d3 = d2 * (j + 3)
             p1 += term / d1
-            p2 += term / (d1 * (j + 2))
-            p3 += term / (d1 * (j + 2) * (j + 3))
-            p4 += term / (d1 * (j + 2) * (j + 3) * (j + 4))
+            p2 += term / d2
+            p3 += term / d3
+            p4 += term / (d3 * (j + 4))
             term *= z / d1
         return p1, p2, p3, p4
-    ez = cmath.exp(z)
+    ez = _exp(z)
     p1 = (ez - 1.0) / z
     p2 = (p1 - 1.0) / z
     p3 = (p2 - 0.5) / z
@@ -289,7 +299,7 @@ def _phi(z: complex) -> tuple[complex, complex, complex, complex]:
     return p1, p2, p3, p4
 
 
-def _etd_weights(z: complex, h: float) -> tuple:
+def _etd_weights(z: float | complex, h: float) -> tuple:
     """ETDRK4 weights of one eigenvalue lambda = z/h of the (omega1, tau_a) block.
 
     First the six functions of the block itself, e^z, e^(z/2), Q, F1, F2, F3; then
@@ -299,8 +309,8 @@ def _etd_weights(z: complex, h: float) -> tuple:
     p1, p2, p3, p4 = _phi(z)
     q1, q2, _, _ = _phi(0.5 * z)
     return (
-        cmath.exp(z),
-        cmath.exp(0.5 * z),
+        _exp(z),
+        _exp(0.5 * z),
         0.5 * h * q1,
         h * (p1 - 3.0 * p2 + 4.0 * p3),
         2.0 * h * (p2 - 2.0 * p3),
@@ -322,7 +332,8 @@ def _matrix_functions(J11: float, J12: float, J21: float, J22: float, h: float) 
     """
     tr = J11 + J22
     det = J11 * J22 - J12 * J21
-    root = cmath.sqrt(0.25 * tr * tr - det)
+    disc = 0.25 * tr * tr - det
+    root = math.sqrt(disc) if disc >= 0.0 else cmath.sqrt(disc)
     mean = 0.5 * tr
     scale = max(abs(mean), 1.0)
     if abs(root) < 1e-6 * scale:
@@ -360,6 +371,8 @@ class HeldVoltageIntegrator:
     def __init__(self, model: ReducedModel, max_substep: float = 5e-3) -> None:
         self.model = model
         self.max_substep = max_substep  # s
+        self._last_key: tuple | None = None
+        self._last_functions: list = []
 
     def step(self, x: tuple, E: float, h: float) -> tuple:
         """State (theta1, omega1, tau_a) after h seconds from x with voltage E held."""
@@ -373,6 +386,10 @@ class HeldVoltageIntegrator:
         J12 = 1.0 / M  # 1/(kg.m^2)
         J21 = -m.b  # N.m/rad
         J22 = -m.a  # 1/s
+        key = (J11, J12, hs)
+        if key != self._last_key:  # repeated predictions from one state share them
+            self._last_functions = _matrix_functions(J11, J12, J21, J22, hs)
+            self._last_key = key
         (
             (E11, E12, E21, E22),
             (H11, H12, H21, H22),
@@ -386,7 +403,7 @@ class HeldVoltageIntegrator:
             (gA1, gA2, _, _),
             (gB1, gB2, _, _),
             (gC1, gC2, _, _),
-        ) = _matrix_functions(J11, J12, J21, J22, hs)
+        ) = self._last_functions
         Nt = m.c * E  # N.m/s, remainder of the torque equation, which is linear otherwise
         acc = m.acceleration
         # Constant parts of the stage updates that only involve Nt
