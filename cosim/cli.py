@@ -42,8 +42,9 @@ def format_table(rows: list[tuple[str, str, Metrics | None, float]]) -> str:
 
 
 def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path) -> tuple[Path, Path]:
-    """Given FMU paths, or the default ones in build_dir, built first if missing."""
-    from .fmubuild import build_fmu
+    """Given FMU paths, or the default ones in build_dir, built first if missing or older
+    than the model sources."""
+    from .fmubuild import build_fmu, is_current
 
     out = []
     for given, name in ((plant, "FingerPlant"), (controller, "BacksteppingController")):
@@ -53,7 +54,7 @@ def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path) ->
             out.append(Path(given))
             continue
         path = build_dir / f"{name}.fmu"
-        if not path.is_file():
+        if not is_current(path, name):
             print(f"building {path} ...")
             build_fmu(name, build_dir)
         out.append(path)

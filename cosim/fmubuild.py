@@ -186,6 +186,16 @@ def build_fmu(model_name: str, out_dir: Path) -> Path:
     return target
 
 
+def is_current(fmu: Path, model_name: str) -> bool:
+    """True when the FMU at fmu holds the model sources as they are now."""
+    prefix = f"resources/_{model_name.lower()}_{source_digest()}/"
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            return any(n.startswith(prefix) for n in z.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
 def build_all(out_dir: Path) -> list[Path]:
     """Build both FMUs into out_dir."""
     return [build_fmu(name, out_dir) for name in FMUS]

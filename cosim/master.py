@@ -193,20 +193,26 @@ class Master:
         feed = {name: s.feedthrough() for name, s in slaves.items()}
         self.order = evaluation_order(connections, feed) if scheme == "gauss-seidel" \
             else list(connections)
-        self._plan = [
-            (slaves[c.src].fmu, slaves[c.src].vr(c.src_var),
-             slaves[c.dst].fmu, slaves[c.dst].vr(c.dst_var))
-            for c in self.order
-        ]
+        # Consecutive connections between the same two slaves go in one get and one set.
+        self._plan: list[tuple[FMU2Slave, list[int], FMU2Slave, list[int]]] = []
+        last = None
+        for c in self.order:
+            if last is not None and (last.src, last.dst) == (c.src, c.dst):
+                self._plan[-1][1].append(slaves[c.src].vr(c.src_var))
+                self._plan[-1][3].append(slaves[c.dst].vr(c.dst_var))
+            else:
+                self._plan.append((slaves[c.src].fmu, [slaves[c.src].vr(c.src_var)],
+                                   slaves[c.dst].fmu, [slaves[c.dst].vr(c.dst_var)]))
+            last = c
 
     def _exchange(self) -> None:
         if self.scheme == "gauss-seidel":
-            for src, svr, dst, dvr in self._plan:
-                dst.setReal([dvr], src.getReal([svr]))
+            for src, svrs, dst, dvrs in self._plan:
+                dst.setReal(dvrs, src.getReal(svrs))
         else:
-            values = [src.getReal([svr]) for src, svr, _, _ in self._plan]
-            for (_, _, dst, dvr), value in zip(self._plan, values):
-                dst.setReal([dvr], value)
+            values = [src.getReal(svrs) for src, svrs, _, _ in self._plan]
+            for (_, _, dst, dvrs), value in zip(self._plan, values):
+                dst.setReal(dvrs, value)
 
     def initialize(self, start_values: dict[str, dict[str, float | int | bool]]) -> None:
         for name, s in self.slaves.items():
