@@ -126,6 +126,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    print(run_bench(plant, controller, args.native, args.repeats))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cosim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -148,6 +156,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD,
                      help="where default FMUs are built if missing")
     run.set_defaults(func=cmd_run)
+    bench = sub.add_parser("bench", help="cost per communication step, with ratios")
+    bench.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
+    bench.add_argument("--controller", type=Path, help="controller FMU")
+    bench.add_argument("--native", type=Path, help="a native plant FMU for case (b)")
+    bench.add_argument("--repeats", type=int, default=5, help="runs per case")
+    bench.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
+    bench.set_defaults(func=cmd_bench)
     return parser
 
 

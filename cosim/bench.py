@@ -1,0 +1,161 @@
+"""`cosim bench`: cost per communication step of the 10 s cubic, with ratios measured in
+one run.
+
+Cases: (a) the two pythonfmu FMUs through our master; (b) a native plant FMU with the
+Python controller, when one is given or built; (c) the FMI call floor: two trivial
+pythonfmu FMUs exchanging the same values with the same calls; (d) the do-it-yourself
+path: the same sampled loop in plain Python with scipy's solve_ivp per step, at a
+tolerance that keeps it within 1e-8 rad of the tight reference. Each case runs several
+times; the median, min and max are printed, so the machine's noise is visible.
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+from fmu_src import model
+
+from . import reference as monolithic
+from .scenarios import run_scenario
+
+STEPS = 1000  # 10 s at 0.01 s
+TOLERANCE = 1e-8  # rad, accuracy the timed cases must keep against the reference
+
+TRIVIAL = '''"""Trivial FMU for the FMI call floor: {name}."""
+from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Integer, Real
+
+
+class {name}(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+{attrs}
+{regs}
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def _trivial_fmu(name: str, inputs: list[str], outputs: list[str], out_dir: Path,
+                 parameters: tuple[str, ...] = ()) -> Path:
+    from pythonfmu import FmuBuilder
+
+    attrs = "\n".join([f"        self.{n} = 0.0" for n in inputs + outputs]
+                      + [f"        self.{n} = 0" for n in parameters])
+    regs = "\n".join(
+        [f'        self.register_variable(Real("{n}", causality=Fmi2Causality.input))'
+         for n in inputs]
+        + [f'        self.register_variable(Real("{n}", causality=Fmi2Causality.output))'
+           for n in outputs]
+        + [f'        self.register_variable(Integer("{n}", causality=Fmi2Causality.parameter,'
+           f' variability=Fmi2Variability.fixed))'
+           for n in parameters])
+    src = out_dir / f"bench_{name.lower()}.py"
+    src.write_text(TRIVIAL.format(name=name, attrs=attrs, regs=regs))
+    return Path(FmuBuilder.build_FMU(src, dest=out_dir))
+
+
+def _declare_dependencies(fmu: Path, feedthrough: bool) -> None:
+    """Outputs depend on no input (plant) or on every input (controller), as ours do."""
+    import zipfile
+    from xml.etree import ElementTree
+
+    from .fmubuild import _replace_in_zip
+
+    with zipfile.ZipFile(fmu) as z:
+        root = ElementTree.fromstring(z.read("modelDescription.xml"))
+    inputs = [str(i + 1) for i, v in enumerate(root.iter("ScalarVariable"))
+              if v.get("causality") == "input"]
+    for unknown in root.find("ModelStructure").find("Outputs"):
+        unknown.set("dependencies", " ".join(inputs) if feedthrough else "")
+    _replace_in_zip(fmu, "modelDescription.xml", ElementTree.tostring(root, encoding="UTF-8"))
+
+
+def trivial_pair(out_dir: Path) -> tuple[Path, Path]:
+    """Plant and controller stand-ins with the contract's names and nothing inside."""
+    from .scenarios import CONTROLLER_RECORD, PLANT_RECORD
+
+    plant = _trivial_fmu("FloorPlant", ["E"], [n for n in PLANT_RECORD if n != "E"], out_dir)
+    ctrl = _trivial_fmu("FloorController", ["theta1", "omega1", "tau_a"],
+                        list(CONTROLLER_RECORD), out_dir, ("law", "reference"))
+    _declare_dependencies(plant, feedthrough=False)
+    _declare_dependencies(ctrl, feedthrough=True)
+    return plant, ctrl
+
+
+def diy_loop(rtol: float = 1e-10, atol: float = 1e-12) -> tuple[np.ndarray, None]:
+    """The sampled cubic loop without FMUs: law 2 in Python, plant by solve_ivp per step."""
+    setup = monolithic.Setup(reference=model.ReferenceSettings(kind=model.REFERENCE_CUBIC))
+    tr = monolithic.sampled(setup, 0.01, STEPS * 0.01, rtol=rtol, atol=atol)
+    return tr.theta1, None
+
+
+def _time(fn, repeats: int) -> tuple[list[float], float, object]:
+    """Time per step of each of `repeats` runs, then one traced run for peak memory
+    (tracemalloc slows Python down, so it stays out of the timed runs).
+
+    fn returns (theta1 trajectory, seconds of the stepping loop or None for wall time):
+    FMU cases count the master's initialize-and-step loop, not unzipping and loading.
+    """
+    times, out = [], None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out, loop = fn()
+        elapsed = time.perf_counter() - t if loop is None else loop
+        times.append(elapsed / STEPS * 1e6)
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return times, peak / 2**20, out
+
+
+def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int = 5) -> str:
+    """Run all cases and return the report."""
+    ref = monolithic.sampled(
+        monolithic.Setup(reference=model.ReferenceSettings(kind=model.REFERENCE_CUBIC)),
+        0.01, STEPS * 0.01, rtol=1e-12, atol=1e-14).theta1
+
+    def cosim(p: Path, c: Path):
+        def go():
+            run = run_scenario(p, c, "cubic", 2, echo=None)
+            return np.array(run.result.recorder.column("plant.theta1")), run.result.wall_time
+        return go
+
+    rows = {}
+    with tempfile.TemporaryDirectory(prefix="bench_") as tmp:
+        floor_plant, floor_ctrl = trivial_pair(Path(tmp))
+        cases = [("a", "two pythonfmu FMUs", cosim(plant, controller), True)]
+        if native is not None:
+            cases.append(("b", "native plant + pythonfmu controller", cosim(native, controller),
+                          True))
+        cases.append(("c", "FMI call floor (trivial FMUs)",
+                      cosim(floor_plant, floor_ctrl), False))
+        cases.append(("d", "plain Python + solve_ivp per step", diy_loop, True))
+        for key, label, fn, check in cases:
+            times, peak, out = _time(fn, repeats if key != "d" else max(2, repeats // 2))
+            err = float(np.max(np.abs(np.asarray(out) - ref))) if check else None
+            rows[key] = (label, times, peak, err)
+    lines = [f"{'case':<42} {'median':>9} {'min':>9} {'max':>9} {'peak MiB':>9} "
+             f"{'max|dtheta1| rad':>17}   (us per step, {STEPS} steps, "
+             f"{repeats} runs)"]
+    for key, (label, times, peak, err) in rows.items():
+        errs = "-" if err is None else f"{err:.2e}" + ("" if err <= TOLERANCE else " FAIL")
+        lines.append(f"({key}) {label:<38} {statistics.median(times):9.1f} {min(times):9.1f} "
+                     f"{max(times):9.1f} {peak:9.2f} {errs:>17}")
+    med = {k: statistics.median(v[1]) for k, v in rows.items()}
+    lines.append("")
+    lines.append(f"a/c = {med['a'] / med['c']:.2f}   (target <= 5)")
+    if "b" in med:
+        lines.append(f"b/c = {med['b'] / med['c']:.2f}")
+    else:
+        lines.append("b: no native plant FMU given (--native)")
+    lines.append(f"d/a = {med['d'] / med['a']:.2f}   (target >= 10)")
+    lines.append(f"a = {med['a']:.1f} us per step   (target <= 100)")
+    return "\n".join(lines)
