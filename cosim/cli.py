@@ -13,7 +13,7 @@ from fmu_src import model
 from . import reference as monolithic
 from .metrics import Metrics, compute
 from .plots import plot_run
-from .scenarios import SCENARIOS, UNLIMITED_VOLTAGE, run_scenario
+from .scenarios import SCENARIOS, UNLIMITED_VOLTAGE, run_scenario, step_of
 
 DEFAULT_BUILD = Path("build")
 
@@ -64,7 +64,7 @@ def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path) ->
 def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: float,
                      out: Path) -> list[tuple[str, str, Metrics | None, float]]:
     settings = model.ReferenceSettings(kind=SCENARIOS[scenario])
-    step = (0.0, math.radians(60.0)) if scenario == "step" else None
+    step = step_of(scenario)
     rows = []
     runs = (
         (f"monolithic ZOH {h:g}s, law {law}", law, lambda s: monolithic.sampled(s, h, stop)),
@@ -72,7 +72,9 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
          lambda s: monolithic.continuous(s, stop, h)),
     )
     for name, run_law, fn in runs:
-        gains = model.ControllerGains(E_max=e_max if run_law == law else 24.0, Ts=h)
+        # the sampled run uses this run's limit; the continuous one the FMU default
+        limit = e_max if name.startswith("monolithic ZOH") else model.ControllerGains().E_max
+        gains = model.ControllerGains(E_max=limit, Ts=h)
         setup = monolithic.Setup(gains=gains, reference=settings, law=run_law)
         wall = time.perf_counter()
         tr = fn(setup)
@@ -89,6 +91,7 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    """`cosim run`: co-simulate the scenarios, print the table, write CSV and PNG."""
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -116,9 +119,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         if res.status != "ok":
             failed.append((name, res.message))
         if args.reference:
-            rows.extend(_monolithic_rows(scenario, args.law,
-                                         e_max if e_max is not None else 24.0,
-                                         args.step_size, args.stop_time, out))
+            rows.extend(_monolithic_rows(
+                scenario, args.law, e_max if e_max is not None else model.ControllerGains().E_max,
+                args.step_size, args.stop_time, out))
     print()
     print(format_table(rows))
     for name, message in failed:
@@ -127,6 +130,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    """`cosim bench`: print the per-step cost report."""
     from .bench import run_bench
 
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
@@ -135,6 +139,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `cosim` argument parser."""
     parser = argparse.ArgumentParser(prog="cosim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="co-simulate the paper's scenarios")
@@ -167,6 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `cosim` console command; returns the exit status."""
     args = build_parser().parse_args(argv)
     if args.command == "run":
         for name in ("step_size", "stop_time"):
@@ -179,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except (FileNotFoundError, KeyError, ValueError) as exc:
         print(f"cosim: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - fmpy reports a failed load as plain Exception
+        print(f"cosim: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
 
 

@@ -55,14 +55,19 @@ LOG_CATEGORIES = {
 
 
 def source_digest() -> str:
-    """Short hash of the model sources, part of the in-FMU package name."""
+    """Short hash of what goes into an FMU (model sources, this builder, the pythonfmu
+    version), part of the in-FMU package name."""
+    from pythonfmu import __version__ as pythonfmu_version
+
     h = hashlib.sha256()
     for name in SOURCE_FILES:
         h.update((SOURCE_DIR / name).read_bytes())
+    h.update(Path(__file__).read_bytes())
+    h.update(pythonfmu_version.encode())
     return h.hexdigest()[:10]
 
 
-def _fmt(value) -> str:
+def _fmt(value: float | int | bool) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
@@ -107,8 +112,9 @@ def model_description(
     cats = SubElement(root, "LogCategories")
     for name, text in LOG_CATEGORIES.items():
         SubElement(cats, "Category", {"name": name, "description": text})
+    start, stop, step = interface.DEFAULT_EXPERIMENT
     SubElement(root, "DefaultExperiment", {
-        "startTime": "0.0", "stopTime": "10.0", "stepSize": "0.01",
+        "startTime": repr(start), "stopTime": repr(stop), "stepSize": repr(step),
     })
     mv = SubElement(root, "ModelVariables")
     index = {v.name: i + 1 for i, v in enumerate(variables)}

@@ -33,12 +33,10 @@ from .recording import Recorder
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 
-class CosimError(RuntimeError):
-    """A slave returned a non-OK status; the message carries the FMU's log."""
-
-
 @dataclass
 class LogEntry:
+    """One message an FMU sent to the logger callback."""
+
     instance: str
     status: str
     category: str
@@ -72,13 +70,17 @@ class Slave:
             addLoggerProxy(byref(self._callbacks))
         except (ImportError, OSError, AttributeError):
             pass
-        self.fmu = FMU2Slave(
-            guid=self.md.guid,
-            unzipDirectory=self._dir,
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=instance_name,
-        )
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        try:
+            self.fmu = FMU2Slave(
+                guid=self.md.guid,
+                unzipDirectory=self._dir,
+                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                instanceName=instance_name,
+            )
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except BaseException:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            raise
         self._alive = True
 
     def _logger(self, component, instance, status, category, message) -> None:
@@ -93,6 +95,7 @@ class Slave:
             self._echo(f"[{entry.status}] {entry.instance}: {entry.message}")
 
     def vr(self, name: str) -> int:
+        """Value reference of the variable `name` (KeyError naming the FMU if absent)."""
         try:
             return self.vars[name].valueReference
         except KeyError:
@@ -112,6 +115,7 @@ class Slave:
         return out
 
     def set_start_values(self, values: dict[str, float | int | bool]) -> None:
+        """Set parameters or inputs by name, each with the setter of its type."""
         for name, value in values.items():
             v = self.vars.get(name)
             if v is None:
@@ -126,12 +130,14 @@ class Slave:
                 raise TypeError(f"{name}: unsupported type {v.type}")
 
     def messages(self, min_status: int = 1) -> str:
+        """The FMU's log messages of at least the given status, one per line."""
         return "\n".join(
             f"[{e.status}] {e.instance}: {e.message}" for e in self.log
             if e.status in _STATUS[min_status:]
         )
 
     def close(self) -> None:
+        """Terminate and free the instance, unload the library, remove the extraction."""
         if self._alive:
             self._alive = False
             try:
@@ -215,6 +221,7 @@ class Master:
                 dst.setReal(dvrs, value)
 
     def initialize(self, start_values: dict[str, dict[str, float | int | bool]]) -> None:
+        """Set start values, enter initialization, exchange once, exit initialization."""
         for name, s in self.slaves.items():
             s.fmu.setupExperiment(startTime=self.t0, stopTime=self.tf)
             s.set_start_values(start_values.get(name, {}))
@@ -261,5 +268,6 @@ class Master:
         return result
 
     def close(self) -> None:
+        """Close every slave."""
         for s in self.slaves.values():
             s.close()

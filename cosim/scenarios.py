@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +22,8 @@ UNLIMITED_VOLTAGE = 1e9  # V, E_max for the paper's law "as written" (no limit)
 
 @dataclass
 class ScenarioRun:
+    """One scenario's run: its result, figures of merit and CSV path."""
+
     scenario: str
     law: int
     result: RunResult
@@ -47,15 +49,16 @@ def run_scenario(
     name_map: dict[str, dict[str, str]] | str | Path | None = None,
     e_max: float | None = None, scheme: str = "gauss-seidel",
     extra_start_values: dict[str, dict[str, float]] | None = None,
-    echo=print,
+    echo: Callable[[str], None] | None = print,
 ) -> ScenarioRun:
     """One closed-loop co-simulation; CSV in out_dir/<scenario>_law<law>.csv if given."""
     if scenario not in SCENARIOS:
         raise ValueError(f"scenario = {scenario!r} must be one of {sorted(SCENARIOS)}")
     nm = name_map if isinstance(name_map, dict) else load_name_map(name_map)
-    slaves = {PLANT: Slave(str(plant_fmu), PLANT, echo), CONTROLLER: Slave(str(controller_fmu),
-                                                                              CONTROLLER, echo)}
+    slaves: dict[str, Slave] = {}
     try:
+        slaves[PLANT] = Slave(str(plant_fmu), PLANT, echo)
+        slaves[CONTROLLER] = Slave(str(controller_fmu), CONTROLLER, echo)
         master = Master(slaves, loop_connections(nm), step_size, 0.0, stop_time, scheme)
         record: dict[str, list[str]] = {}
         columns: list[str] = []
@@ -81,9 +84,17 @@ def run_scenario(
         theta = rec.column("plant.theta1")
         theta_d = (rec.column("controller.theta1_d") if "controller.theta1_d" in rec.columns
                    else reference_column(scenario, rec.column("time")))
-        step = (0.0, math.radians(60.0)) if scenario == "step" else None
+        step = step_of(scenario)
         metrics = compute(rec.column("time"), theta, theta_d, rec.column("plant.E"), step)
     return ScenarioRun(scenario, law, result, metrics, csv)
+
+
+def step_of(scenario: str) -> tuple[float, float] | None:
+    """(step_time, amplitude) of the scenario's default reference, None if not a step."""
+    if scenario != "step":
+        return None
+    settings = model.ReferenceSettings(kind=model.REFERENCE_STEP)
+    return settings.step_time, settings.step_amplitude
 
 
 def reference_column(scenario: str, time: list[float]) -> list[float]:

@@ -57,6 +57,7 @@ class Var:
 
     @property
     def display_unit(self) -> str | None:
+        """The unit's first display unit (deg for rad), or None."""
         if self.unit is None:
             return None
         shown = UNITS[self.unit][1]
@@ -64,6 +65,7 @@ class Var:
 
     @property
     def fmi_variability(self) -> str:
+        """FMI variability: fixed for parameters unless set, continuous for Reals."""
         if self.variability is not None:
             return self.variability
         if self.causality == "parameter":
@@ -205,6 +207,5 @@ CONTROLLER_DESCRIPTION = (
 )
 
 
-def by_name(variables: tuple[Var, ...]) -> dict[str, Var]:
-    """Variables keyed by name."""
-    return {v.name: v for v in variables}
+# (startTime, stopTime, stepSize) [s] of both FMUs' DefaultExperiment
+DEFAULT_EXPERIMENT = (0.0, 10.0, 0.01)

@@ -106,7 +106,11 @@ class Reference(NamedTuple):
 def link_terms(
     p: FingerParameters, th1: float, th2: float, w1: float, w2: float
 ) -> tuple[tuple[float, float, float], tuple[float, float], tuple[float, float]]:
-    """Full two-link M (3 entries), C*dtheta (2) and G (2) for the DESIGN conventions."""
+    """Full two-link M (3 entries), C*dtheta (2) and G (2) for the DESIGN conventions.
+
+    Not used on the stepping path (ReducedModel holds the reduced closed form); kept as
+    the unreduced statement of the finger that the tests check against a Lagrangian.
+    """
     c1 = p.l1 / 2.0  # m, centre of mass of link 1
     c2 = p.l2 / 2.0  # m, centre of mass of link 2
     I1 = p.m1 * p.l1**2 / 12.0  # kg.m^2, link 1 about its centre
@@ -167,7 +171,7 @@ class ReducedModel:
         self.Bm = p.B / self.n  # N.m.s/rad
         # Motor electrical equation (17): tau' = -a*tau - b*w + c*E
         self.a = p.Ra / p.L  # 1/s
-        self.b = p.Kt * p.Kb * (p.r1 / p.ra) / p.L  # N.m/(rad*H)... = N.m/rad
+        self.b = p.Kt * p.Kb * (p.r1 / p.ra) / p.L  # N.m/rad, back-EMF term of tau'
         self.c = p.Kt / p.L  # N.m/(V.s)
 
     def terms(self, th: float, w: float) -> tuple[float, float, float, float, float]:

@@ -19,6 +19,7 @@ from . import model
 from .interface import (
     CONTROLLER_DESCRIPTION,
     CONTROLLER_VARIABLES,
+    DEFAULT_EXPERIMENT,
     PLANT_DESCRIPTION,
     PLANT_PARAMETER_NAMES,
     PLANT_VARIABLES,
@@ -60,7 +61,7 @@ class _ContractSlave(Fmi2Slave):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
+        self.default_experiment = DefaultExperiment(*DEFAULT_EXPERIMENT)
         self.time = 0.0  # s, the slave's current communication point
         for v in self.variables:
             attr = _attr(v.name)
@@ -86,21 +87,23 @@ class _ContractSlave(Fmi2Slave):
     def _setter(self, v: Var):
         attr = _attr(v.name)
         cast = _CAST[v.type]
-        return lambda value: self.set_value(attr, cast(value))
-
-    def set_value(self, attr: str, value) -> None:
-        setattr(self, attr, value)
+        return lambda value: setattr(self, attr, cast(value))
 
     def output(self, name: str) -> float:
+        """Value of output `name` at the current time."""
         raise NotImplementedError
 
-    def setup_experiment(self, start_time: float, stop_time, tolerance) -> None:
+    def setup_experiment(self, start_time: float, stop_time: float | None,
+                         tolerance: float | None) -> None:
+        """Start the slave's clock at start_time."""
         self.time = float(start_time)
 
     def plant_parameters(self) -> model.FingerParameters:
+        """The plant parameters as currently set."""
         return model.FingerParameters(**{n: getattr(self, n) for n in PLANT_PARAMETER_NAMES})
 
     def error(self, msg: str) -> None:
+        """Log msg with fmi2Error status (category logStatusError)."""
         self.log(msg, Fmi2Status.error)
 
     def check_step(self, current_time: float, step_size: float) -> bool:
@@ -169,8 +172,14 @@ class FingerPlant(_ContractSlave):
     # --- outputs --------------------------------------------------------------------------
 
     def output(self, name: str) -> float:
-        if self.x is None:  # initialization mode: outputs follow the start parameters
-            m, x = self._build()
+        """Value of output `name` now (in initialization mode: from the start parameters)."""
+        if self.x is None:
+            try:
+                m, x = self._build()
+            except (ValueError, ArithmeticError):
+                # invalid parameters: exitInitializationMode reports them with names and
+                # values; a getter must not raise (pythonfmu would corrupt its references)
+                return math.nan
         else:
             m, x = self._model, self.x
         th, w, tau = x
@@ -239,6 +248,7 @@ class BacksteppingController(_ContractSlave):
         self._outputs: dict[str, float] = {}
         self._warned_step = False
         self._saturated = False  # E is at the limit (one warning per episode)
+        self._outputs_names = [v.name for v in self.variables if v.causality == "output"]
 
     def _settings(self):
         gains = model.ControllerGains(self.lam, self.k1, self.k2, self.Ts, self.E_max)
@@ -280,12 +290,35 @@ class BacksteppingController(_ContractSlave):
 
     def _compute(self) -> dict[str, float]:
         if self._model is None:  # initialization mode: from the current parameters
-            gains, refset = self._settings()
-            m = model.ReducedModel(self.plant_parameters())
-            law = model.SampledLaw(m, gains)
-        else:
-            gains, refset, m, law = self._gains, self._refset, self._model, self._law
+            try:
+                gains, refset = self._settings()
+                p = self.plant_parameters()
+                p.validate()
+                gains.validate()
+                m = model.ReducedModel(p)
+                law = model.SampledLaw(m, gains)
+                return self._outputs_for(gains, refset, m, law)
+            except (ValueError, ArithmeticError):
+                # reported with names and values at exitInitializationMode; a getter
+                # must not raise (pythonfmu would corrupt its references)
+                return dict.fromkeys(self._outputs_names, math.nan)
+        try:
+            return self._outputs_for(self._gains, self._refset, self._model, self._law)
+        except (ValueError, ArithmeticError) as exc:
+            self.error(f"the control law failed at t = {self.time!r}: {exc!r}; E is NaN")
+            return dict.fromkeys(self._outputs_names, math.nan)
+
+    def _outputs_for(
+        self, gains: model.ControllerGains, refset: model.ReferenceSettings,
+        m: model.ReducedModel, law: model.SampledLaw,
+    ) -> dict[str, float]:
+        """All outputs at the current time and inputs."""
         x = (self.theta1, self.omega1, self.tau_a)
+        if not all(math.isfinite(v) for v in x):
+            bad = next(n for n, v in zip(("theta1", "omega1", "tau_a"), x) if not math.isfinite(v))
+            if self._model is not None:
+                self.error(f"input {bad} = {getattr(self, bad)!r} at t = {self.time!r}: E is NaN")
+            return dict.fromkeys(self._outputs_names, math.nan)
         external = model.Reference(
             self.theta1_ref, self.dtheta1_ref, self.ddtheta1_ref, self.dddtheta1_ref
         )

@@ -326,3 +326,33 @@ def test_master_leaves_rows_on_disk_when_a_run_fails(fmus, tmp_path):
     assert "plant diverged" in run.result.message
     rows = run.csv.read_text().splitlines()
     assert len(rows) == run.result.steps + 2  # header + every communication point reached
+
+
+@pytest.mark.parametrize(("which", "name", "out"), [("controller", "L", "E"),
+                                                    ("plant", "r2", "theta2")])
+def test_outputs_read_in_initialization_with_bad_parameters_never_crash(fmus, which, name, out):
+    """A master reads outputs before exitInitializationMode; with an invalid parameter
+    they are NaN and the error comes at exit, 80 times in one process without a crash."""
+    for _ in range(80):
+        s = Slave(str(fmus[which]), which, None)
+        try:
+            s.set_start_values({name: 0.0})
+            s.fmu.setupExperiment(startTime=0.0)
+            s.fmu.enterInitializationMode()
+            assert math.isnan(s.fmu.getReal([s.vr(out)])[0])
+            with pytest.raises(FMICallException) as exc:
+                s.fmu.exitInitializationMode()
+            assert exc.value.status == 4
+            assert any(f"{name} = 0.0" in e.message for e in s.log)
+        finally:
+            s.close()
+
+
+def test_controller_names_a_non_finite_sensor_when_computing_e(fmus):
+    s = _initialized(fmus, "controller")
+    try:
+        s.fmu.setReal([s.vr("omega1")], [math.inf])
+        assert math.isnan(s.fmu.getReal([s.vr("E")])[0])  # not a silently limited voltage
+        assert any("input omega1 = inf" in e.message and e.status == "ERROR" for e in s.log)
+    finally:
+        s.close()
