@@ -174,35 +174,35 @@ class ReducedModel:
         self.b = p.Kt * p.Kb * (p.r1 / p.ra) / p.L  # N.m/rad, back-EMF term of tau'
         self.c = p.Kt / p.L  # N.m/(V.s)
 
-    def terms(self, th: float, w: float) -> tuple[float, float, float, float, float]:
-        """(M'', dM''/dth, Phi, dPhi/dth, dPhi/dw) at (theta1, omega1)."""
+    def inertia_and_bias(self, th: float, w: float) -> tuple[float, float]:
+        """(M'', Phi) at (theta1, omega1): the reduced equation M'' th'' + Phi = tau_a."""
         n = self.n
         rho = self.rho
-        cq = math.cos(rho * th)
-        sq = math.sin(rho * th)
-        c3 = (1.0 + rho) * th
-        Mp = self.A0 + self.A1 * cq  # kg.m^2, M'
-        dMp = -rho * self.A1 * sq  # kg.m^2/rad, dM'/dth
-        ddMp = -rho * rho * self.A1 * cq  # kg.m^2/rad^2
-        Cw = 0.5 * dMp * w * w  # N.m, C'(th, w)*w
-        Gp = self.ga * math.cos(th) + self.gb * math.cos(c3)  # N.m, G'
-        dGp = -self.ga * math.sin(th) - (1.0 + rho) * self.gb * math.sin(c3)  # N.m/rad
+        Mp = self.A0 + self.A1 * math.cos(rho * th)  # kg.m^2, M'
+        Cw = -0.5 * rho * self.A1 * math.sin(rho * th) * w * w  # N.m, C'(th, w)*w
+        Gp = self.ga * math.cos(th) + self.gb * math.cos((1.0 + rho) * th)  # N.m, G'
         Kp = self.ks * th  # N.m, K'
         M = n * Mp + self.Jm  # kg.m^2, M''
         Phi = n * (Cw + Gp + Kp) + self.Bm * w  # N.m, C''w + G'' + K''
+        return M, Phi
+
+    def terms(self, th: float, w: float) -> tuple[float, float, float, float, float]:
+        """(M'', dM''/dth, Phi, dPhi/dth, dPhi/dw) at (theta1, omega1), analytic."""
+        M, Phi = self.inertia_and_bias(th, w)
+        n = self.n
+        rho = self.rho
+        dMp = -rho * self.A1 * math.sin(rho * th)  # kg.m^2/rad, dM'/dth
+        ddMp = -rho * rho * self.A1 * math.cos(rho * th)  # kg.m^2/rad^2
+        dGp = (-self.ga * math.sin(th)
+               - (1.0 + rho) * self.gb * math.sin((1.0 + rho) * th))  # N.m/rad, dG'/dth
         dPhi_dth = n * (0.5 * ddMp * w * w + dGp + self.ks)  # N.m/rad
         dPhi_dw = n * dMp * w + self.Bm  # N.m.s/rad
         return M, n * dMp, Phi, dPhi_dth, dPhi_dw
 
     def acceleration(self, th: float, w: float, tau: float) -> float:
         """theta1'' [rad/s^2] from M'' th'' + Phi = tau_a."""
-        n = self.n
-        rho = self.rho
-        Mp = self.A0 + self.A1 * math.cos(rho * th)  # kg.m^2
-        Cw = -0.5 * rho * self.A1 * math.sin(rho * th) * w * w  # N.m
-        Gp = self.ga * math.cos(th) + self.gb * math.cos((1.0 + rho) * th)  # N.m
-        Phi = n * (Cw + Gp + self.ks * th) + self.Bm * w  # N.m
-        return (tau - Phi) / (n * Mp + self.Jm)
+        M, Phi = self.inertia_and_bias(th, w)
+        return (tau - Phi) / M
 
     def torque_rate(self, w: float, tau: float, E: float) -> float:
         """d tau_a/dt [N.m/s], eq. (17): (L/Kt) tau' + (Ra/Kt) tau + Kb (r1/ra) w = E."""
@@ -242,7 +242,7 @@ class ReducedModel:
         c1 = p.l1 / 2.0  # m
         c2 = p.l2 / 2.0  # m
         th2 = self.rho * th  # rad
-        M = self.n * (self.A0 + self.A1 * math.cos(th2)) + self.Jm  # kg.m^2, M''
+        M = self.inertia_and_bias(th, 0.0)[0]  # kg.m^2, M''
         kinetic = 0.5 * M / self.n * w * w  # J
         spring = 0.5 * p.k_s1 * th * th + 0.5 * p.k_s2 * th2 * th2  # J
         gravity = p.g * (p.m1 * c1 * math.sin(th)
