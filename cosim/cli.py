@@ -138,6 +138,28 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """`cosim sweep`: many runs on Dask, one CSV row each, and a plot."""
+    from .sweep import gain_specs, mismatch_specs, plot_rows, run_sweep, write_rows
+
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    if args.study == "mismatch":
+        specs = mismatch_specs(args.runs, args.spread, args.seed)
+    else:
+        specs = gain_specs([float(v) for v in args.lambdas.split(",")],
+                           [float(v) for v in args.k1s.split(",")])
+    rows, rate = run_sweep(specs, plant, controller, args.scenario, args.law, args.stop_time,
+                           args.workers, args.scheduler)
+    out = Path(args.out)
+    write_rows(rows, out / f"sweep_{args.study}.csv")
+    plot_rows(rows, out / f"sweep_{args.study}.png", f"{args.study} sweep, {args.scenario}")
+    failed = sum(r["status"] != "ok" for r in rows)
+    where = args.scheduler or f"local cluster, {args.workers} workers"
+    print(f"{len(rows)} runs ({failed} not ok) on {where}: {rate:.2f} runs/s; "
+          f"wrote {out / f'sweep_{args.study}.csv'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `cosim` argument parser."""
     parser = argparse.ArgumentParser(prog="cosim", description=__doc__)
@@ -168,14 +190,31 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--repeats", type=int, default=5, help="runs per case")
     bench.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
     bench.set_defaults(func=cmd_bench)
+    sweep = sub.add_parser("sweep", help="many runs with varied parameters, on Dask")
+    sweep.add_argument("--study", choices=["mismatch", "gains"], default="mismatch")
+    sweep.add_argument("--runs", type=int, default=20, help="mismatch: number of runs")
+    sweep.add_argument("--spread", type=float, default=0.2, help="mismatch: +- relative spread")
+    sweep.add_argument("--seed", type=int, default=1)
+    sweep.add_argument("--lambdas", default="2,3.4,5", help="gains: comma-separated lambda values")
+    sweep.add_argument("--k1s", default="14,28,56", help="gains: comma-separated k1 values")
+    sweep.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
+    sweep.add_argument("--law", type=int, choices=[1, 2], default=2)
+    sweep.add_argument("--stop-time", type=float, default=10.0)
+    sweep.add_argument("--workers", type=int, default=2, help="local Dask workers")
+    sweep.add_argument("--scheduler", help="address of a Dask scheduler (default: local cluster)")
+    sweep.add_argument("--plant", type=Path)
+    sweep.add_argument("--controller", type=Path)
+    sweep.add_argument("--out", type=Path, default=Path("results"))
+    sweep.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
+    sweep.set_defaults(func=cmd_sweep)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `cosim` console command; returns the exit status."""
     args = build_parser().parse_args(argv)
-    if args.command == "run":
-        for name in ("step_size", "stop_time"):
+    if args.command in ("run", "sweep"):
+        for name in ("step_size", "stop_time") if args.command == "run" else ("stop_time",):
             value = getattr(args, name)
             if not (value > 0 and math.isfinite(value)):
                 print(f"cosim: --{name.replace('_', '-')} = {value!r} must be > 0",
