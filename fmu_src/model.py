@@ -539,9 +539,9 @@ class SampledLaw:
     paper's. Sampled, that design asks s(t_k + Ts) = exp(-k1*Ts)*s(t_k) (the exact
     discretisation), with the torque following the virtual control inside the step.
     Because the electrical time constant L/Ra (0.25 ms) is far below Ts, the held voltage
-    sets the torque over the whole step; the law picks the voltage whose exact ZOH
-    response of the controller's own model (same integrator as the plant) gives that
-    s at the end of the step. s(E) is affine in E up to the change of gravity and
+    sets the torque over the whole step; the law picks the voltage whose ZOH response
+    of the controller's own model (the plant's integrator, one substep) gives that s at
+    the end of the step. s(E) is affine in E up to the change of gravity and
     Coriolis terms over one step: two predictions give the slope and a secant step,
     a third one corrects the residual of that step.
     """
@@ -549,7 +549,9 @@ class SampledLaw:
     def __init__(self, model: ReducedModel, gains: ControllerGains) -> None:
         self.model = model
         self.gains = gains
-        self.integrator = HeldVoltageIntegrator(model)
+        # The plant's method with one substep over Ts: its prediction error (~1e-8 rad per
+        # step) leaves the scenarios' figures unchanged at half the cost of two substeps.
+        self.integrator = HeldVoltageIntegrator(model, max_substep=gains.Ts)
         self.decay = math.exp(-gains.k1 * gains.Ts)  # -, s(t_k+1)/s(t_k)
 
     def _s_after(self, x: tuple, E: float, ref_next: Reference) -> float:

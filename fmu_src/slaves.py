@@ -63,6 +63,7 @@ class _ContractSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(*DEFAULT_EXPERIMENT)
         self.time = 0.0  # s, the slave's current communication point
+        self._dirty = True  # an input, parameter or the time changed since outputs were made
         for v in self.variables:
             attr = _attr(v.name)
             if v.start is not None:
@@ -87,7 +88,12 @@ class _ContractSlave(Fmi2Slave):
     def _setter(self, v: Var):
         attr = _attr(v.name)
         cast = _CAST[v.type]
-        return lambda value: setattr(self, attr, cast(value))
+
+        def setter(value) -> None:
+            setattr(self, attr, cast(value))
+            self._dirty = True  # outputs depend on what was set
+
+        return setter
 
     def output(self, name: str) -> float:
         """Value of output `name` at the current time."""
@@ -97,6 +103,7 @@ class _ContractSlave(Fmi2Slave):
                          tolerance: float | None) -> None:
         """Start the slave's clock at start_time."""
         self.time = float(start_time)
+        self._dirty = True
 
     def plant_parameters(self) -> model.FingerParameters:
         """The plant parameters as currently set."""
@@ -244,7 +251,6 @@ class BacksteppingController(_ContractSlave):
         self._model: model.ReducedModel | None = None
         self._gains: model.ControllerGains | None = None
         self._refset: model.ReferenceSettings | None = None
-        self._cache_key: tuple | None = None
         self._outputs: dict[str, float] = {}
         self._warned_step = False
         self._saturated = False  # E is at the limit (one warning per episode)
@@ -276,16 +282,13 @@ class BacksteppingController(_ContractSlave):
         self._gains, self._refset = gains, refset
         self._model = model.ReducedModel(p)
         self._law = model.SampledLaw(self._model, gains)
-        self._cache_key = None
+        self._dirty = True
 
     def output(self, name: str) -> float:
-        key = (
-            self.time, self.theta1, self.omega1, self.tau_a,
-            self.theta1_ref, self.dtheta1_ref, self.ddtheta1_ref, self.dddtheta1_ref,
-        )
-        if key != self._cache_key:
+        """Value of output `name` for the inputs and time now (computed once per change)."""
+        if self._dirty:
             self._outputs = self._compute()
-            self._cache_key = key
+            self._dirty = False
         return self._outputs[name]
 
     def _compute(self) -> dict[str, float]:
@@ -364,4 +367,5 @@ class BacksteppingController(_ContractSlave):
             )
             self._warned_step = True
         self.time = current_time + step_size
+        self._dirty = True
         return True
