@@ -48,12 +48,18 @@ class FingerParameters:
     Kb: float = 0.025  # V.s/rad, back-EMF constant
 
     def validate(self) -> None:
-        """Raise ValueError naming the first parameter that is not physically valid."""
-        nonneg = {"k_s1", "k_s2", "g", "B", "m_slider"}
+        """Raise ValueError naming the first parameter that is not physically valid.
+
+        Zero is valid for the springs, the damping and the slider mass; g may have either
+        sign (gravity along -y or +y of the finger plane) or be zero.
+        """
+        nonneg = {"k_s1", "k_s2", "B", "m_slider"}
         for f in fields(self):
             value = getattr(self, f.name)
             if not math.isfinite(value):
                 raise ValueError(f"parameter {f.name} = {value!r} is not finite")
+            if f.name == "g":
+                continue
             if f.name in nonneg:
                 if value < 0.0:
                     raise ValueError(f"parameter {f.name} = {value!r} must be >= 0")

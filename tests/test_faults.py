@@ -46,7 +46,7 @@ def _cases(names):
             if kind == "+inf" and name == "theta1_limit":
                 continue  # an infinite joint-angle bound is documented as "no bound"
             if kind == "negative" and name == "g":
-                continue  # g < 0 is gravity along +y: a valid orientation
+                continue  # g < 0 is gravity along +y: a valid orientation (tested below)
             yield name, kind, value
 
 
@@ -356,3 +356,8 @@ def test_controller_names_a_non_finite_sensor_when_computing_e(fmus):
         assert any("input omega1 = inf" in e.message and e.status == "ERROR" for e in s.log)
     finally:
         s.close()
+
+
+def test_negative_gravity_is_a_valid_orientation(fmus):
+    s = _initialized(fmus, "plant", {"g": -9.81})
+    s.close()
