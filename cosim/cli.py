@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -134,7 +135,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
-    print(run_bench(plant, controller, args.native, args.repeats))
+    native = args.native
+    if native is None and (shutil.which("cc") or shutil.which("gcc")):
+        from .fmubuild import build_native
+
+        native = build_native(args.build_dir)
+    print(run_bench(plant, controller, native, args.repeats))
     return 0
 
 
@@ -186,7 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="cost per communication step, with ratios")
     bench.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
     bench.add_argument("--controller", type=Path, help="controller FMU")
-    bench.add_argument("--native", type=Path, help="a native plant FMU for case (b)")
+    bench.add_argument("--native", type=Path,
+                       help="native plant FMU for case (b) (default: build it with cc)")
     bench.add_argument("--repeats", type=int, default=5, help="runs per case")
     bench.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
     bench.set_defaults(func=cmd_bench)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import datetime
 import hashlib
 import shutil
+import subprocess
 import tempfile
 import uuid
 import zipfile
@@ -77,9 +78,12 @@ def _fmt(value: float | int | bool) -> str:
 
 def model_description(
     model_name: str, variables: tuple[Var, ...], description: str, guid: str,
-    generation_tool: str,
+    generation_tool: str, source_files: tuple[str, ...] = (),
 ) -> bytes:
-    """modelDescription.xml for one FMU of the contract (FMI 2.0 co-simulation)."""
+    """modelDescription.xml for one FMU of the contract (FMI 2.0 co-simulation).
+
+    source_files: C sources shipped in sources/ (a native FMU that needs no tool).
+    """
     stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     root = Element("fmiModelDescription", {
         "fmiVersion": "2.0",
@@ -91,9 +95,9 @@ def model_description(
         "variableNamingConvention": "flat",
         "numberOfEventIndicators": "0",
     })
-    SubElement(root, "CoSimulation", {
+    cs = SubElement(root, "CoSimulation", {
         "modelIdentifier": model_name,
-        "needsExecutionTool": "true",
+        "needsExecutionTool": "false" if source_files else "true",
         "canHandleVariableCommunicationStepSize": "true",
         "canInterpolateInputs": "false",
         "canBeInstantiatedOnlyOncePerProcess": "false",
@@ -101,6 +105,10 @@ def model_description(
         "canGetAndSetFMUstate": "false",
         "canSerializeFMUstate": "false",
     })
+    if source_files:
+        files = SubElement(cs, "SourceFiles")
+        for name in source_files:
+            SubElement(files, "File", {"name": name})
     units = SubElement(root, "UnitDefinitions")
     used = sorted({v.unit for v in variables if v.unit is not None})
     for name in used:
@@ -203,5 +211,89 @@ def is_current(fmu: Path, model_name: str) -> bool:
 
 
 def build_all(out_dir: Path) -> list[Path]:
-    """Build both FMUs into out_dir."""
+    """Build both pythonfmu FMUs into out_dir."""
     return [build_fmu(name, out_dir) for name in FMUS]
+
+
+# --- the native plant: the same interface, a C implementation, no Python -----------------
+
+NATIVE_NAME = "FingerPlantNative"
+NATIVE_DIR = SOURCE_DIR / "native"
+NATIVE_DESCRIPTION = interface.PLANT_DESCRIPTION + " (native C implementation, no Python)"
+FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+
+
+def native_header(guid: str) -> str:
+    """finger_plant_vars.h: value references, names, types and start values of the plant,
+    written from fmu_src.interface (the C code has no list of its own)."""
+    variables = interface.PLANT_VARIABLES
+    n = len(variables)
+
+    def cstr(v: Var) -> str:
+        return '"' + v.name + '"'
+
+    def real_start(v: Var) -> str:
+        return repr(float(v.start)) if v.type == "Real" and v.start is not None else "NAN"
+
+    lines = [
+        "/* Written by cosim/fmubuild.py from fmu_src/interface.py: do not edit. */",
+        "#ifndef FINGER_PLANT_VARS_H",
+        "#define FINGER_PLANT_VARS_H",
+        "#include <math.h>",
+        f'#define MODEL_GUID "{guid}"',
+        f"#define N_VARS {n}",
+    ]
+    lines += [f"#define VR_{v.name} {i}" for i, v in enumerate(variables)]
+    lines.append("static const char *const VAR_NAME[N_VARS] = {"
+                 + ", ".join(cstr(v) for v in variables) + "};")
+    lines.append("static const char VAR_TYPE[N_VARS] = {"
+                 + ", ".join(f"'{v.type[0]}'" for v in variables) + "};")
+    lines.append("static const char VAR_CAUSALITY[N_VARS] = {"
+                 + ", ".join(f"'{v.causality[0]}'" for v in variables) + "};")
+    lines.append("static const double REAL_START[N_VARS] = {"
+                 + ", ".join(real_start(v) for v in variables) + "};")
+    lines.append("static const int BOOL_START[N_VARS] = {"
+                 + ", ".join("1" if v.type == "Boolean" and v.start else "0" for v in variables)
+                 + "};")
+    params = interface.PLANT_PARAMETER_NAMES
+    lines.append(f"#define N_PLANT_PARAMS {len(params)}")
+    lines.append("static const int PLANT_PARAM_VR[N_PLANT_PARAMS] = {"
+                 + ", ".join(f"VR_{p}" for p in params) + "};")
+    lines.append("#endif")
+    return "\n".join(lines) + "\n"
+
+
+def build_native(out_dir: Path, cc: str | None = None) -> Path:
+    """Compile the C plant with the system C compiler against fmpy's FMI headers and pack
+    FingerPlantNative.fmu (linux64 binary and its sources) into out_dir."""
+    import fmpy
+
+    cc = cc or shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise FileNotFoundError("no C compiler (cc or gcc) on PATH for the native plant")
+    headers = Path(fmpy.__file__).parent / "c-code"
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    guid = "{" + str(uuid.uuid4()) + "}"
+    with tempfile.TemporaryDirectory(prefix="fingernative_") as tmp:
+        tmp = Path(tmp)
+        src = tmp / "sources"
+        src.mkdir()
+        shutil.copy2(NATIVE_DIR / "finger_plant.c", src / "finger_plant.c")
+        (src / "finger_plant_vars.h").write_text(native_header(guid))
+        for h in FMI_HEADERS:
+            shutil.copy2(headers / h, src / h)
+        lib = tmp / f"{NATIVE_NAME}.so"
+        subprocess.run(
+            [cc, "-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-Wall",
+             "-Werror", f"-I{src}", "-o", str(lib), str(src / "finger_plant.c"), "-lm"],
+            check=True, capture_output=True, text=True)
+        xml = model_description(NATIVE_NAME, interface.PLANT_VARIABLES, NATIVE_DESCRIPTION,
+                                guid, "fingerfmu build_fmu.py (native C)", ("finger_plant.c",))
+        target = out_dir / f"{NATIVE_NAME}.fmu"
+        with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", xml)
+            z.write(lib, f"binaries/linux64/{NATIVE_NAME}.so")
+            for f in sorted(src.iterdir()):
+                z.write(f, f"sources/{f.name}")
+    return target

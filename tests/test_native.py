@@ -1,0 +1,237 @@
+"""FingerPlantNative: the C plant against the Python plant, its modelDescription against
+the Python plant's, and the same bad-input rules."""
+
+from __future__ import annotations
+
+import math
+import random
+import shutil
+import subprocess
+import zipfile
+
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+from cosim import cli
+from cosim.fmubuild import build_native
+from cosim.master import Slave
+from cosim.scenarios import run_scenario
+from fmu_src.interface import PLANT_PARAMETER_NAMES
+
+pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
+                                reason="no C compiler")
+OUTPUTS = ("theta1", "omega1", "tau_a", "theta2", "current", "tendon_tension", "slider_x")
+TOL = 1e-9  # rad, rad/s, N.m: the issue's bound; both run the same method in doubles
+
+
+@pytest.fixture(scope="module")
+def native(fmus):
+    return build_native(fmus["dir"])
+
+
+def test_native_fmu_validates_and_loads_no_python(native):
+    assert validate_fmu(str(native)) == []
+    with zipfile.ZipFile(native) as z:
+        names = z.namelist()
+        assert "sources/finger_plant.c" in names and "binaries/linux64/FingerPlantNative.so" in names
+        lib = z.read("binaries/linux64/FingerPlantNative.so")
+    assert b"libpython" not in lib and b"Py_Initialize" not in lib
+    md = read_model_description(str(native))
+    assert md.coSimulation.needsExecutionTool is False
+    files = [f for b in md.buildConfigurations for fs in b.sourceFileSets for f in fs.sourceFiles]
+    assert files == ["finger_plant.c"]
+
+
+@pytest.mark.skipif(shutil.which("fmutool") is None, reason="fmu-manipulation-toolbox not installed")
+@pytest.mark.parametrize("which", ["native", "plant", "controller"])
+def test_fmutool_check_is_clean(fmus, native, which):
+    fmu = native if which == "native" else fmus[which]
+    r = subprocess.run(["fmutool", "-input", str(fmu), "-check"], capture_output=True, text=True,
+                       timeout=120)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    assert "No semantic error" in out and "ERROR" not in out
+
+
+def test_model_descriptions_agree_variable_by_variable(fmus, native):
+    py = read_model_description(str(fmus["plant"]))
+    c = read_model_description(str(native))
+    assert [v.name for v in py.modelVariables] == [v.name for v in c.modelVariables]
+    for a, b in zip(py.modelVariables, c.modelVariables):
+        for attr in ("valueReference", "description", "causality", "variability", "initial",
+                     "type", "unit", "displayUnit", "start"):
+            assert getattr(a, attr) == getattr(b, attr), (a.name, attr)
+    for kind in ("outputs", "initialUnknowns"):
+        pa = {u.variable.name: sorted(d.name for d in u.dependencies) for u in getattr(py, kind)}
+        ca = {u.variable.name: sorted(d.name for d in u.dependencies) for u in getattr(c, kind)}
+        assert pa == ca, kind
+    assert [(u.name, [(d.name, d.factor) for d in u.displayUnits]) for u in py.unitDefinitions] \
+        == [(u.name, [(d.name, d.factor) for d in u.displayUnits]) for u in c.unitDefinitions]
+
+
+def _held_profile_run(fmu, profile, values=None):
+    s = Slave(str(fmu), "p", None)
+    try:
+        s.set_start_values(values or {})
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.fmu.exitInitializationMode()
+        vrs = [s.vr(n) for n in OUTPUTS]
+        out = [s.fmu.getReal(vrs)]
+        for k, E in enumerate(profile):
+            s.fmu.setReal([s.vr("E")], [E])
+            s.fmu.doStep(k * 0.01, 0.01)
+            out.append(s.fmu.getReal(vrs))
+        return out
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("values", [{}, {"r1": 0.012, "r2": 0.007, "ra": 0.009},
+                                    {"L": 0.05, "start_at_equilibrium": False}],
+                         ids=["default", "r1!=ra", "L=50mH,zero-current"])
+def test_random_held_voltage_matches_python_plant(fmus, native, values):
+    rng = random.Random(4)
+    profile = [2.2 + 1.5 * math.sin(0.6 * k * 0.01) + rng.uniform(-1, 1) for k in range(1000)]
+    py = _held_profile_run(fmus["plant"], profile, values)
+    c = _held_profile_run(native, profile, values)
+    worst = max(abs(a - b) for ra, rb in zip(py, c) for a, b in zip(ra[:3], rb[:3]))
+    assert worst <= TOL
+    assert max(abs(ra[0]) for ra in py) > 0.05
+
+
+@pytest.mark.parametrize("scenario", ["step", "cubic"])
+def test_closed_loop_matches_python_plant(fmus, native, scenario):
+    py = run_scenario(fmus["plant"], fmus["controller"], scenario, 2, echo=None).result.recorder
+    c = run_scenario(native, fmus["controller"], scenario, 2, echo=None).result.recorder
+    for name in ("plant.theta1", "plant.omega1", "plant.tau_a"):
+        assert max(abs(a - b) for a, b in zip(py.column(name), c.column(name))) <= TOL, name
+
+
+def _table_without_wall(out: str) -> list[str]:
+    return [ln.rsplit(None, 1)[0] for ln in out.splitlines() if ln.startswith(("step:", "cubic:"))]
+
+
+def test_cosim_run_prints_the_same_table(fmus, native, tmp_path, capsys):
+    base = ["run", "--no-reference", "--controller", str(fmus["controller"])]
+    assert cli.main(base + ["--plant", str(fmus["plant"]), "--out", str(tmp_path / "a")]) == 0
+    py = _table_without_wall(capsys.readouterr().out)
+    assert cli.main(base + ["--plant", str(native), "--out", str(tmp_path / "b")]) == 0
+    c = _table_without_wall(capsys.readouterr().out)
+    assert len(py) == 2 and py == c
+
+
+@pytest.mark.skipif(shutil.which("fmutool") is None, reason="fmu-manipulation-toolbox not installed")
+def test_renamed_ports_run_through_a_name_map_file(fmus, native, tmp_path, capsys):
+    """Ports renamed by fmutool -rename-from-csv, as another tool would name them."""
+    renames = {"theta1": "Finger.q1", "omega1": "Finger.qd1", "tau_a": "Motor.tau", "E": "Motor.u"}
+    dump = tmp_path / "dump.csv"
+    subprocess.run(["fmutool", "-input", str(native), "-dump-csv", str(dump)], check=True,
+                   capture_output=True, timeout=120)
+    lines = dump.read_text().splitlines()
+    table = [lines[0]]
+    for ln in lines[1:]:
+        cols = ln.split(";")
+        cols[1] = renames.get(cols[0], cols[1])
+        table.append(";".join(cols))
+    csv_in = tmp_path / "rename.csv"
+    csv_in.write_text("\n".join(table) + "\n")
+    other = tmp_path / "Renamed.fmu"
+    subprocess.run(["fmutool", "-input", str(native), "-rename-from-csv", str(csv_in),
+                    "-output", str(other)], check=True, capture_output=True, timeout=120)
+    names = {v.name for v in read_model_description(str(other)).modelVariables}
+    assert {"Finger.q1", "Motor.u"} <= names and "theta1" not in names
+    mapping = tmp_path / "map.json"
+    mapping.write_text('{"plant": ' + str(renames).replace("'", '"') + "}")
+    assert cli.main(["run", "--scenario", "step", "--no-reference", "--plant", str(other),
+                     "--controller", str(fmus["controller"]), "--name-map", str(mapping),
+                     "--out", str(tmp_path / "r")]) == 0
+    assert "step: cosim" in capsys.readouterr().out
+
+
+BAD = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "zero": 0.0, "negative": -1.0}
+ZERO_OK = {"k_s1", "k_s2", "g", "B", "m_slider"}
+CASES = [(n, k, v) for n in PLANT_PARAMETER_NAMES + ("theta1_limit",) for k, v in BAD.items()
+         if not (k == "zero" and n in ZERO_OK) and not (k == "negative" and n == "g")
+         and not (k == "+inf" and n == "theta1_limit")]
+
+
+@pytest.mark.parametrize(("name", "kind", "value"), CASES, ids=[f"{n}-{k}" for n, k, _ in CASES])
+def test_native_rejects_bad_parameter_with_fmi2error(native, name, kind, value):
+    s = Slave(str(native), "p", None)
+    try:
+        s.set_start_values({name: value})
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        assert math.isnan(s.fmu.getReal([s.vr("tau_a")])[0])  # no crash reading outputs
+        with pytest.raises(FMICallException) as exc:
+            s.fmu.exitInitializationMode()
+        assert exc.value.status == 3  # fmi2Error
+        assert f"{name} = {format(value, '.17g')}" in s.log[-1].message
+        assert s.log[-1].category == "logStatusError"
+    finally:
+        s.close()
+
+
+def test_native_rejects_step_misuse_and_non_finite_input(native):
+    s = Slave(str(native), "p", None)
+    try:
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.fmu.exitInitializationMode()
+        cases = [(0.5, 0.01, "currentCommunicationPoint = 0.5 but the FMU is at t = 0"),
+                 (0.0, 0.0, "communicationStepSize = 0 must be > 0"),
+                 (0.0, -0.01, "communicationStepSize = -0.01 must be > 0")]
+        for t, h, text in cases:
+            with pytest.raises(FMICallException) as exc:
+                s.fmu.doStep(t, h)
+            assert exc.value.status == 3 and text in s.log[-1].message
+        s.fmu.setReal([s.vr("E")], [math.nan])
+        with pytest.raises(FMICallException):
+            s.fmu.doStep(0.0, 0.01)
+        assert "input E = nan" in s.log[-1].message
+        s.fmu.setReal([s.vr("E")], [1.0])
+        s.fmu.doStep(0.0, 0.01)  # still usable
+        with pytest.raises(FMICallException):
+            s.fmu.setReal([s.vr("m1")], [0.1])  # fixed parameter after initialization
+    finally:
+        s.close()
+
+
+def test_native_discards_divergence_and_warns_on_slack(native):
+    s = Slave(str(native), "p", None)
+    try:
+        s.set_start_values({"theta1_limit": 0.3})
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.fmu.exitInitializationMode()
+        s.fmu.setReal([s.vr("E")], [-24.0])
+        with pytest.raises(FMICallException) as exc:
+            for k in range(200):
+                s.fmu.doStep(k * 0.01, 0.01)
+        assert exc.value.status == 2
+        assert "plant diverged" in s.log[-1].message
+        assert any("tendon tension" in e.message and e.status == "WARNING" for e in s.log)
+    finally:
+        s.close()
+
+
+def test_fmpy_compile_rebuilds_the_binary_from_the_shipped_sources(native, tmp_path):
+    """What a user of another platform does: compile sources/ with fmpy (CMake)."""
+    from fmpy import simulate_fmu
+
+    stripped = tmp_path / "FingerPlantNative.fmu"
+    with zipfile.ZipFile(native) as src, zipfile.ZipFile(stripped, "w") as dst:
+        for item in src.infolist():
+            if not item.filename.startswith("binaries/"):
+                dst.writestr(item, src.read(item.filename))
+    r = subprocess.run(["fmpy", "compile", str(stripped)], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    with zipfile.ZipFile(stripped) as z:
+        assert "binaries/linux64/FingerPlantNative.so" in z.namelist()
+    a = simulate_fmu(str(stripped), start_values={"E": 1.0}, stop_time=0.5, output_interval=0.01)
+    b = simulate_fmu(str(native), start_values={"E": 1.0}, stop_time=0.5, output_interval=0.01)
+    assert max(abs(x - y) for x, y in zip(a["theta1"], b["theta1"])) <= TOL
