@@ -102,8 +102,9 @@ def model_description(
         "canInterpolateInputs": "false",
         "canBeInstantiatedOnlyOncePerProcess": "false",
         "canNotUseMemoryManagementFunctions": "true",
-        "canGetAndSetFMUstate": "false",
-        "canSerializeFMUstate": "false",
+        # the pythonfmu slaves save and restore all they depend on; the C plant does not
+        "canGetAndSetFMUstate": "false" if source_files else "true",
+        "canSerializeFMUstate": "false" if source_files else "true",
     })
     if source_files:
         files = SubElement(cs, "SourceFiles")

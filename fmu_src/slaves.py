@@ -99,6 +99,33 @@ class _ContractSlave(Fmi2Slave):
         """Value of output `name` at the current time."""
         raise NotImplementedError
 
+    # --- FMU state (fmi2GetFMUstate / fmi2SerializeFMUstate) ------------------------------
+
+    # Attributes beyond the FMI variables that a step depends on; subclasses extend it.
+    state_attributes: tuple[str, ...] = ("time",)
+
+    def _get_fmu_state(self) -> dict:
+        """Everything a later step depends on: inputs, parameters and internal state."""
+        state = {v.name: getattr(self, _attr(v.name)) for v in self.variables
+                 if v.causality != "output"}
+        for name in self.state_attributes:
+            value = getattr(self, name)
+            state["_" + name] = list(value) if isinstance(value, tuple) else value
+        return state
+
+    def _set_fmu_state(self, state: dict) -> None:
+        for v in self.variables:
+            if v.causality != "output":
+                setattr(self, _attr(v.name), state[v.name])
+        for name in self.state_attributes:
+            value = state["_" + name]
+            setattr(self, name, tuple(value) if isinstance(value, list) else value)
+        self.restored()
+
+    def restored(self) -> None:
+        """Rebuild what follows from parameters after a state was set."""
+        self._dirty = True
+
     def setup_experiment(self, start_time: float, stop_time: float | None,
                          tolerance: float | None) -> None:
         """Start the slave's clock at start_time."""
@@ -132,6 +159,7 @@ class FingerPlant(_ContractSlave):
 
     description = PLANT_DESCRIPTION
     variables = PLANT_VARIABLES
+    state_attributes = ("time", "x", "_slack")
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -175,6 +203,12 @@ class FingerPlant(_ContractSlave):
                 f"t = {self.time:.6g} s: the taut-tendon assumption of the model is violated",
                 Fmi2Status.warning,
             )
+
+    def restored(self) -> None:
+        super().restored()
+        if self.x is not None:
+            self._model = model.ReducedModel(self.plant_parameters())
+            self._integrator = model.HeldVoltageIntegrator(self._model)
 
     # --- outputs --------------------------------------------------------------------------
 
@@ -243,6 +277,7 @@ class BacksteppingController(_ContractSlave):
 
     description = CONTROLLER_DESCRIPTION
     variables = CONTROLLER_VARIABLES
+    state_attributes = ("time", "_saturated", "_warned_step", "_initialized")
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -254,6 +289,7 @@ class BacksteppingController(_ContractSlave):
         self._outputs: dict[str, float] = {}
         self._warned_step = False
         self._saturated = False  # E is at the limit (one warning per episode)
+        self._initialized = False
         self._outputs_names = [v.name for v in self.variables if v.causality == "output"]
 
     def _settings(self):
@@ -279,10 +315,22 @@ class BacksteppingController(_ContractSlave):
         except ValueError as exc:
             self.error(f"{self.instance_name}: {exc}")
             raise_in_fmu(self, exc)
+        self._setup(gains, refset, p)
+
+    def _setup(self, gains: model.ControllerGains, refset: model.ReferenceSettings,
+               p: model.FingerParameters) -> None:
         self._gains, self._refset = gains, refset
         self._model = model.ReducedModel(p)
         self._law = model.SampledLaw(self._model, gains)
+        self._initialized = True
         self._dirty = True
+
+    def restored(self) -> None:
+        super().restored()
+        if self._initialized:
+            self._setup(*self._settings(), self.plant_parameters())
+        else:
+            self._model = None
 
     def output(self, name: str) -> float:
         """Value of output `name` for the inputs and time now (computed once per change)."""
