@@ -166,6 +166,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_doctor(args: argparse.Namespace) -> int:
+    """`cosim doctor`: host settings for this machine; checks that built FMUs load."""
+    from .doctor import report
+
+    text, ok = report(args.build_dir)
+    print(text)
+    return 0 if ok else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `cosim` argument parser."""
     parser = argparse.ArgumentParser(prog="cosim", description=__doc__)
@@ -214,6 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", type=Path, default=Path("results"))
     sweep.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
     sweep.set_defaults(func=cmd_sweep)
+    doctor = sub.add_parser("doctor", help="what a non-Python host needs; do the FMUs load")
+    doctor.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
+    doctor.set_defaults(func=cmd_doctor)
     return parser
 
 

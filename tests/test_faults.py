@@ -277,14 +277,16 @@ def test_1000_lifecycles_keep_memory_flat(fmus):
         shutil.rmtree(d, ignore_errors=True)
 
 
-def host_environment() -> dict[str, str]:
-    """What a non-Python host needs to run a pythonfmu FMU on Linux."""
-    libdir = sysconfig.get_config_var("LIBDIR")
-    ldlib = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
+def doctor_environment(build_dir) -> dict[str, str]:
+    """Exactly the settings `cosim doctor` prints, applied to this environment."""
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "doctor", "--build-dir", str(build_dir)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
     env = dict(os.environ)
-    env["LD_PRELOAD"] = str(Path(libdir) / ldlib)
-    env["PYTHONHOME"] = sys.base_prefix
-    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p.endswith("site-packages"))
+    for line in r.stdout.splitlines():
+        if line.startswith("export "):
+            key, value = line[len("export "):].split("=", 1)
+            env[key] = value.strip("'")
     return env
 
 
@@ -307,7 +309,8 @@ def test_c_host_loads_and_unloads_repeatedly_and_exits_cleanly(fmus, tmp_path, w
     args = [str(host), d, md.coSimulation.modelIdentifier, md.guid, "3", "50"]
     if which == "plant":
         args += ["0", "0.3"]  # E
-    env = host_environment()
+    env = doctor_environment(fmus["dir"])
+    assert "LD_PRELOAD" in env and "PYTHONHOME" in env
     outputs = []
     for _ in range(5):  # five processes, three load/unload cycles each
         r = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120)
