@@ -93,6 +93,8 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
 
 def cmd_run(args: argparse.Namespace) -> int:
     """`cosim run`: co-simulate the scenarios, print the table, write CSV and PNG."""
+    if args.ssp is not None:
+        return _run_ssp(args)
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -128,6 +130,34 @@ def cmd_run(args: argparse.Namespace) -> int:
     for name, message in failed:
         print(f"\nFAILED {name}:\n{message}\nPartial results were kept on disk.", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _run_ssp(args: argparse.Namespace) -> int:
+    from .ssp import run_ssp
+
+    out = Path(args.out)
+    result, metrics = run_ssp(args.ssp, out, args.step_size, args.stop_time)
+    name = f"{Path(args.ssp).name}: cosim gauss-seidel {args.step_size:g}s"
+    print(f"wrote {out / (Path(args.ssp).stem + '.csv')} ({len(result.recorder.rows)} rows)")
+    print()
+    print(format_table([(name, result.status, metrics, result.wall_time)]))
+    if result.status != "ok":
+        print(f"\nFAILED {name}:\n{result.message}\nPartial results were kept on disk.",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_export_ssp(args: argparse.Namespace) -> int:
+    """`cosim export-ssp`: write the loop as an SSP 1.0 package."""
+    from .scenarios import start_values
+    from .ssp import export_ssp
+
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    values = start_values(args.scenario, args.law, args.e_max)
+    path = export_ssp(plant, controller, args.out, values, args.step_size, args.stop_time)
+    print(f"wrote {path}")
+    return 0
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -197,7 +227,19 @@ def build_parser() -> argparse.ArgumentParser:
                      help="skip the monolithic scipy reference runs")
     run.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD,
                      help="where default FMUs are built if missing")
+    run.add_argument("--ssp", type=Path, help="run the system of an SSP package instead")
     run.set_defaults(func=cmd_run)
+    ssp = sub.add_parser("export-ssp", help="write the loop as an SSP 1.0 package")
+    ssp.add_argument("--plant", type=Path)
+    ssp.add_argument("--controller", type=Path)
+    ssp.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
+    ssp.add_argument("--law", type=int, choices=[1, 2], default=2)
+    ssp.add_argument("--e-max", type=float)
+    ssp.add_argument("--step-size", type=float, default=0.01)
+    ssp.add_argument("--stop-time", type=float, default=10.0)
+    ssp.add_argument("--out", type=Path, default=Path("results/FingerLoop.ssp"))
+    ssp.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
+    ssp.set_defaults(func=cmd_export_ssp)
     bench = sub.add_parser("bench", help="cost per communication step, with ratios")
     bench.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
     bench.add_argument("--controller", type=Path, help="controller FMU")

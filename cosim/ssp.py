@@ -1,0 +1,139 @@
+"""SSP 1.0 packages of the loop: `cosim export-ssp` writes one, `cosim run --ssp` runs one.
+
+The package holds SystemStructure.ssd and both FMUs under resources/: components with
+their connectors, the four connections of DESIGN §3, parameter bindings with every
+parameter's value, and a DefaultExperiment whose fixed step (0.01 s) is given by the
+Open Simulation Platform annotation that libcosim reads.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.dom.minidom import parseString
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+from fmpy import read_model_description
+
+from .connections import CONTROLLER, LOOP, PLANT, Connection
+from .master import Master, RunResult, Slave
+from .metrics import Metrics, compute
+from .recording import Recorder
+
+SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+
+
+def _value(v) -> tuple[str, str]:
+    if v.type == "Real":
+        return "Real", repr(float(v.start))
+    if v.type == "Boolean":
+        return "Boolean", "true" if str(v.start).lower() in ("true", "1") else "false"
+    return "Integer", str(int(v.start))
+
+
+def export_ssp(plant: Path, controller: Path, out: Path, overrides: dict | None = None,
+               step_size: float = 0.01, stop_time: float = 10.0) -> Path:
+    """Write the loop as an SSP file; overrides[role][name] replaces a parameter value."""
+    overrides = overrides or {}
+    root = Element("ssd:SystemStructureDescription", {
+        "xmlns:ssd": SSD, "xmlns:ssc": SSC, "xmlns:ssv": SSV, "xmlns:osp": OSP, "version": "1.0",
+        "name": "FingerLoop"})
+    system = SubElement(root, "ssd:System", {
+        "name": "FingerLoop",
+        "description": "tendon-driven finger plant and backstepping controller, "
+                       "sampled at a fixed communication step"})
+    elements = SubElement(system, "ssd:Elements")
+    for role, fmu in ((PLANT, plant), (CONTROLLER, controller)):
+        md = read_model_description(str(fmu))
+        comp = SubElement(elements, "ssd:Component", {
+            "name": role, "type": "application/x-fmu-sharedlibrary",
+            "source": f"resources/{Path(fmu).name}"})
+        conns = SubElement(comp, "ssd:Connectors")
+        for v in md.modelVariables:
+            if v.causality in ("input", "output"):
+                c = SubElement(conns, "ssd:Connector", {"name": v.name, "kind": v.causality})
+                SubElement(c, f"ssc:{v.type}")
+        bindings = SubElement(SubElement(comp, "ssd:ParameterBindings"), "ssd:ParameterBinding")
+        pset = SubElement(SubElement(bindings, "ssd:ParameterValues"), "ssv:ParameterSet",
+                          {"version": "1.0", "name": f"{role}-parameters"})
+        params = SubElement(pset, "ssv:Parameters")
+        for v in md.modelVariables:
+            if v.causality != "parameter":
+                continue
+            kind, text = _value(v)
+            if v.name in overrides.get(role, {}):
+                value = overrides[role][v.name]
+                text = repr(float(value)) if kind == "Real" else (
+                    str(bool(value)).lower() if kind == "Boolean" else str(int(value)))
+            p = SubElement(params, "ssv:Parameter", {"name": v.name})
+            SubElement(p, f"ssv:{kind}", {"value": text})
+    connections = SubElement(system, "ssd:Connections")
+    for (src, sv), (dst, dv) in LOOP:
+        SubElement(connections, "ssd:Connection", {
+            "startElement": src, "startConnector": sv, "endElement": dst, "endConnector": dv})
+    exp = SubElement(root, "ssd:DefaultExperiment", {"startTime": "0.0",
+                                                     "stopTime": repr(float(stop_time))})
+    ann = SubElement(SubElement(exp, "ssd:Annotations"), "ssc:Annotation",
+                     {"type": "com.opensimulationplatform"})
+    algorithm = SubElement(ann, "osp:Algorithm")
+    SubElement(algorithm, "osp:FixedStepAlgorithm", {"baseStepSize": repr(float(step_size))})
+    xml = parseString(tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", xml)
+        z.write(plant, f"resources/{Path(plant).name}")
+        z.write(controller, f"resources/{Path(controller).name}")
+    return out
+
+
+def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float = 0.01,
+            stop_time: float | None = None, echo=print) -> tuple[RunResult, Metrics | None]:
+    """Run a system from an SSP package with our master (dependency-ordered)."""
+    from fmpy.ssp.ssd import read_ssd
+
+    ssd = read_ssd(str(ssp))
+    system = ssd.system
+    stop = stop_time if stop_time is not None else 10.0
+    with tempfile.TemporaryDirectory(prefix="cosim_ssp_") as tmp:
+        with zipfile.ZipFile(ssp) as z:
+            z.extractall(tmp)
+        slaves: dict[str, Slave] = {}
+        try:
+            values: dict[str, dict] = {}
+            for comp in system.elements:
+                slaves[comp.name] = Slave(str(Path(tmp) / comp.source), comp.name, echo)
+                vals = {}
+                for binding in comp.parameterBindings:
+                    for pset in binding.parameterValues:
+                        for p in pset.parameters:
+                            vals[p.name] = p.value
+                values[comp.name] = vals
+            conns = [Connection(c.startElement, c.startConnector, c.endElement, c.endConnector)
+                     for c in system.connections]
+            master = Master(slaves, conns, step_size, 0.0, stop)
+            record = {name: [v.name for v in s.md.modelVariables if v.causality == "output"]
+                      for name, s in slaves.items()}
+            columns = [f"{n}.{v}" for n, vs in record.items() for v in vs]
+            csv = Path(out_dir) / f"{Path(ssp).stem}.csv" if out_dir is not None else None
+            result = master.run(record, Recorder(columns, csv), values)
+        finally:
+            for s in slaves.values():
+                s.close()
+    rec = result.recorder
+    metrics = None
+    if rec.rows and "plant.theta1" in rec.columns and "controller.theta1_d" in rec.columns:
+        ctrl = values.get(CONTROLLER, {})
+        step = None
+        if int(ctrl.get("reference", 1)) == 1:
+            step = (float(ctrl.get("step_time", 0.0)),
+                    float(ctrl.get("step_amplitude", math.radians(60.0))))
+        E = rec.column("controller.E")
+        metrics = compute(rec.column("time"), rec.column("plant.theta1"),
+                          rec.column("controller.theta1_d"), E, step)
+    return result, metrics
