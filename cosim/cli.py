@@ -160,6 +160,16 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_cross_check(args: argparse.Namespace) -> int:
+    """`cosim cross-check`: FMI cross-check artefacts for both FMUs."""
+    from .crosscheck import generate
+
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    for d in generate(plant, controller, args.out):
+        print(f"wrote {d}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """`cosim bench`: print the per-step cost report."""
     from .bench import run_bench
@@ -240,6 +250,12 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.add_argument("--out", type=Path, default=Path("results/FingerLoop.ssp"))
     ssp.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
     ssp.set_defaults(func=cmd_export_ssp)
+    xc = sub.add_parser("cross-check", help="FMI cross-check artefacts for both FMUs")
+    xc.add_argument("--plant", type=Path)
+    xc.add_argument("--controller", type=Path)
+    xc.add_argument("--out", type=Path, default=Path("build/cross-check"))
+    xc.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
+    xc.set_defaults(func=cmd_cross_check)
     bench = sub.add_parser("bench", help="cost per communication step, with ratios")
     bench.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
     bench.add_argument("--controller", type=Path, help="controller FMU")

@@ -28,6 +28,18 @@ def test_fmus_validate_with_zero_problems(fmus, which):
     assert validate_fmu(str(fmus[which])) == []
 
 
+@pytest.mark.skipif(shutil.which("fmutool") is None, reason="fmu-manipulation-toolbox missing")
+@pytest.mark.parametrize("which", ["plant", "controller"])
+def test_fmu_manipulation_toolbox_check_is_clean(fmus, which):
+    import subprocess
+
+    r = subprocess.run(["fmutool", "-input", str(fmus[which]), "-check"], capture_output=True,
+                       text=True, timeout=120)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    assert "No semantic error" in out and "ERROR" not in out
+
+
 def test_model_descriptions_tell_units_descriptions_and_dependencies(fmus):
     plant = read_model_description(str(fmus["plant"]))
     ctrl = read_model_description(str(fmus["controller"]))

@@ -45,9 +45,8 @@ def test_native_fmu_validates_and_loads_no_python(native):
 
 
 @pytest.mark.skipif(shutil.which("fmutool") is None, reason="fmu-manipulation-toolbox not installed")
-@pytest.mark.parametrize("which", ["native", "plant", "controller"])
-def test_fmutool_check_is_clean(fmus, native, which):
-    fmu = native if which == "native" else fmus[which]
+def test_fmutool_check_is_clean(native):
+    fmu = native
     r = subprocess.run(["fmutool", "-input", str(fmu), "-check"], capture_output=True, text=True,
                        timeout=120)
     out = r.stdout + r.stderr

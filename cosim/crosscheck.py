@@ -1,0 +1,108 @@
+"""FMI cross-check artefacts for each FMU, laid out as the FMI cross-check rules ask:
+fmus/2.0/cs/linux64/fingerfmu/<version>/<Model>/ with <Model>.fmu, <Model>_in.csv,
+<Model>_ref.csv, <Model>_ref.opt and ReadMe.md.
+
+Inputs: for the plant a held-voltage profile around the voltage that holds the finger at
+rest; for the controller the sensor signals of the closed-loop 60° step (its default
+reference), recorded by our master. References: the FMU simulated by fmpy with those
+inputs at the 0.01 s communication step.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from fmu_src import model
+
+from .scenarios import run_scenario
+
+VERSION = "0.1.0"
+START, STOP, STEP = 0.0, 10.0, 0.01
+README = """# {model}
+
+Exported by fingerfmu {version} (pythonfmu) from `build_fmu.py`; artefacts written by
+`cosim/crosscheck.py`.
+
+- {what}
+- `{model}_in.csv`: {inputs}
+- `{model}_ref.csv`: the outputs, simulated by fmpy {fmpy} with these inputs at a fixed
+  communication step of {step} s from {start} s to {stop} s (see `{model}_ref.opt`).
+- The FMU embeds Python: a non-Python host needs the interpreter environment described
+  in the project's docs/hosts.md.
+"""
+
+
+def _grid() -> np.ndarray:
+    return np.array([START + k * STEP for k in range(round((STOP - START) / STEP) + 1)])
+
+
+def plant_inputs() -> np.ndarray:
+    """A slowly varying held voltage around the equilibrium voltage at theta1 = 0."""
+    m = model.ReducedModel(model.FingerParameters())
+    E0 = m.voltage_for_torque(m.equilibrium_torque(0.0), 0.0)
+    t = _grid()
+    E = E0 + 0.6 * np.sin(2 * math.pi * 0.3 * t) + 0.3 * np.sin(2 * math.pi * 1.1 * t)
+    return np.array(list(zip(t, E)), dtype=[("time", float), ("E", float)])
+
+
+def controller_inputs(plant: Path, controller: Path) -> np.ndarray:
+    """The sensor signals of the closed-loop step, as the controller saw them."""
+    rec = run_scenario(plant, controller, "step", 2, echo=None).result.recorder
+    cols = [rec.column(c) for c in ("time", "plant.theta1", "plant.omega1", "plant.tau_a")]
+    zero = [0.0] * len(cols[0])  # the external reference is unused with reference = 1
+    names = ("time", "theta1", "omega1", "tau_a", "theta1_ref", "dtheta1_ref",
+             "ddtheta1_ref", "dddtheta1_ref")
+    return np.array(list(zip(*cols, zero, zero, zero, zero)),
+                    dtype=[(n, float) for n in names])
+
+
+def simulate(fmu: Path, inputs: np.ndarray, outputs: list[str]) -> np.ndarray:
+    """fmpy's co-simulation of one FMU with the given input signals."""
+    from fmpy import simulate_fmu
+
+    return simulate_fmu(str(fmu), start_time=START, stop_time=STOP, step_size=STEP,
+                        output_interval=STEP, input=inputs, output=outputs)
+
+
+def _write_csv(path: Path, data: np.ndarray) -> None:
+    names = data.dtype.names
+    with path.open("w") as f:
+        f.write(",".join(f'"{n}"' if n != "time" else n for n in names) + "\n")
+        for row in data:
+            f.write(",".join(repr(float(v)) for v in row) + "\n")
+
+
+def generate(plant: Path, controller: Path, root: Path) -> list[Path]:
+    """Write the artefacts for both FMUs under root; returns the model directories."""
+    import fmpy
+
+    base = Path(root) / "fmus" / "2.0" / "cs" / "linux64" / "fingerfmu" / VERSION
+    cases = [
+        (plant, plant_inputs(), ["theta1", "omega1", "tau_a", "theta2", "current",
+                                 "tendon_tension", "slider_x"],
+         "The finger plant (input E, held over each step).",
+         "a held voltage E [V] around the voltage that holds the finger at rest"),
+        (controller, controller_inputs(plant, controller), ["E", "E_demand", "theta1_d", "e",
+                                                            "s", "eta", "x3d"],
+         "The backstepping controller with its defaults (law 2, 60 deg step reference).",
+         "the sensor signals theta1, omega1, tau_a of the closed-loop 60 deg step"),
+    ]
+    dirs = []
+    for fmu, inputs, outputs, what, described in cases:
+        name = Path(fmu).stem
+        d = base / name
+        d.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(fmu, d / f"{name}.fmu")
+        _write_csv(d / f"{name}_in.csv", inputs)
+        _write_csv(d / f"{name}_ref.csv", simulate(d / f"{name}.fmu", inputs, outputs))
+        (d / f"{name}_ref.opt").write_text(
+            f"StartTime,{START}\nStopTime,{STOP}\nStepSize,{STEP}\nRelTol,1e-06\n")
+        (d / "ReadMe.md").write_text(README.format(
+            model=name, version=VERSION, what=what, inputs=described, fmpy=fmpy.__version__,
+            step=STEP, start=START, stop=STOP))
+        dirs.append(d)
+    return dirs
