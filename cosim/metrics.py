@@ -50,3 +50,14 @@ def compute(
         max((abs(v) for v in voltage), default=float("nan")),
         time[-1] if time else float("nan"),
     )
+
+
+def of_recording(columns: list[str], rows: list[tuple], theta_d: list[float], voltage: str,
+                 step: tuple[float, float] | None) -> Metrics:
+    """Metrics of a recorded run: plant.theta1 against theta_d, peak of column `voltage`."""
+    col = {name: i for i, name in enumerate(columns)}
+
+    def column(name: str) -> list[float]:
+        return [r[col[name]] for r in rows]
+
+    return compute(column("time"), column("plant.theta1"), theta_d, column(voltage), step)

@@ -10,7 +10,7 @@ from fmu_src import model
 
 from .connections import CONTROLLER, PLANT, fmu_name, load_name_map, loop_connections
 from .master import Master, RunResult, Slave
-from .metrics import Metrics, compute
+from .metrics import Metrics, of_recording
 from .recording import Recorder
 
 SCENARIOS = {"step": model.REFERENCE_STEP, "cubic": model.REFERENCE_CUBIC}
@@ -81,11 +81,9 @@ def run_scenario(
     rec = result.recorder
     metrics = None
     if rec.rows:
-        theta = rec.column("plant.theta1")
         theta_d = (rec.column("controller.theta1_d") if "controller.theta1_d" in rec.columns
                    else reference_column(scenario, rec.column("time")))
-        step = step_of(scenario)
-        metrics = compute(rec.column("time"), theta, theta_d, rec.column("plant.E"), step)
+        metrics = of_recording(rec.columns, rec.rows, theta_d, "plant.E", step_of(scenario))
     return ScenarioRun(scenario, law, result, metrics, csv)
 
 

@@ -19,7 +19,7 @@ from fmpy import read_model_description
 
 from .connections import CONTROLLER, LOOP, PLANT, Connection
 from .master import Master, RunResult, Slave
-from .metrics import Metrics, compute
+from .metrics import Metrics, of_recording
 from .recording import Recorder
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -133,7 +133,6 @@ def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float = 0.01,
         if int(ctrl.get("reference", 1)) == 1:
             step = (float(ctrl.get("step_time", 0.0)),
                     float(ctrl.get("step_amplitude", math.radians(60.0))))
-        E = rec.column("controller.E")
-        metrics = compute(rec.column("time"), rec.column("plant.theta1"),
-                          rec.column("controller.theta1_d"), E, step)
+        metrics = of_recording(rec.columns, rec.rows, rec.column("controller.theta1_d"),
+                               "controller.E", step)
     return result, metrics

@@ -81,47 +81,31 @@ static double tendon_tension(const Model *m, double th, double w, double tau) {
 #define MAX_SUBSTEP 5e-3
 #define NF 12
 
-static void phi_real(double z, double p[4]) {
-    if (fabs(z) < SERIES_RADIUS) {
-        double term = 1.0;
-        p[0] = p[1] = p[2] = p[3] = 0.0;
-        for (int j = 0; j < SERIES_TERMS; j++) {
-            double d1 = j + 1.0, d2 = d1 * (j + 2), d3 = d2 * (j + 3);
-            p[0] += term / d1;
-            p[1] += term / d2;
-            p[2] += term / d3;
-            p[3] += term / (d3 * (j + 4));
-            term *= z / d1;
-        }
-        return;
+/* phi1..phi4 of z (phi_k(z) = sum_j z^j/(j+k)!): Taylor series below |z| = 0.1, closed
+ * form above; one version for real and one for complex eigenvalues, as in Python. */
+#define PHI(NAME, T, EXP, ABS)                                                   \
+    static void NAME(T z, T p[4]) {                                              \
+        if (ABS(z) < SERIES_RADIUS) {                                            \
+            T term = 1.0;                                                        \
+            p[0] = p[1] = p[2] = p[3] = 0.0;                                     \
+            for (int j = 0; j < SERIES_TERMS; j++) {                             \
+                double d1 = j + 1.0, d2 = d1 * (j + 2), d3 = d2 * (j + 3);       \
+                p[0] += term / d1;                                               \
+                p[1] += term / d2;                                               \
+                p[2] += term / d3;                                               \
+                p[3] += term / (d3 * (j + 4));                                   \
+                term *= z / d1;                                                  \
+            }                                                                    \
+            return;                                                              \
+        }                                                                        \
+        T ez = EXP(z);                                                           \
+        p[0] = (ez - 1.0) / z;                                                   \
+        p[1] = (p[0] - 1.0) / z;                                                 \
+        p[2] = (p[1] - 0.5) / z;                                                 \
+        p[3] = (p[2] - 1.0 / 6.0) / z;                                           \
     }
-    double ez = exp(z);
-    p[0] = (ez - 1.0) / z;
-    p[1] = (p[0] - 1.0) / z;
-    p[2] = (p[1] - 0.5) / z;
-    p[3] = (p[2] - 1.0 / 6.0) / z;
-}
-
-static void phi_cplx(cplx z, cplx p[4]) {
-    if (cabs(z) < SERIES_RADIUS) {
-        cplx term = 1.0;
-        p[0] = p[1] = p[2] = p[3] = 0.0;
-        for (int j = 0; j < SERIES_TERMS; j++) {
-            double d1 = j + 1.0, d2 = d1 * (j + 2), d3 = d2 * (j + 3);
-            p[0] += term / d1;
-            p[1] += term / d2;
-            p[2] += term / d3;
-            p[3] += term / (d3 * (j + 4));
-            term *= z / d1;
-        }
-        return;
-    }
-    cplx ez = cexp(z);
-    p[0] = (ez - 1.0) / z;
-    p[1] = (p[0] - 1.0) / z;
-    p[2] = (p[1] - 0.5) / z;
-    p[3] = (p[2] - 1.0 / 6.0) / z;
-}
+PHI(phi_real, double, exp, fabs)
+PHI(phi_cplx, cplx, cexp, cabs)
 
 #define WEIGHTS(T, EXP, PHI)                                                     \
     static void weights_##T(T z, double h, T w[NF]) {                            \
