@@ -23,7 +23,7 @@ from fmu_src.interface import PLANT_PARAMETER_NAMES
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
                                 reason="no C compiler")
 OUTPUTS = ("theta1", "omega1", "tau_a", "theta2", "current", "tendon_tension", "slider_x")
-TOL = 1e-9  # rad, rad/s, N.m: the bound; both run the same method in doubles
+TOL = 1e-9  # rad, rad/s, N.m (and A, N, m): both plants run the same method in doubles
 
 
 @pytest.fixture(scope="module")
@@ -96,8 +96,8 @@ def test_random_held_voltage_matches_python_plant(fmus, native, values):
     profile = [2.2 + 1.5 * math.sin(0.6 * k * 0.01) + rng.uniform(-1, 1) for k in range(1000)]
     py = _held_profile_run(fmus["plant"], profile, values)
     c = _held_profile_run(native, profile, values)
-    worst = max(abs(a - b) for ra, rb in zip(py, c) for a, b in zip(ra[:3], rb[:3]))
-    assert worst <= TOL
+    for i, name in enumerate(OUTPUTS):  # every plant output
+        assert max(abs(ra[i] - rb[i]) for ra, rb in zip(py, c)) <= TOL, name
     assert max(abs(ra[0]) for ra in py) > 0.05
 
 
@@ -105,7 +105,7 @@ def test_random_held_voltage_matches_python_plant(fmus, native, values):
 def test_closed_loop_matches_python_plant(fmus, native, scenario):
     py = run_scenario(fmus["plant"], fmus["controller"], scenario, 2, echo=None).result.recorder
     c = run_scenario(native, fmus["controller"], scenario, 2, echo=None).result.recorder
-    for name in ("plant.theta1", "plant.omega1", "plant.tau_a"):
+    for name in (f"plant.{n}" for n in OUTPUTS):  # every plant output
         assert max(abs(a - b) for a, b in zip(py.column(name), c.column(name))) <= TOL, name
 
 
