@@ -215,15 +215,22 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def _fmu_arguments(p: argparse.ArgumentParser) -> None:
+    """--plant, --controller and --build-dir, shared by the subcommands that load FMUs."""
+    p.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
+    p.add_argument("--controller", type=Path,
+                   help="controller FMU (default: build/BacksteppingController.fmu)")
+    p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD,
+                   help="where default FMUs are built if missing or out of date")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `cosim` argument parser."""
     parser = argparse.ArgumentParser(prog="cosim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="co-simulate the paper's scenarios")
     run.add_argument("--scenario", choices=[*SCENARIOS, "all"], default="all")
-    run.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
-    run.add_argument("--controller", type=Path,
-                     help="controller FMU (default: build/BacksteppingController.fmu)")
+    _fmu_arguments(run)
     run.add_argument("--law", type=int, choices=[1, 2], default=2,
                      help="1 = paper's eq. (31), 2 = sampled-data law (default)")
     run.add_argument("--step-size", type=float, default=0.01, help="communication step [s]")
@@ -235,34 +242,26 @@ def build_parser() -> argparse.ArgumentParser:
                      help="coupling: by declared dependencies (default) or all at once")
     run.add_argument("--no-reference", dest="reference", action="store_false",
                      help="skip the monolithic scipy reference runs")
-    run.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD,
-                     help="where default FMUs are built if missing")
     run.add_argument("--ssp", type=Path, help="run the system of an SSP package instead")
     run.set_defaults(func=cmd_run)
     ssp = sub.add_parser("export-ssp", help="write the loop as an SSP 1.0 package")
-    ssp.add_argument("--plant", type=Path)
-    ssp.add_argument("--controller", type=Path)
+    _fmu_arguments(ssp)
     ssp.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
     ssp.add_argument("--law", type=int, choices=[1, 2], default=2)
     ssp.add_argument("--e-max", type=float)
     ssp.add_argument("--step-size", type=float, default=0.01)
     ssp.add_argument("--stop-time", type=float, default=10.0)
     ssp.add_argument("--out", type=Path, default=Path("results/FingerLoop.ssp"))
-    ssp.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
     ssp.set_defaults(func=cmd_export_ssp)
     xc = sub.add_parser("cross-check", help="FMI cross-check artefacts for both FMUs")
-    xc.add_argument("--plant", type=Path)
-    xc.add_argument("--controller", type=Path)
+    _fmu_arguments(xc)
     xc.add_argument("--out", type=Path, default=Path("build/cross-check"))
-    xc.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
     xc.set_defaults(func=cmd_cross_check)
     bench = sub.add_parser("bench", help="cost per communication step, with ratios")
-    bench.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
-    bench.add_argument("--controller", type=Path, help="controller FMU")
+    _fmu_arguments(bench)
     bench.add_argument("--native", type=Path,
                        help="native plant FMU for case (b) (default: build it with cc)")
     bench.add_argument("--repeats", type=int, default=5, help="runs per case")
-    bench.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
     bench.set_defaults(func=cmd_bench)
     sweep = sub.add_parser("sweep", help="many runs with varied parameters, on Dask")
     sweep.add_argument("--study", choices=["mismatch", "gains"], default="mismatch")
@@ -276,10 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--stop-time", type=float, default=10.0)
     sweep.add_argument("--workers", type=int, default=2, help="local Dask workers")
     sweep.add_argument("--scheduler", help="address of a Dask scheduler (default: local cluster)")
-    sweep.add_argument("--plant", type=Path)
-    sweep.add_argument("--controller", type=Path)
+    _fmu_arguments(sweep)
     sweep.add_argument("--out", type=Path, default=Path("results"))
-    sweep.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
     sweep.set_defaults(func=cmd_sweep)
     doctor = sub.add_parser("doctor", help="what a non-Python host needs; do the FMUs load")
     doctor.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)

@@ -14,7 +14,8 @@ import math
 import shutil
 import tempfile
 import time as _time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 from fmpy import extract, read_model_description
@@ -149,6 +150,20 @@ class Slave:
             except (FMICallException, OSError):
                 pass
             shutil.rmtree(self._dir, ignore_errors=True)
+
+
+@contextmanager
+def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print
+           ) -> Iterator[dict[str, Slave]]:
+    """Slaves for {instance name: FMU path}, freed on every path out, errors included."""
+    slaves: dict[str, Slave] = {}
+    try:
+        for name, path in fmus.items():
+            slaves[name] = Slave(str(path), name, echo)
+        yield slaves
+    finally:
+        for s in slaves.values():
+            s.close()
 
 
 @dataclass

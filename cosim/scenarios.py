@@ -9,7 +9,7 @@ from pathlib import Path
 from fmu_src import model
 
 from .connections import CONTROLLER, PLANT, fmu_name, load_name_map, loop_connections
-from .master import Master, RunResult, Slave
+from .master import Master, RunResult, loaded
 from .metrics import Metrics, of_recording
 from .recording import Recorder
 
@@ -55,10 +55,7 @@ def run_scenario(
     if scenario not in SCENARIOS:
         raise ValueError(f"scenario = {scenario!r} must be one of {sorted(SCENARIOS)}")
     nm = name_map if isinstance(name_map, dict) else load_name_map(name_map)
-    slaves: dict[str, Slave] = {}
-    try:
-        slaves[PLANT] = Slave(str(plant_fmu), PLANT, echo)
-        slaves[CONTROLLER] = Slave(str(controller_fmu), CONTROLLER, echo)
+    with loaded({PLANT: plant_fmu, CONTROLLER: controller_fmu}, echo) as slaves:
         master = Master(slaves, loop_connections(nm), step_size, 0.0, stop_time, scheme)
         record: dict[str, list[str]] = {}
         columns: list[str] = []
@@ -75,9 +72,6 @@ def run_scenario(
         }
         csv = Path(out_dir) / f"{scenario}_law{law}.csv" if out_dir is not None else None
         result = master.run(record, Recorder(columns, csv), values)
-    finally:
-        for s in slaves.values():
-            s.close()
     rec = result.recorder
     metrics = None
     if rec.rows:

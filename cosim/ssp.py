@@ -8,7 +8,6 @@ Open Simulation Platform annotation that libcosim reads.
 
 from __future__ import annotations
 
-import math
 import tempfile
 import zipfile
 from pathlib import Path
@@ -17,8 +16,10 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmpy import read_model_description
 
+from fmu_src.model import REFERENCE_STEP, ReferenceSettings
+
 from .connections import CONTROLLER, LOOP, PLANT, Connection
-from .master import Master, RunResult, Slave
+from .master import Master, RunResult, loaded
 from .metrics import Metrics, of_recording
 from .recording import Recorder
 
@@ -103,17 +104,13 @@ def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float = 0.01,
     with tempfile.TemporaryDirectory(prefix="cosim_ssp_") as tmp:
         with zipfile.ZipFile(ssp) as z:
             z.extractall(tmp)
-        slaves: dict[str, Slave] = {}
-        try:
-            values: dict[str, dict] = {}
-            for comp in system.elements:
-                slaves[comp.name] = Slave(str(Path(tmp) / comp.source), comp.name, echo)
-                vals = {}
-                for binding in comp.parameterBindings:
-                    for pset in binding.parameterValues:
-                        for p in pset.parameters:
-                            vals[p.name] = p.value
-                values[comp.name] = vals
+        values = {
+            comp.name: {p.name: p.value for b in comp.parameterBindings
+                        for pset in b.parameterValues for p in pset.parameters}
+            for comp in system.elements
+        }
+        fmus = {comp.name: str(Path(tmp) / comp.source) for comp in system.elements}
+        with loaded(fmus, echo) as slaves:
             conns = [Connection(c.startElement, c.startConnector, c.endElement, c.endConnector)
                      for c in system.connections]
             master = Master(slaves, conns, step_size, 0.0, stop)
@@ -122,17 +119,15 @@ def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float = 0.01,
             columns = [f"{n}.{v}" for n, vs in record.items() for v in vs]
             csv = Path(out_dir) / f"{Path(ssp).stem}.csv" if out_dir is not None else None
             result = master.run(record, Recorder(columns, csv), values)
-        finally:
-            for s in slaves.values():
-                s.close()
     rec = result.recorder
     metrics = None
     if rec.rows and "plant.theta1" in rec.columns and "controller.theta1_d" in rec.columns:
         ctrl = values.get(CONTROLLER, {})
         step = None
-        if int(ctrl.get("reference", 1)) == 1:
-            step = (float(ctrl.get("step_time", 0.0)),
-                    float(ctrl.get("step_amplitude", math.radians(60.0))))
+        default = ReferenceSettings()
+        if int(ctrl.get("reference", default.kind)) == REFERENCE_STEP:
+            step = (float(ctrl.get("step_time", default.step_time)),
+                    float(ctrl.get("step_amplitude", default.step_amplitude)))
         metrics = of_recording(rec.columns, rec.rows, rec.column("controller.theta1_d"),
                                "controller.E", step)
     return result, metrics
