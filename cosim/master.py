@@ -10,6 +10,7 @@ one step of delay through a direct-feedthrough FMU.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import shutil
 import tempfile
@@ -26,6 +27,10 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Real,
+    fmi2True,
+    fmi2ValueReference,
+    fmi2Warning,
 )
 
 from .connections import Connection, evaluation_order
@@ -114,6 +119,59 @@ class Slave:
                     d.name for d in unknown.dependencies if d.causality == "input"
                 }
         return out
+
+    # --- preallocated calls for the stepping loop --------------------------------------
+    # fmpy's FMU2Slave.getReal/setReal build ctypes arrays and go through a logging
+    # wrapper on every call (3-5 us each here); the loop calls the same C functions, with
+    # the argument types fmpy declared, on arrays made once, and checks the status as
+    # fmpy does (above fmi2Warning raises FMICallException).
+
+    def _function(self, name: str):
+        f = getattr(self.fmu.dll, name)
+        if f.argtypes is None:  # fmpy declares them when it loads the library
+            raise RuntimeError(f"{self.filename}: {name} has no declared argument types")
+        return f
+
+    def real_reader(self, vrs: list[int]) -> tuple[Callable[[], None], ctypes.Array]:
+        """A call that fills the returned buffer with fmi2GetReal of vrs."""
+        f = self._function("fmi2GetReal")
+        c = self.fmu.component
+        n = len(vrs)
+        refs = (fmi2ValueReference * n)(*vrs)
+        values = (fmi2Real * n)()
+
+        def read() -> None:
+            status = f(c, refs, n, values)
+            if status > fmi2Warning:
+                raise FMICallException(function="fmi2GetReal", status=status)
+
+        return read, values
+
+    def real_writer(self, vrs: list[int], values: ctypes.Array) -> Callable[[], None]:
+        """A call that does fmi2SetReal of vrs from the first len(vrs) entries of values."""
+        f = self._function("fmi2SetReal")
+        c = self.fmu.component
+        n = len(vrs)
+        refs = (fmi2ValueReference * n)(*vrs)
+
+        def write() -> None:
+            status = f(c, refs, n, values)
+            if status > fmi2Warning:
+                raise FMICallException(function="fmi2SetReal", status=status)
+
+        return write
+
+    def stepper(self) -> Callable[[float, float], None]:
+        """A call that does fmi2DoStep(t, h) with noSetFMUStatePriorToCurrentPoint true."""
+        f = self._function("fmi2DoStep")
+        c = self.fmu.component
+
+        def step(t: float, h: float) -> None:
+            status = f(c, t, h, fmi2True)
+            if status > fmi2Warning:
+                raise FMICallException(function="fmi2DoStep", status=status)
+
+        return step
 
     def set_start_values(self, values: dict[str, float | int | bool]) -> None:
         """Set parameters or inputs by name, each with the setter of its type."""
@@ -215,25 +273,81 @@ class Master:
         self.order = evaluation_order(connections, feed) if scheme == "gauss-seidel" \
             else list(connections)
         # Consecutive connections between the same two slaves go in one get and one set.
-        self._plan: list[tuple[FMU2Slave, list[int], FMU2Slave, list[int]]] = []
+        self._groups: list[tuple[str, list[int], str, list[int]]] = []
         last = None
         for c in self.order:
             if last is not None and (last.src, last.dst) == (c.src, c.dst):
-                self._plan[-1][1].append(slaves[c.src].vr(c.src_var))
-                self._plan[-1][3].append(slaves[c.dst].vr(c.dst_var))
+                self._groups[-1][1].append(slaves[c.src].vr(c.src_var))
+                self._groups[-1][3].append(slaves[c.dst].vr(c.dst_var))
             else:
-                self._plan.append((slaves[c.src].fmu, [slaves[c.src].vr(c.src_var)],
-                                   slaves[c.dst].fmu, [slaves[c.dst].vr(c.dst_var)]))
+                self._groups.append((c.src, [slaves[c.src].vr(c.src_var)],
+                                     c.dst, [slaves[c.dst].vr(c.dst_var)]))
             last = c
+        self._exchange = self._calls({})[0]
 
-    def _exchange(self) -> None:
+    def _calls(self, record: dict[str, list[str]]
+               ) -> tuple[Callable[[], None], Callable[[], list[float]]]:
+        """The exchange at one communication point as preallocated FMI calls, and a
+        function that returns the recorded values the exchange leaves behind.
+
+        Each group of connections is one fmi2GetReal on the source and one fmi2SetReal on
+        the destination, from the same buffer. A recorded variable is read in the last get
+        of its slave when no input set after that get can change it (an output whose
+        declared dependencies exclude those inputs); a recorded input that the exchange
+        sets is the value set; anything else is read in one more get after the exchange.
+        """
+        gets = [(src, list(svrs)) for src, svrs, _, _ in self._groups]  # buffers start
+        sets = [(dst, dvrs, g) for g, (_, _, dst, dvrs) in enumerate(self._groups)]  # with svrs
         if self.scheme == "gauss-seidel":
-            for src, svrs, dst, dvrs in self._plan:
-                dst.setReal(dvrs, src.getReal(svrs))
+            order = [op for g in range(len(gets)) for op in (("get", g), ("set", g))]
         else:
-            values = [src.getReal(svrs) for src, svrs, _, _ in self._plan]
-            for (_, _, dst, dvrs), value in zip(self._plan, values):
-                dst.setReal(dvrs, value)
+            order = [("get", g) for g in range(len(gets))] + [("set", g) for g in range(len(sets))]
+        where: list[tuple[int, int]] = []  # per recorded value: (get, position in its buffer)
+        for name, names in record.items():
+            slave = self.slaves[name]
+            feed = slave.feedthrough()
+            mine = [n for n, (kind, g) in enumerate(order) if kind == "get" and gets[g][0] == name]
+            last = mine[-1] if mine else None
+            set_here = {vr: (g, pos) for kind, g in order if kind == "set" and sets[g][0] == name
+                        for pos, vr in enumerate(sets[g][1])}
+            later = {v.name for n, (kind, g) in enumerate(order)
+                     if kind == "set" and sets[g][0] == name and (last is None or n > last)
+                     for v in slave.md.modelVariables if v.valueReference in sets[g][1]}
+            late: list[tuple[int, int]] = []  # (index in where, value reference)
+            for var_name in names:
+                var = slave.vars[var_name]
+                vr = var.valueReference
+                deps = feed.get(var_name)
+                if vr in set_here:  # a connected input: the value the exchange sets
+                    where.append(set_here[vr])
+                elif last is not None and (
+                        (deps is not None and not deps & later)
+                        or (var.causality != "output" and not later)):
+                    buf = gets[order[last][1]][1]
+                    if vr not in buf:
+                        buf.append(vr)
+                    where.append((order[last][1], buf.index(vr)))
+                else:
+                    late.append((len(where), vr))
+                    where.append((-1, -1))
+            if late:
+                gets.append((name, [vr for _, vr in late]))
+                order.append(("get", len(gets) - 1))
+                for pos, (n, _) in enumerate(late):
+                    where[n] = (len(gets) - 1, pos)
+        readers = [self.slaves[s].real_reader(vrs) for s, vrs in gets]
+        writers = [self.slaves[s].real_writer(vrs, readers[g][1]) for s, vrs, g in sets]
+        calls = [readers[g][0] if kind == "get" else writers[g] for kind, g in order]
+        buffers = [buf for _, buf in readers]
+
+        def exchange() -> None:
+            for call in calls:
+                call()
+
+        def row() -> list[float]:
+            return [buffers[g][p] for g, p in where]
+
+        return exchange, row
 
     def initialize(self, start_values: dict[str, dict[str, float | int | bool]]) -> None:
         """Set start values, enter initialization, exchange once, exit initialization."""
@@ -249,9 +363,8 @@ class Master:
     def run(self, record: dict[str, list[str]], recorder: Recorder,
             start_values: dict[str, dict[str, float | int | bool]] | None = None) -> RunResult:
         """Initialize, step to stop_time and record; stop at the first non-OK status."""
-        plan = [(self.slaves[n].fmu, [self.slaves[n].vr(v) for v in names])
-                for n, names in record.items()]
-        fmus = [s.fmu for s in self.slaves.values()]
+        exchange, row = self._calls(record)
+        steppers = [s.stepper() for s in self.slaves.values()]
         result = RunResult(recorder, "ok", order=self.order)
         wall = _time.perf_counter()
         k = 0
@@ -262,15 +375,12 @@ class Master:
             phase = "stepping"
             for k in range(self.n_steps + 1):
                 t = self.t0 + k * self.h
-                self._exchange()
-                row: list[float] = []
-                for fmu, vrs in plan:
-                    row.extend(fmu.getReal(vrs))
-                recorder.record(t, row)
+                exchange()
+                recorder.record(t, row())
                 if k == self.n_steps:
                     break
-                for fmu in fmus:
-                    fmu.doStep(t, self.h)
+                for step in steppers:
+                    step(t, self.h)
             result.steps = k
         except FMICallException as exc:
             logs = "\n".join(m for m in (s.messages() for s in self.slaves.values()) if m)
