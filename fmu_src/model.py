@@ -279,15 +279,12 @@ _SERIES_RADIUS = 0.1  # below |z|, phi functions by Taylor series (no cancellati
 _SERIES_TERMS = 10  # 0.1^10/10! < 1e-16
 
 
-def _exp(z: float | complex) -> float | complex:
-    return cmath.exp(z) if isinstance(z, complex) else math.exp(z)
+def _phi(z: float | complex, exp) -> tuple:
+    """e^z and phi1..phi4 of z, phi_k(z) = sum_j z^j/(j+k)!, phi_k = (phi_{k-1} - 1/(k-1)!)/z.
 
-
-def _phi(z: float | complex) -> tuple:
-    """phi1..phi4 of z, phi_k(z) = sum_j z^j/(j+k)!, so phi_k(z) = (phi_{k-1}(z) - 1/(k-1)!)/z.
-
-    Real z stays in float arithmetic (the usual case: real eigenvalues).
+    exp is math.exp for real z (the usual case: real eigenvalues) or cmath.exp.
     """
+    ez = exp(z)
     if abs(z) < _SERIES_RADIUS:
         p1 = p2 = p3 = p4 = 0.0
         term = 1.0  # z^j / j!
@@ -300,27 +297,26 @@ def _phi(z: float | complex) -> tuple:
             p3 += term / d3
             p4 += term / (d3 * (j + 4))
             term *= z / d1
-        return p1, p2, p3, p4
-    ez = _exp(z)
+        return ez, p1, p2, p3, p4
     p1 = (ez - 1.0) / z
     p2 = (p1 - 1.0) / z
     p3 = (p2 - 0.5) / z
     p4 = (p3 - 1.0 / 6.0) / z
-    return p1, p2, p3, p4
+    return ez, p1, p2, p3, p4
 
 
-def _etd_weights(z: float | complex, h: float) -> tuple:
+def _etd_weights(z: float | complex, h: float, exp) -> tuple:
     """ETDRK4 weights of one eigenvalue lambda = z/h of the (omega1, tau_a) block.
 
     First the six functions of the block itself, e^z, e^(z/2), Q, F1, F2, F3; then
     their divided differences (f(lambda) - f(0))/lambda, which give the theta1 row of
     the 3x3 functions because theta1' = omega1 is in the linear part too.
     """
-    p1, p2, p3, p4 = _phi(z)
-    q1, q2, _, _ = _phi(0.5 * z)
+    ez, p1, p2, p3, p4 = _phi(z, exp)
+    ehz, q1, q2, _, _ = _phi(0.5 * z, exp)
     return (
-        _exp(z),
-        _exp(0.5 * z),
+        ez,
+        ehz,
         0.5 * h * q1,
         h * (p1 - 3.0 * p2 + 4.0 * p3),
         2.0 * h * (p2 - 2.0 * p3),
@@ -343,7 +339,8 @@ def _matrix_functions(J11: float, J12: float, J21: float, J22: float, h: float) 
     tr = J11 + J22
     det = J11 * J22 - J12 * J21
     disc = 0.25 * tr * tr - det
-    root = math.sqrt(disc) if disc >= 0.0 else cmath.sqrt(disc)
+    real = disc >= 0.0
+    root = math.sqrt(disc) if real else cmath.sqrt(disc)
     mean = 0.5 * tr
     scale = max(abs(mean), 1.0)
     if abs(root) < 1e-6 * scale:
@@ -351,8 +348,16 @@ def _matrix_functions(J11: float, J12: float, J21: float, J22: float, h: float) 
     l1 = mean + root
     l2 = mean - root
     d = l1 - l2
+    exp = math.exp if real else cmath.exp
+    pairs = zip(_etd_weights(h * l1, h, exp), _etd_weights(h * l2, h, exp))
     out = []
-    for f1, f2 in zip(_etd_weights(h * l1, h), _etd_weights(h * l2, h)):
+    if real:
+        for f1, f2 in pairs:
+            alpha = (f1 - f2) / d
+            beta = (f2 * l1 - f1 * l2) / d
+            out.append((alpha * J11 + beta, alpha * J12, alpha * J21, alpha * J22 + beta))
+        return out
+    for f1, f2 in pairs:
         alpha = (f1 - f2) / d
         beta = (f2 * l1 - f1 * l2) / d
         out.append(
@@ -384,13 +389,12 @@ class HeldVoltageIntegrator:
         self._last_key: tuple | None = None
         self._last_functions: list = []
 
-    def step(self, x: tuple, E: float, h: float) -> tuple:
-        """State (theta1, omega1, tau_a) after h seconds from x with voltage E held."""
+    def _linear_part(self, x: tuple, h: float) -> tuple[int, float, float, float, list]:
+        """Substeps, substep length, J11, J12 and the matrix functions for a step from x."""
         m = self.model
         nsub = max(1, math.ceil(h / self.max_substep - 1e-9))
         hs = h / nsub  # s
-        th, w, tau = x
-        M, _, _, _, dPhi_dw = m.terms(th, w)
+        M, _, _, _, dPhi_dw = m.terms(x[0], x[1])
         # Linear part: (w, tau)' = [[J11, J12], [J21, J22]] (w, tau) + (Nw, Nt), th' = w
         J11 = -dPhi_dw / M  # 1/s
         J12 = 1.0 / M  # 1/(kg.m^2)
@@ -400,6 +404,24 @@ class HeldVoltageIntegrator:
         if key != self._last_key:  # repeated predictions from one state share them
             self._last_functions = _matrix_functions(J11, J12, J21, J22, hs)
             self._last_key = key
+        return nsub, hs, J11, J12, self._last_functions
+
+    def voltage_gain(self, x: tuple, h: float) -> tuple[float, float]:
+        """(d theta1, d omega1)/dE [rad/V, rad/(s.V)] after one substep of h from x, of the
+        linear part alone (leaves out how gravity and springs change with theta1 in the
+        step, a fraction of a percent here). Only for h within one substep."""
+        nsub, _, _, _, f = self._linear_part(x, h)
+        if nsub != 1:
+            raise ValueError(f"voltage_gain: h = {h!r} s is more than one substep")
+        c = self.model.c
+        return (c * (f[9][1] + 2.0 * f[10][1] + f[11][1]),
+                c * (f[3][1] + 2.0 * f[4][1] + f[5][1]))
+
+    def step(self, x: tuple, E: float, h: float) -> tuple:
+        """State (theta1, omega1, tau_a) after h seconds from x with voltage E held."""
+        m = self.model
+        th, w, tau = x
+        nsub, hs, J11, J12, functions = self._linear_part(x, h)
         (
             (E11, E12, E21, E22),
             (H11, H12, H21, H22),
@@ -413,7 +435,7 @@ class HeldVoltageIntegrator:
             (gA1, gA2, _, _),
             (gB1, gB2, _, _),
             (gC1, gC2, _, _),
-        ) = self._last_functions
+        ) = functions
         Nt = m.c * E  # N.m/s, remainder of the torque equation, which is linear otherwise
         acc = m.acceleration
         # Constant parts of the stage updates that only involve Nt
@@ -548,8 +570,10 @@ class SampledLaw:
     sets the torque over the whole step; the law picks the voltage whose ZOH response
     of the controller's own model (the plant's integrator, one substep) gives that s at
     the end of the step. s(E) is affine in E up to the change of gravity and
-    Coriolis terms over one step: two predictions give the slope and a secant step,
-    a third one corrects the residual of that step.
+    Coriolis terms over one step: a first prediction from a quasi-static guess, a second
+    one where the slope of the linear part puts the solution, and a secant step through
+    the two. What the secant step misses is second order in both distances to the
+    solution (under 1e-9 rad/s here; the test asks 1e-6 relative).
     """
 
     def __init__(self, model: ReducedModel, gains: ControllerGains) -> None:
@@ -568,15 +592,19 @@ class SampledLaw:
         """Held voltage [V] for state x, unlimited."""
         target = self.decay * bt.s  # rad/s
         E0 = self.model.voltage_for_torque(bt.x3d, x[1])  # V, quasi-static guess
-        dE = 0.01 * max(1.0, abs(E0))  # V, secant spacing
         s0 = self._s_after(x, E0, ref_next)
-        s1 = self._s_after(x, E0 + dE, ref_next)
-        slope = (s1 - s0) / dE  # rad/s per V
-        if slope <= 0.0 or not math.isfinite(slope):
+        dth, dw = self.integrator.voltage_gain(x, self.gains.Ts)
+        gain = dw + self.gains.lam * dth  # rad/s per V, linear part
+        if not (gain > 0.0 and math.isfinite(gain)):
             return E0
-        E1 = E0 + (target - s0) / slope
-        # One Newton step with the same slope removes what the affine model missed
-        return E1 + (target - self._s_after(x, E1, ref_next)) / slope
+        E1 = E0 + (target - s0) / gain
+        if abs(E1 - E0) <= 1e-12 * max(1.0, abs(E0)):
+            return E1  # the guess is on target to rounding
+        s1 = self._s_after(x, E1, ref_next)
+        slope = (s1 - s0) / (E1 - E0)  # rad/s per V
+        if not (slope > 0.0 and math.isfinite(slope)):
+            return E1
+        return E1 + (target - s1) / slope
 
 
 def limit(E: float, E_max: float) -> float:

@@ -64,6 +64,8 @@ class _ContractSlave(Fmi2Slave):
         self.default_experiment = DefaultExperiment(*DEFAULT_EXPERIMENT)
         self.time = 0.0  # s, the slave's current communication point
         self._dirty = True  # an input, parameter or the time changed since outputs were made
+        self._real_get: dict[int, object] = {}  # value reference -> getter, Real variables
+        self._real_set: dict[int, object] = {}  # value reference -> setter, Real non-outputs
         for v in self.variables:
             attr = _attr(v.name)
             if v.start is not None:
@@ -78,6 +80,38 @@ class _ContractSlave(Fmi2Slave):
                 setter=self._setter(v) if v.causality != "output" else None,
             )
             self.register_variable(var)
+            if v.type == "Real":
+                self._real_get[var.value_reference] = var.getter
+                if var.setter is not None:
+                    self._real_set[var.value_reference] = var.setter
+
+    # --- fmi2GetReal / fmi2SetReal ---------------------------------------------------------
+    # pythonfmu's own methods look up and type-check every variable on every call; these
+    # go straight to the getters and setters registered above. A reference that is not a
+    # Real variable (or an output given to fmi2SetReal) goes to pythonfmu's method, which
+    # raises its own error for it.
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        try:
+            getters = [self._real_get[vr] for vr in vrs]
+        except KeyError:
+            return self._checked(super().get_real, vrs)
+        return [float(get()) for get in getters]
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        try:
+            setters = [self._real_set[vr] for vr in vrs]
+        except KeyError:
+            self._checked(super().set_real, vrs, values)
+            return
+        for set_value, value in zip(setters, values):
+            set_value(value)
+
+    def _checked(self, method, *args):
+        try:
+            return method(*args)
+        except (KeyError, TypeError) as exc:
+            raise_in_fmu(self, exc)
 
     def _getter(self, v: Var):
         attr = _attr(v.name)
