@@ -96,28 +96,23 @@ def diy_loop(rtol: float = 1e-10, atol: float = 1e-12) -> tuple[np.ndarray, None
     return tr.theta1, None
 
 
-def _time(fn, repeats: int) -> tuple[list[float], float, object]:
-    """Time per step of each of `repeats` runs, then one traced run for peak memory
-    (tracemalloc slows Python down, so it stays out of the timed runs).
-
-    fn returns (theta1 trajectory, seconds of the stepping loop or None for wall time):
-    FMU cases count the master's initialize-and-step loop, not unzipping and loading.
-    """
-    times, out = [], None
-    for _ in range(repeats):
-        t = time.perf_counter()
-        out, loop = fn()
-        elapsed = time.perf_counter() - t if loop is None else loop
-        times.append(elapsed / STEPS * 1e6)
+def _peak_memory(fn) -> float:
+    """Peak traced memory [MiB] of one run (tracemalloc slows Python down, so it stays
+    out of the timed runs)."""
     tracemalloc.start()
     fn()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return times, peak / 2**20, out
+    return peak / 2**20
 
 
 def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int = 5) -> str:
-    """Run all cases and return the report."""
+    """Run all cases and return the report.
+
+    The repeats go round the cases (a, b, c, d, a, b, ...), so a change of the machine's
+    speed during the bench falls on every case alike and the ratios stay comparable.
+    FMU cases count the master's initialize-and-step loop, not unzipping and loading.
+    """
     ref = monolithic.sampled(
         monolithic.Setup(reference=model.ReferenceSettings(kind=model.REFERENCE_CUBIC)),
         0.01, STEPS * 0.01, rtol=1e-12, atol=1e-14).theta1
@@ -128,28 +123,40 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
             return np.array(run.result.recorder.column("plant.theta1")), run.result.wall_time
         return go
 
-    rows = {}
     with tempfile.TemporaryDirectory(prefix="bench_") as tmp:
         floor_plant, floor_ctrl = trivial_pair(Path(tmp))
-        cases = [("a", "two pythonfmu FMUs", cosim(plant, controller), True)]
+        cases = {"a": ("two pythonfmu FMUs", cosim(plant, controller), True)}
         if native is not None:
-            cases.append(("b", "native plant + pythonfmu controller", cosim(native, controller),
-                          True))
-        cases.append(("c", "FMI call floor (trivial FMUs)",
-                      cosim(floor_plant, floor_ctrl), False))
-        cases.append(("d", "plain Python + solve_ivp per step", diy_loop, True))
-        for key, label, fn, check in cases:
-            times, peak, out = _time(fn, repeats if key != "d" else max(2, repeats // 2))
-            err = float(np.max(np.abs(np.asarray(out) - ref))) if check else None
-            rows[key] = (label, times, peak, err)
+            cases["b"] = ("native plant + pythonfmu controller", cosim(native, controller), True)
+        cases["c"] = ("FMI call floor (trivial FMUs)", cosim(floor_plant, floor_ctrl), False)
+        if native is not None:
+            cases["b0"] = ("floor of (b): native + trivial ctrl", cosim(native, floor_ctrl),
+                           False)
+        cases["d"] = ("plain Python + solve_ivp per step", diy_loop, True)
+        times: dict[str, list[float]] = {k: [] for k in cases}
+        errors: dict[str, float] = {}
+        for r in range(repeats):
+            for key, (_, fn, check) in cases.items():
+                if key == "d" and r >= max(2, repeats // 2):
+                    continue  # the slow case needs fewer runs for a stable median
+                t = time.perf_counter()
+                out, loop = fn()
+                elapsed = time.perf_counter() - t if loop is None else loop
+                times[key].append(elapsed / STEPS * 1e6)
+                if check:
+                    err = float(np.max(np.abs(np.asarray(out) - ref)))
+                    errors[key] = max(errors.get(key, 0.0), err)
+        peaks = {key: _peak_memory(fn) for key, (_, fn, _) in cases.items()}
     lines = [f"{'case':<42} {'median':>9} {'min':>9} {'max':>9} {'peak MiB':>9} "
              f"{'max|dtheta1| rad':>17}   (us per step, {STEPS} steps, "
-             f"{repeats} runs)"]
-    for key, (label, times, peak, err) in rows.items():
+             f"{repeats} rounds)"]
+    for key, (label, _, _) in cases.items():
+        err = errors.get(key)
         errs = "-" if err is None else f"{err:.2e}" + ("" if err <= TOLERANCE else " FAIL")
-        lines.append(f"({key}) {label:<38} {statistics.median(times):9.1f} {min(times):9.1f} "
-                     f"{max(times):9.1f} {peak:9.2f} {errs:>17}")
-    med = {k: statistics.median(v[1]) for k, v in rows.items()}
+        ts = times[key]
+        lines.append(f"{'(' + key + ')':<4} {label:<37} {statistics.median(ts):9.1f} "
+                     f"{min(ts):9.1f} {max(ts):9.1f} {peaks[key]:9.2f} {errs:>17}")
+    med = {k: statistics.median(v) for k, v in times.items()}
     lines.append("")
     lines.append(f"a/c = {med['a'] / med['c']:.2f}   (target <= 5)")
     if "b" in med:
@@ -158,4 +165,7 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
         lines.append("b: no native plant FMU given (--native)")
     lines.append(f"d/a = {med['d'] / med['a']:.2f}   (target >= 10)")
     lines.append(f"a = {med['a']:.1f} us per step   (target <= 100)")
+    if "b" in med:
+        lines.append(f"b = {med['b']:.1f} us per step   (target <= 30; its FMI floor b0 = "
+                     f"{med['b0']:.1f})")
     return "\n".join(lines)

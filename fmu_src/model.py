@@ -388,13 +388,18 @@ class HeldVoltageIntegrator:
         self.max_substep = max_substep  # s
         self._last_key: tuple | None = None
         self._last_functions: list = []
+        self._last_start: tuple | None = None
+        self._last_linear: tuple = ()
 
-    def _linear_part(self, x: tuple, h: float) -> tuple[int, float, float, float, list]:
-        """Substeps, substep length, J11, J12 and the matrix functions for a step from x."""
+    def _linear_part(self, x: tuple, h: float) -> tuple:
+        """Substeps, substep length, J11, J12, the matrix functions, M'' and Phi for a step
+        from x (kept for repeated steps from the same theta1, omega1 and h)."""
+        if (x[0], x[1], h) == self._last_start:
+            return self._last_linear
         m = self.model
         nsub = max(1, math.ceil(h / self.max_substep - 1e-9))
         hs = h / nsub  # s
-        M, _, _, _, dPhi_dw = m.terms(x[0], x[1])
+        M, _, Phi, _, dPhi_dw = m.terms(x[0], x[1])
         # Linear part: (w, tau)' = [[J11, J12], [J21, J22]] (w, tau) + (Nw, Nt), th' = w
         J11 = -dPhi_dw / M  # 1/s
         J12 = 1.0 / M  # 1/(kg.m^2)
@@ -404,13 +409,15 @@ class HeldVoltageIntegrator:
         if key != self._last_key:  # repeated predictions from one state share them
             self._last_functions = _matrix_functions(J11, J12, J21, J22, hs)
             self._last_key = key
-        return nsub, hs, J11, J12, self._last_functions
+        self._last_start = (x[0], x[1], h)
+        self._last_linear = (nsub, hs, J11, J12, self._last_functions, M, Phi)
+        return self._last_linear
 
     def voltage_gain(self, x: tuple, h: float) -> tuple[float, float]:
         """(d theta1, d omega1)/dE [rad/V, rad/(s.V)] after one substep of h from x, of the
         linear part alone (leaves out how gravity and springs change with theta1 in the
         step, a fraction of a percent here). Only for h within one substep."""
-        nsub, _, _, _, f = self._linear_part(x, h)
+        nsub, _, _, _, f, _, _ = self._linear_part(x, h)
         if nsub != 1:
             raise ValueError(f"voltage_gain: h = {h!r} s is more than one substep")
         c = self.model.c
@@ -421,7 +428,7 @@ class HeldVoltageIntegrator:
         """State (theta1, omega1, tau_a) after h seconds from x with voltage E held."""
         m = self.model
         th, w, tau = x
-        nsub, hs, J11, J12, functions = self._linear_part(x, h)
+        nsub, hs, J11, J12, functions, M0, Phi0 = self._linear_part(x, h)
         (
             (E11, E12, E21, E22),
             (H11, H12, H21, H22),
@@ -445,12 +452,13 @@ class HeldVoltageIntegrator:
         ft1 = (A12 + 2.0 * B12 + C12) * Nt
         ft2 = (A22 + 2.0 * B22 + C22) * Nt
         gft = (gA2 + 2.0 * gB2 + gC2) * Nt
-        for _ in range(nsub):
+        acc_start = (tau - Phi0) / M0  # rad/s^2, acceleration at x, from the linear part's terms
+        for k in range(nsub):
             Hw = H11 * w + H12 * tau
             Ht = H21 * w + H22 * tau
             Hth = th + gH1 * w + gH2 * tau
             # stage a
-            N1 = acc(th, w, tau) - J11 * w - J12 * tau
+            N1 = (acc_start if k == 0 else acc(th, w, tau)) - J11 * w - J12 * tau
             w_a = Hw + Q11 * N1 + qt1
             t_a = Ht + Q21 * N1 + qt2
             th_a = Hth + gQ1 * N1 + gqt

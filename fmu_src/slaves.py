@@ -26,6 +26,7 @@ from .interface import (
     Var,
 )
 
+_NO_REFERENCE = model.Reference(0.0, 0.0, 0.0, 0.0)  # stands in when the reference is internal
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 _CAST = {"Real": float, "Integer": int, "Boolean": bool}
 
@@ -64,8 +65,10 @@ class _ContractSlave(Fmi2Slave):
         self.default_experiment = DefaultExperiment(*DEFAULT_EXPERIMENT)
         self.time = 0.0  # s, the slave's current communication point
         self._dirty = True  # an input, parameter or the time changed since outputs were made
-        self._real_get: dict[int, object] = {}  # value reference -> getter, Real variables
-        self._real_set: dict[int, object] = {}  # value reference -> setter, Real non-outputs
+        self._outputs: dict[str, float] = {}  # all outputs, made when first read after a change
+        self._real_out: dict[int, str] = {}  # value reference -> name, Real outputs
+        self._real_get: dict[int, object] = {}  # value reference -> getter, other Real variables
+        self._real_set: dict[int, object] = {}  # value reference -> setter, other Real variables
         for v in self.variables:
             attr = _attr(v.name)
             if v.start is not None:
@@ -81,8 +84,10 @@ class _ContractSlave(Fmi2Slave):
             )
             self.register_variable(var)
             if v.type == "Real":
-                self._real_get[var.value_reference] = var.getter
-                if var.setter is not None:
+                if v.causality == "output":
+                    self._real_out[var.value_reference] = v.name
+                else:
+                    self._real_get[var.value_reference] = var.getter
                     self._real_set[var.value_reference] = var.setter
 
     # --- fmi2GetReal / fmi2SetReal ---------------------------------------------------------
@@ -92,11 +97,21 @@ class _ContractSlave(Fmi2Slave):
     # raises its own error for it.
 
     def get_real(self, vrs: list[int]) -> list[float]:
-        try:
-            getters = [self._real_get[vr] for vr in vrs]
-        except KeyError:
-            return self._checked(super().get_real, vrs)
-        return [float(get()) for get in getters]
+        out_names = self._real_out
+        values = []
+        outputs = None
+        for vr in vrs:
+            name = out_names.get(vr)
+            if name is not None:
+                if outputs is None:
+                    outputs = self.outputs()
+                values.append(outputs[name])
+                continue
+            get = self._real_get.get(vr)
+            if get is None:
+                return self._checked(super().get_real, vrs)
+            values.append(float(get()))
+        return values
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         try:
@@ -131,6 +146,17 @@ class _ContractSlave(Fmi2Slave):
 
     def output(self, name: str) -> float:
         """Value of output `name` at the current time."""
+        return self.outputs()[name]
+
+    def outputs(self) -> dict[str, float]:
+        """All outputs for the inputs, parameters and time now, computed once per change."""
+        if self._dirty:
+            self._outputs = self._compute()
+            self._dirty = False
+        return self._outputs
+
+    def _compute(self) -> dict[str, float]:
+        """All outputs, by name."""
         raise NotImplementedError
 
     # --- FMU state (fmi2GetFMUstate / fmi2SerializeFMUstate) ------------------------------
@@ -230,6 +256,7 @@ class FingerPlant(_ContractSlave):
             self.error(f"{self.instance_name}: {exc}")
             raise_in_fmu(self, exc)
         self._integrator = model.HeldVoltageIntegrator(self._model)
+        self._dirty = True
         self._slack = self._model.tendon_tension(*self.x) < 0.0
         if self._slack:
             self.log(
@@ -246,34 +273,28 @@ class FingerPlant(_ContractSlave):
 
     # --- outputs --------------------------------------------------------------------------
 
-    def output(self, name: str) -> float:
-        """Value of output `name` now (in initialization mode: from the start parameters)."""
+    def _compute(self) -> dict[str, float]:
+        """All outputs now (in initialization mode: from the start parameters)."""
         if self.x is None:
             try:
                 m, x = self._build()
             except (ValueError, ArithmeticError):
                 # invalid parameters: exitInitializationMode reports them with names and
                 # values; a getter must not raise (pythonfmu would corrupt its references)
-                return math.nan
+                return dict.fromkeys(self._real_out.values(), math.nan)
         else:
             m, x = self._model, self.x
         th, w, tau = x
         p = m.p
-        if name == "theta1":
-            return th
-        if name == "omega1":
-            return w
-        if name == "tau_a":
-            return tau
-        if name == "theta2":
-            return (p.r1 / p.r2) * th
-        if name == "current":
-            return m.current(tau)
-        if name == "tendon_tension":
-            return m.tendon_tension(th, w, tau)
-        if name == "slider_x":
-            return p.r1 * th
-        raise KeyError(name)
+        return {
+            "theta1": th,
+            "omega1": w,
+            "tau_a": tau,
+            "theta2": (p.r1 / p.r2) * th,
+            "current": m.current(tau),
+            "tendon_tension": m.tendon_tension(th, w, tau),
+            "slider_x": p.r1 * th,
+        }
 
     # --- stepping -------------------------------------------------------------------------
 
@@ -295,6 +316,7 @@ class FingerPlant(_ContractSlave):
             return False
         self.x = x
         self.time = t_end
+        self._dirty = True
         tension = self._model.tendon_tension(*x)
         if tension < 0.0 and not self._slack:
             self.log(
@@ -320,7 +342,6 @@ class BacksteppingController(_ContractSlave):
         self._model: model.ReducedModel | None = None
         self._gains: model.ControllerGains | None = None
         self._refset: model.ReferenceSettings | None = None
-        self._outputs: dict[str, float] = {}
         self._warned_step = False
         self._saturated = False  # E is at the limit (one warning per episode)
         self._initialized = False
@@ -366,13 +387,6 @@ class BacksteppingController(_ContractSlave):
         else:
             self._model = None
 
-    def output(self, name: str) -> float:
-        """Value of output `name` for the inputs and time now (computed once per change)."""
-        if self._dirty:
-            self._outputs = self._compute()
-            self._dirty = False
-        return self._outputs[name]
-
     def _compute(self) -> dict[str, float]:
         if self._model is None:  # initialization mode: from the current parameters
             try:
@@ -399,12 +413,12 @@ class BacksteppingController(_ContractSlave):
     ) -> dict[str, float]:
         """All outputs at the current time and inputs."""
         x = (self.theta1, self.omega1, self.tau_a)
-        if not all(math.isfinite(v) for v in x):
+        if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])):
             bad = next(n for n, v in zip(("theta1", "omega1", "tau_a"), x) if not math.isfinite(v))
             if self._model is not None:
                 self.error(f"input {bad} = {getattr(self, bad)!r} at t = {self.time!r}: E is NaN")
             return dict.fromkeys(self._outputs_names, math.nan)
-        external = model.Reference(
+        external = _NO_REFERENCE if refset.kind != model.REFERENCE_EXTERNAL else model.Reference(
             self.theta1_ref, self.dtheta1_ref, self.ddtheta1_ref, self.dddtheta1_ref
         )
         ref = model.reference(refset, self.time, external)
