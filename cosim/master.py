@@ -294,7 +294,8 @@ class Master:
         the destination, from the same buffer. A recorded variable is read in the last get
         of its slave when no input set after that get can change it (an output whose
         declared dependencies exclude those inputs); a recorded input that the exchange
-        sets is the value set; anything else is read in one more get after the exchange.
+        sets is the value set; parameters and inputs nothing connects do not change with
+        the inputs; anything else is read in one more get after the exchange.
         """
         gets = [(src, list(svrs)) for src, svrs, _, _ in self._groups]  # buffers start
         sets = [(dst, dvrs, g) for g, (_, _, dst, dvrs) in enumerate(self._groups)]  # with svrs
@@ -321,8 +322,10 @@ class Master:
                 if vr in set_here:  # a connected input: the value the exchange sets
                     where.append(set_here[vr])
                 elif last is not None and (
-                        (deps is not None and not deps & later)
-                        or (var.causality != "output" and not later)):
+                        var.causality in ("parameter", "calculatedParameter", "input")
+                        or var.variability in ("constant", "fixed", "tunable")
+                        or (deps is not None and not deps & later)
+                        or not later):
                     buf = gets[order[last][1]][1]
                     if vr not in buf:
                         buf.append(vr)

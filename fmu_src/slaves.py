@@ -306,7 +306,8 @@ class FingerPlant(_ContractSlave):
             return False
         x = self._integrator.step(self.x, self.E, step_size)
         t_end = current_time + step_size
-        if not all(math.isfinite(v) for v in x) or abs(x[0]) > self.theta1_limit:
+        if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])) \
+                or abs(x[0]) > self.theta1_limit:
             self.log(
                 f"plant diverged in the step to t = {t_end:.6g} s: "
                 f"theta1 = {x[0]!r} rad, omega1 = {x[1]!r} rad/s, tau_a = {x[2]!r} N.m "
@@ -316,8 +317,10 @@ class FingerPlant(_ContractSlave):
             return False
         self.x = x
         self.time = t_end
-        self._dirty = True
-        tension = self._model.tendon_tension(*x)
+        # The outputs follow from the state alone (no feedthrough of E, fixed parameters)
+        self._outputs = self._compute()
+        self._dirty = False
+        tension = self._outputs["tendon_tension"]
         if tension < 0.0 and not self._slack:
             self.log(
                 f"tendon tension {tension:.6g} N < 0 at t = {t_end:.6g} s: "

@@ -1,0 +1,102 @@
+"""The master's stepping loop against a loop written with fmpy's own FMU2Slave calls.
+
+The master calls the FMI functions on preallocated arrays and takes recorded values from
+the exchange's reads where the declared dependencies allow. A second loop, written the
+plain way (fmpy's getReal/setReal/doStep, every recorded value read after the exchange),
+must give the same rows bit for bit, in both schemes.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from cosim.connections import CONTROLLER, PLANT, loop_connections
+from cosim.master import Master, loaded
+from cosim.recording import Recorder
+
+RECORD = {
+    PLANT: ["theta1", "E", "tendon_tension", "theta1_limit"],  # output, connected input, parameter
+    CONTROLLER: ["E", "s", "theta1", "k1"],  # feedthrough outputs, connected input, parameter
+}
+START = {PLANT: {}, CONTROLLER: {"reference": 1}}
+STEPS = 40
+
+
+def _plain_loop(slaves, scheme: str) -> list[tuple[float, ...]]:
+    p, c = slaves[PLANT], slaves[CONTROLLER]
+    for s in (p, c):
+        s.fmu.setupExperiment(startTime=0.0, stopTime=STEPS * 0.01)
+        s.set_start_values(START[s.name])
+    for s in (p, c):
+        s.fmu.enterInitializationMode()
+    sensors = [p.vr(n) for n in ("theta1", "omega1", "tau_a")]
+    inputs = [c.vr(n) for n in ("theta1", "omega1", "tau_a")]
+
+    def exchange():
+        if scheme == "gauss-seidel":
+            c.fmu.setReal(inputs, p.fmu.getReal(sensors))
+            p.fmu.setReal([p.vr("E")], c.fmu.getReal([c.vr("E")]))
+        else:
+            y, u = p.fmu.getReal(sensors), c.fmu.getReal([c.vr("E")])
+            c.fmu.setReal(inputs, y)
+            p.fmu.setReal([p.vr("E")], u)
+
+    exchange()
+    for s in (p, c):
+        s.fmu.exitInitializationMode()
+    rows = []
+    for k in range(STEPS + 1):
+        t = k * 0.01
+        exchange()
+        row = [t]
+        for name, names in RECORD.items():
+            row += slaves[name].fmu.getReal([slaves[name].vr(n) for n in names])
+        rows.append(tuple(row))
+        if k < STEPS:
+            p.fmu.doStep(t, 0.01)
+            c.fmu.doStep(t, 0.01)
+    return rows
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_master_rows_equal_a_plain_fmpy_loop(fmus, scheme):
+    paths = {PLANT: fmus["plant"], CONTROLLER: fmus["controller"]}
+    with loaded(paths, echo=None) as slaves:
+        master = Master(slaves, loop_connections({}), 0.01, 0.0, STEPS * 0.01, scheme)
+        columns = [f"{n}.{v}" for n, vs in RECORD.items() for v in vs]
+        result = master.run(RECORD, Recorder(columns), START)
+    assert result.status == "ok", result.message
+    with loaded(paths, echo=None) as slaves:
+        plain = _plain_loop(slaves, scheme)
+    assert len(result.recorder.rows) == STEPS + 1
+    assert result.recorder.rows == plain
+    # the loop did move: a step response, not a row of constants
+    theta = result.recorder.column("plant.theta1")
+    assert theta[-1] > theta[1] > 0.0
+
+
+def test_exchange_reads_recorded_outputs_with_the_connections(fmus):
+    """Gauss-Seidel: the plant's outputs and the controller's outputs are read in the
+    exchange's two gets; nothing is read after it (4 FMI calls, 2 of them sets)."""
+    paths = {PLANT: fmus["plant"], CONTROLLER: fmus["controller"]}
+    with loaded(paths, echo=None) as slaves:
+        master = Master(slaves, loop_connections({}), 0.01, 0.0, 0.1)
+        calls: list[str] = []
+        for s in slaves.values():
+            for kind in ("real_reader", "real_writer"):
+                original = getattr(s, kind)
+
+                def wrapped(*args, _original=original, _kind=kind, _name=s.name):
+                    made = _original(*args)
+                    calls.append(f"{_kind}:{_name}:{len(args[0])}")
+                    return made
+
+                setattr(s, kind, wrapped)
+        master._calls(RECORD)
+    # one get per slave holding connections and recorded values, one set per connection group
+    assert sorted(calls) == sorted([
+        "real_reader:plant:5",  # theta1 omega1 tau_a + tendon_tension theta1_limit
+        "real_reader:controller:3",  # E + s k1 (its theta1 is the value set)
+        "real_writer:controller:3",
+        "real_writer:plant:1",
+    ])
