@@ -106,7 +106,8 @@ def _peak_memory(fn) -> float:
     return peak / 2**20
 
 
-def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int = 5) -> str:
+def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int = 5,
+              profile: bool = False) -> str:
     """Run all cases and return the report.
 
     The repeats go round the cases (a, b, c, d, a, b, ...), so a change of the machine's
@@ -168,4 +169,79 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
     if "b" in med:
         lines.append(f"b = {med['b']:.1f} us per step   (target <= 30; its FMI floor b0 = "
                      f"{med['b0']:.1f})")
+    if profile:
+        lines += ["", profile_report(plant, controller, med["a"])]
+    return "\n".join(lines)
+
+
+# --- where the time of a step goes ---------------------------------------------------------
+
+# Groups of the profile, by the file a function lives in (each FMU runs its own copy of
+# the model under a unique package name, so the plant's and the controller's model time
+# stay apart).
+GROUPS = (
+    ("plant model + integrator", lambda f, fmu: fmu == "plant" and f.endswith("model.py")),
+    ("controller law + model", lambda f, fmu: fmu == "controller" and f.endswith("model.py")),
+    ("slave classes (both FMUs)", lambda f, fmu: fmu is not None),
+    ("master loop + FMI layer", lambda f, fmu: f.endswith("cosim/master.py")),
+    ("recording", lambda f, fmu: f.endswith("cosim/recording.py")),
+)
+
+
+def _fmu_of(filename: str) -> str | None:
+    """'plant' or 'controller' for a file inside an extracted pythonfmu FMU, else None."""
+    if "/resources/" not in filename:
+        return None
+    return "plant" if "_fingerplant_" in filename else (
+        "controller" if "_backsteppingcontroller_" in filename else "fmu")
+
+
+def profile_report(plant: Path, controller: Path, per_step_us: float | None = None) -> str:
+    """cProfile of one cubic run of the two FMUs, own time grouped per step.
+
+    The master's call closures hold the time spent in the FMI layer itself (ctypes,
+    pythonfmu's C++ wrapper, the interpreter switching in and out of the FMU), since the
+    Python code the FMUs run is counted in their own groups. cProfile adds its own cost to
+    every Python call, so the shares are scaled to `per_step_us` (an unprofiled median)
+    when it is given.
+    """
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    run = None
+    prof.enable()
+    run = run_scenario(plant, controller, "cubic", 2, echo=None)
+    prof.disable()
+    stats = pstats.Stats(prof).stats
+    loop_funcs = {"run", "read", "write", "step", "exchange", "row", "record"}
+
+    def group_of(func: tuple) -> str | None:
+        filename, _, name = func
+        if filename.endswith("cosim/master.py") and name not in loop_funcs:
+            return None  # loading and initialization, not the stepping loop
+        fmu = _fmu_of(filename)
+        for group, match in GROUPS:
+            if match(filename, fmu):
+                return group
+        return None
+
+    totals = dict.fromkeys([g for g, _ in GROUPS], 0.0)
+    for func, (_, _, tottime, _, callers) in stats.items():
+        if func[0] == "~":  # a builtin (math.cos, list.append): to its callers' groups
+            for caller, entry in callers.items():
+                group = group_of(caller)
+                if group is not None:
+                    totals[group] += entry[2]
+            continue
+        group = group_of(func)
+        if group is not None:
+            totals[group] += tottime
+    steps = run.result.steps or STEPS
+    total = sum(totals.values())
+    scale = (per_step_us / (total / steps * 1e6)) if per_step_us else 1.0
+    lines = [f"where a step of (a) goes (cProfile own time, {steps} steps"
+             + (f", scaled to {per_step_us:.1f} us per step)" if per_step_us else ")")]
+    for group, t in totals.items():
+        lines.append(f"  {group:<30} {t / steps * 1e6 * scale:8.1f} us  {100 * t / total:5.1f} %")
     return "\n".join(lines)

@@ -180,7 +180,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .fmubuild import build_native
 
         native = build_native(args.build_dir)
-    print(run_bench(plant, controller, native, args.repeats))
+    print(run_bench(plant, controller, native, args.repeats, args.profile))
     return 0
 
 
@@ -262,6 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--native", type=Path,
                        help="native plant FMU for case (b) (default: build it with cc)")
     bench.add_argument("--repeats", type=int, default=5, help="runs per case")
+    bench.add_argument("--profile", action="store_true",
+                       help="also profile one run of (a) and print where a step goes")
     bench.set_defaults(func=cmd_bench)
     sweep = sub.add_parser("sweep", help="many runs with varied parameters, on Dask")
     sweep.add_argument("--study", choices=["mismatch", "gains"], default="mismatch")

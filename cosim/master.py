@@ -195,6 +195,12 @@ class Slave:
             if e.status in _STATUS[min_status:]
         )
 
+    def reset(self, echo: Callable[[str], None] | None = print) -> None:
+        """fmi2Reset: back to the state after instantiation, with an empty log."""
+        self.fmu.reset()
+        self.log.clear()
+        self._echo = echo
+
     def close(self) -> None:
         """Terminate and free the instance, unload the library, remove the extraction."""
         if self._alive:
@@ -222,6 +228,55 @@ def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print
     finally:
         for s in slaves.values():
             s.close()
+
+
+class SlaveCache:
+    """Slaves kept loaded between runs of the same FMUs: the next run of those FMUs resets
+    them (fmi2Reset) instead of unzipping and instantiating again. Only slaves whose run
+    ended well are kept; the rest are freed as `loaded` frees them."""
+
+    def __init__(self) -> None:
+        self._kept: dict[tuple, dict[str, Slave]] = {}
+
+    @staticmethod
+    def _key(fmus: dict[str, str]) -> tuple:
+        return tuple(sorted((name, str(path)) for name, path in fmus.items()))
+
+    @contextmanager
+    def loaded(self, fmus: dict[str, str], echo: Callable[[str], None] | None = print
+               ) -> Iterator[dict[str, Slave]]:
+        """Like `loaded`, from the kept slaves when there are some; `keep` inside the
+        block holds them for the next run instead of freeing them."""
+        key = self._key(fmus)
+        slaves = self._kept.pop(key, None)
+        try:
+            if slaves is None:
+                slaves = {}
+                for name, path in fmus.items():
+                    slaves[name] = Slave(str(path), name, echo)
+            else:
+                for s in slaves.values():
+                    s.reset(echo)
+            yield slaves
+        except BaseException:
+            self._kept.pop(key, None)
+            raise
+        finally:
+            kept = self._kept.get(key, {})
+            for name, s in slaves.items():
+                if kept.get(name) is not s:
+                    s.close()
+
+    def keep(self, slaves: dict[str, Slave]) -> None:
+        """Hold these slaves (after a run that ended well) for the next run."""
+        self._kept[self._key({name: s.filename for name, s in slaves.items()})] = dict(slaves)
+
+    def close(self) -> None:
+        """Free every kept slave."""
+        for slaves in self._kept.values():
+            for s in slaves.values():
+                s.close()
+        self._kept.clear()
 
 
 @dataclass

@@ -9,7 +9,7 @@ from pathlib import Path
 from fmu_src import model
 
 from .connections import CONTROLLER, PLANT, fmu_name, load_name_map, loop_connections
-from .master import Master, RunResult, loaded
+from .master import Master, RunResult, SlaveCache, loaded
 from .metrics import Metrics, of_recording
 from .recording import Recorder
 
@@ -50,12 +50,17 @@ def run_scenario(
     e_max: float | None = None, scheme: str = "gauss-seidel",
     extra_start_values: dict[str, dict[str, float]] | None = None,
     echo: Callable[[str], None] | None = print,
+    cache: SlaveCache | None = None,
 ) -> ScenarioRun:
-    """One closed-loop co-simulation; CSV in out_dir/<scenario>_law<law>.csv if given."""
+    """One closed-loop co-simulation; CSV in out_dir/<scenario>_law<law>.csv if given.
+
+    With a cache, the FMUs of a run that ended well stay loaded for the next run.
+    """
     if scenario not in SCENARIOS:
         raise ValueError(f"scenario = {scenario!r} must be one of {sorted(SCENARIOS)}")
     nm = name_map if isinstance(name_map, dict) else load_name_map(name_map)
-    with loaded({PLANT: plant_fmu, CONTROLLER: controller_fmu}, echo) as slaves:
+    opener = cache.loaded if cache is not None else loaded
+    with opener({PLANT: plant_fmu, CONTROLLER: controller_fmu}, echo) as slaves:
         master = Master(slaves, loop_connections(nm), step_size, 0.0, stop_time, scheme)
         record: dict[str, list[str]] = {}
         columns: list[str] = []
@@ -72,6 +77,8 @@ def run_scenario(
         }
         csv = Path(out_dir) / f"{scenario}_law{law}.csv" if out_dir is not None else None
         result = master.run(record, Recorder(columns, csv), values)
+        if cache is not None and result.status == "ok":
+            cache.keep(slaves)
     rec = result.recorder
     metrics = None
     if rec.rows:

@@ -9,6 +9,7 @@ error, peak voltage, status, message); a run that fails is a row too, never a lo
 
 from __future__ import annotations
 
+import atexit
 import csv
 import math
 import random
@@ -19,6 +20,7 @@ from pathlib import Path
 from fmu_src.interface import PLANT_PARAMETER_NAMES
 from fmu_src.model import FingerParameters
 
+from .master import SlaveCache
 from .scenarios import run_scenario
 
 FIELDS = ("run", "status", "settling_time_s", "overshoot_deg", "max_error_deg",
@@ -51,13 +53,20 @@ def gain_specs(lams: list[float], k1s: list[float]) -> list[RunSpec]:
             for i, (lam, k1) in enumerate((a, b) for a in lams for b in k1s)]
 
 
+# Per worker process: the FMUs stay loaded from one run to the next (fmi2Reset, then the
+# run's start values), which halves the cost of a 10 s run here; freed at exit.
+_CACHE = SlaveCache()
+atexit.register(_CACHE.close)
+
+
 def run_one(spec: RunSpec, plant: str, controller: str, scenario: str, law: int,
             stop_time: float) -> dict[str, object]:
     """One closed-loop run as a row; any failure is caught into the row."""
     row: dict[str, object] = {"run": spec.index, **dict(spec.controller)}
     try:
         run = run_scenario(plant, controller, scenario, law, stop_time=stop_time,
-                           extra_start_values={"controller": dict(spec.controller)}, echo=None)
+                           extra_start_values={"controller": dict(spec.controller)}, echo=None,
+                           cache=_CACHE)
         m = run.metrics
         row.update(status=run.result.status,
                    message=" | ".join(run.result.message.splitlines()))

@@ -100,3 +100,38 @@ def test_exchange_reads_recorded_outputs_with_the_connections(fmus):
         "real_writer:controller:3",
         "real_writer:plant:1",
     ])
+
+
+def test_kept_slaves_give_the_runs_of_fresh_ones(fmus):
+    """A cache resets kept FMUs (fmi2Reset) for the next run: a run after a run with other
+    controller parameters equals a run on freshly loaded FMUs, bit for bit, and so does
+    the 200th reuse (pythonfmu re-creates the slave object at each reset)."""
+    from cosim.master import SlaveCache
+    from cosim.scenarios import run_scenario
+
+    def rows(**kw):
+        run = run_scenario(fmus["plant"], fmus["controller"], "step", 2, stop_time=0.3,
+                           echo=None, **kw)
+        assert run.result.status == "ok", run.result.message
+        return run.result.recorder.rows
+
+    fresh = rows()
+    other = rows(extra_start_values={"controller": {"J": 3e-4, "k1": 20.0}})
+    assert other != fresh
+    cache = SlaveCache()
+    try:
+        assert rows(cache=cache, extra_start_values={"controller": {"J": 3e-4, "k1": 20.0}}) \
+            == other
+        kept = next(iter(cache._kept.values()))
+        assert rows(cache=cache) == fresh  # reset restored J and k1 to their start values
+        assert next(iter(cache._kept.values()))[CONTROLLER] is kept[CONTROLLER]  # reused
+        for _ in range(200):
+            last = rows(cache=cache)
+        assert last == fresh
+        failed = run_scenario(fmus["plant"], fmus["controller"], "step", 1, stop_time=0.3,
+                              echo=None, cache=cache, e_max=1e9)
+        assert failed.result.status == "failed"
+        assert cache._kept == {}  # slaves of a failed run are freed, not kept
+        assert rows(cache=cache) == fresh
+    finally:
+        cache.close()
