@@ -1,9 +1,11 @@
-"""Command line of the co-simulation master: `cosim run`."""
+"""Command line of the co-simulation master: `cosim run`, `export-ssp`, `cross-check`,
+`bench`, `sweep`, `doctor`."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import shutil
 import sys
 import time
@@ -275,7 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
     sweep.add_argument("--law", type=int, choices=[1, 2], default=2)
     sweep.add_argument("--stop-time", type=float, default=10.0)
-    sweep.add_argument("--workers", type=int, default=2, help="local Dask workers")
+    sweep.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                       help="local Dask workers (default: one per core)")
     sweep.add_argument("--scheduler", help="address of a Dask scheduler (default: local cluster)")
     _fmu_arguments(sweep)
     sweep.add_argument("--out", type=Path, default=Path("results"))
