@@ -176,15 +176,31 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
 
 # --- where the time of a step goes ---------------------------------------------------------
 
-# Groups of the profile, by the file a function lives in (each FMU runs its own copy of
-# the model under a unique package name, so the plant's and the controller's model time
-# stay apart).
+# Groups of the profile, by file and function. Each FMU runs its own copy of the model
+# under a unique package name, so the plant's and the controller's time stay apart; the
+# integrator also serves the controller's predictions of law 2.
+INTEGRATOR = {"step", "_linear_part", "_matrix_functions", "_etd_weights", "_phi",
+              "voltage_gain"}
+LAW = {"voltage", "_s_after", "backstepping_terms", "reference", "reference_ahead", "limit",
+       "paper_law"}
+FMI_DISPATCH = {"get_real", "set_real", "setter", "<lambda>", "_checked", "outputs", "output"}
 GROUPS = (
-    ("plant model + integrator", lambda f, fmu: fmu == "plant" and f.endswith("model.py")),
-    ("controller law + model", lambda f, fmu: fmu == "controller" and f.endswith("model.py")),
-    ("slave classes (both FMUs)", lambda f, fmu: fmu is not None),
-    ("master loop + FMI layer", lambda f, fmu: f.endswith("cosim/master.py")),
-    ("recording", lambda f, fmu: f.endswith("cosim/recording.py")),
+    ("FMI calls (ctypes, pythonfmu, get/set)",
+     lambda f, fmu, n: (f.endswith("cosim/master.py") and n in {"read", "write", "step"})
+     or (fmu is not None and (f.endswith("fmi2slave.py")
+                              or (f.endswith("slaves.py") and n in FMI_DISPATCH)))),
+    ("plant integrator", lambda f, fmu, n: fmu == "plant" and f.endswith("model.py")
+     and n in INTEGRATOR),
+    ("plant model equations", lambda f, fmu, n: fmu == "plant" and f.endswith("model.py")),
+    ("controller law", lambda f, fmu, n: fmu == "controller" and f.endswith("model.py")
+     and n in LAW),
+    ("controller predictions (integrator)", lambda f, fmu, n: fmu == "controller"
+     and f.endswith("model.py") and n in INTEGRATOR),
+    ("controller model equations", lambda f, fmu, n: fmu == "controller"
+     and f.endswith("model.py")),
+    ("slave checks and bookkeeping", lambda f, fmu, n: fmu is not None),
+    ("master loop", lambda f, fmu, n: f.endswith("cosim/master.py")),
+    ("recording", lambda f, fmu, n: f.endswith("cosim/recording.py")),
 )
 
 
@@ -222,7 +238,7 @@ def profile_report(plant: Path, controller: Path, per_step_us: float | None = No
             return None  # loading and initialization, not the stepping loop
         fmu = _fmu_of(filename)
         for group, match in GROUPS:
-            if match(filename, fmu):
+            if match(filename, fmu, name):
                 return group
         return None
 
@@ -243,5 +259,5 @@ def profile_report(plant: Path, controller: Path, per_step_us: float | None = No
     lines = [f"where a step of (a) goes (cProfile own time, {steps} steps"
              + (f", scaled to {per_step_us:.1f} us per step)" if per_step_us else ")")]
     for group, t in totals.items():
-        lines.append(f"  {group:<30} {t / steps * 1e6 * scale:8.1f} us  {100 * t / total:5.1f} %")
+        lines.append(f"  {group:<38} {t / steps * 1e6 * scale:8.1f} us  {100 * t / total:5.1f} %")
     return "\n".join(lines)
