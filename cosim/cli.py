@@ -204,7 +204,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     failed = sum(r["status"] != "ok" for r in rows)
     where = args.scheduler or f"local cluster, {args.workers} workers"
     print(f"{len(rows)} runs ({failed} not ok) on {where}: {rate:.2f} runs/s; "
-          f"wrote {out / f'sweep_{args.study}.csv'}")
+          f"wrote {out / f'sweep_{args.study}.csv'} and {out / f'sweep_{args.study}.png'}")
     return 0
 
 
