@@ -233,7 +233,8 @@ def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print
 class SlaveCache:
     """Slaves kept loaded between runs of the same FMUs: the next run of those FMUs resets
     them (fmi2Reset) instead of unzipping and instantiating again. Only slaves whose run
-    ended well are kept; the rest are freed as `loaded` frees them."""
+    ended well are kept; the rest are freed as `loaded` frees them. One cache serves one
+    thread (runs in other threads need caches of their own)."""
 
     def __init__(self) -> None:
         self._kept: dict[tuple, dict[str, Slave]] = {}

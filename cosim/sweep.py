@@ -13,6 +13,7 @@ import atexit
 import csv
 import math
 import random
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,10 +54,18 @@ def gain_specs(lams: list[float], k1s: list[float]) -> list[RunSpec]:
             for i, (lam, k1) in enumerate((a, b) for a in lams for b in k1s)]
 
 
-# Per worker process: the FMUs stay loaded from one run to the next (fmi2Reset, then the
-# run's start values), which halves the cost of a 10 s run here; freed at exit.
-_CACHE = SlaveCache()
-atexit.register(_CACHE.close)
+# Per worker thread (a Dask worker may run several): the FMUs stay loaded from one run to
+# the next (fmi2Reset, then the run's start values) instead of being unzipped and
+# instantiated again; freed at exit.
+_LOCAL = threading.local()
+
+
+def _cache() -> SlaveCache:
+    cache = getattr(_LOCAL, "cache", None)
+    if cache is None:
+        cache = _LOCAL.cache = SlaveCache()
+        atexit.register(cache.close)
+    return cache
 
 
 def run_one(spec: RunSpec, plant: str, controller: str, scenario: str, law: int,
@@ -66,7 +75,7 @@ def run_one(spec: RunSpec, plant: str, controller: str, scenario: str, law: int,
     try:
         run = run_scenario(plant, controller, scenario, law, stop_time=stop_time,
                            extra_start_values={"controller": dict(spec.controller)}, echo=None,
-                           cache=_CACHE)
+                           cache=_cache())
         m = run.metrics
         row.update(status=run.result.status,
                    message=" | ".join(run.result.message.splitlines()))

@@ -580,8 +580,12 @@ class SampledLaw:
     the end of the step. s(E) is affine in E up to the change of gravity and
     Coriolis terms over one step: a first prediction from a quasi-static guess, a second
     one where the slope of the linear part puts the solution, and a secant step through
-    the two. What the secant step misses is second order in both distances to the
-    solution (under 1e-9 rad/s here; the test asks 1e-6 relative).
+    the two. What that secant step misses is second order in both distances to the
+    solution (at most 1.5e-10 rad/s on the 60 deg step, 2.3e-13 rad/s on the cubic, where
+    the third prediction is never needed). When the linear part's slope was off by more
+    than 0.3 % (states far from the quasi-static torque, fast motion over a long Ts that
+    moves M''(theta1) within the step), a third prediction and a second secant step
+    follow: over 2000 random states within 24 V the miss stays below 2.4e-7 rad/s.
     """
 
     def __init__(self, model: ReducedModel, gains: ControllerGains) -> None:
@@ -603,7 +607,7 @@ class SampledLaw:
         s0 = self._s_after(x, E0, ref_next)
         dth, dw = self.integrator.voltage_gain(x, self.gains.Ts)
         gain = dw + self.gains.lam * dth  # rad/s per V, linear part
-        if not (gain > 0.0 and math.isfinite(gain)):
+        if not (gain > 0.0 and math.isfinite(gain) and math.isfinite(s0)):
             return E0
         E1 = E0 + (target - s0) / gain
         if abs(E1 - E0) <= 1e-12 * max(1.0, abs(E0)):
@@ -612,7 +616,14 @@ class SampledLaw:
         slope = (s1 - s0) / (E1 - E0)  # rad/s per V
         if not (slope > 0.0 and math.isfinite(slope)):
             return E1
-        return E1 + (target - s1) / slope
+        E2 = E1 + (target - s1) / slope
+        if abs(E2 - E1) <= 3e-3 * abs(E1 - E0):
+            return E2  # the linear part's slope was within 0.3 %: E2 is second-order close
+        s2 = self._s_after(x, E2, ref_next)
+        slope = (s2 - s1) / (E2 - E1)
+        if not (slope > 0.0 and math.isfinite(slope)):
+            return E2
+        return E2 + (target - s2) / slope
 
 
 def limit(E: float, E_max: float) -> float:

@@ -178,3 +178,28 @@ def test_sampled_law_hits_its_target_surface():
         x = law.integrator.step(x, E, gains.Ts)
         s_next = model.backstepping_terms(rm, gains, x, model.reference(refset, t + gains.Ts, none)).s
         assert s_next == pytest.approx(math.exp(-gains.k1 * gains.Ts) * bt.s, rel=1e-6, abs=1e-9)
+
+
+def test_sampled_law_hits_its_target_from_states_off_the_trajectory():
+    """From random states (torque far from quasi-static, |omega1| <= 2 rad/s) the held
+    voltage still puts s at exp(-k1 Ts) s after the step, checked with the same
+    prediction: within 1e-6 rad/s (2.4e-7 measured; one step with the linear part's
+    slope alone misses by up to 4e-3 rad/s on these states)."""
+    import random
+
+    rng = random.Random(5)
+    rm = model.ReducedModel(model.FingerParameters())
+    gains = model.ControllerGains()
+    law = model.SampledLaw(rm, gains)
+    checked = 0
+    for _ in range(300):
+        x = (rng.uniform(-1.5, 1.5), rng.uniform(-2.0, 2.0), rng.uniform(-0.3, 0.3))
+        ref = model.Reference(rng.uniform(-1.0, 1.0), rng.uniform(-2.0, 2.0), 0.0, 0.0)
+        ref_next = model.Reference(ref.theta + gains.Ts * ref.dtheta, ref.dtheta, 0.0, 0.0)
+        bt = model.backstepping_terms(rm, gains, x, ref)
+        E = law.voltage(x, bt, ref_next)
+        if abs(E) > gains.E_max:
+            continue  # clipped anyway
+        checked += 1
+        assert abs(law._s_after(x, E, ref_next) - law.decay * bt.s) < 1e-6, (x, ref, E)
+    assert checked > 250

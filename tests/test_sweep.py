@@ -28,16 +28,17 @@ def test_tiny_sweep_rows_match_single_runs(fmus, tmp_path):
 
 
 def test_sweep_runs_on_a_scheduler_given_by_address(fmus):
-    """The same runs through a separately started Dask cluster give the same rows."""
+    """The same runs through a separately started Dask cluster, whose worker runs two
+    threads (each with its own kept FMUs), give the same rows."""
     from dask.distributed import LocalCluster
 
-    specs = mismatch_specs(2, 0.2, seed=5)
+    specs = mismatch_specs(6, 0.2, seed=5)
     local, _ = run_sweep(specs, fmus["plant"], fmus["controller"], "cubic", 2, 0.5,
                          workers=1, progress=False)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
                       dashboard_address=None) as cluster:
         remote, rate = run_sweep(specs, fmus["plant"], fmus["controller"], "cubic", 2, 0.5,
                                  scheduler=cluster.scheduler_address, progress=False)
     assert rate > 0
-    assert [r["status"] for r in remote] == ["ok", "ok"]
+    assert [r["status"] for r in remote] == ["ok"] * 6
     assert remote == local
