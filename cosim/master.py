@@ -220,14 +220,8 @@ class Slave:
 def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print
            ) -> Iterator[dict[str, Slave]]:
     """Slaves for {instance name: FMU path}, freed on every path out, errors included."""
-    slaves: dict[str, Slave] = {}
-    try:
-        for name, path in fmus.items():
-            slaves[name] = Slave(str(path), name, echo)
+    with SlaveCache().loaded(fmus, echo) as slaves:  # a cache that keeps nothing
         yield slaves
-    finally:
-        for s in slaves.values():
-            s.close()
 
 
 class SlaveCache:
@@ -325,8 +319,8 @@ class Master:
         for c in connections:
             slaves[c.src].vr(c.src_var)
             slaves[c.dst].vr(c.dst_var)
-        feed = {name: s.feedthrough() for name, s in slaves.items()}
-        self.order = evaluation_order(connections, feed) if scheme == "gauss-seidel" \
+        self._feed = {name: s.feedthrough() for name, s in slaves.items()}
+        self.order = evaluation_order(connections, self._feed) if scheme == "gauss-seidel" \
             else list(connections)
         # Consecutive connections between the same two slaves go in one get and one set.
         self._groups: list[tuple[str, list[int], str, list[int]]] = []
@@ -362,7 +356,7 @@ class Master:
         where: list[tuple[int, int]] = []  # per recorded value: (get, position in its buffer)
         for name, names in record.items():
             slave = self.slaves[name]
-            feed = slave.feedthrough()
+            feed = self._feed[name]
             mine = [n for n, (kind, g) in enumerate(order) if kind == "get" and gets[g][0] == name]
             last = mine[-1] if mine else None
             set_here = {vr: (g, pos) for kind, g in order if kind == "set" and sets[g][0] == name
