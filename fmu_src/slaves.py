@@ -159,6 +159,10 @@ class _ContractSlave(Fmi2Slave):
         """All outputs, by name."""
         raise NotImplementedError
 
+    def _nan_outputs(self) -> dict[str, float]:
+        """Every output NaN: what a slave reports when its outputs cannot be computed."""
+        return dict.fromkeys(self._real_out.values(), math.nan)
+
     # --- FMU state (fmi2GetFMUstate / fmi2SerializeFMUstate) ------------------------------
 
     # Attributes beyond the FMI variables that a step depends on; subclasses extend it.
@@ -281,7 +285,7 @@ class FingerPlant(_ContractSlave):
             except (ValueError, ArithmeticError):
                 # invalid parameters: exitInitializationMode reports them with names and
                 # values; a getter must not raise (pythonfmu would corrupt its references)
-                return dict.fromkeys(self._real_out.values(), math.nan)
+                return self._nan_outputs()
         else:
             m, x = self._model, self.x
         th, w, tau = x
@@ -348,7 +352,6 @@ class BacksteppingController(_ContractSlave):
         self._warned_step = False
         self._saturated = False  # E is at the limit (one warning per episode)
         self._initialized = False
-        self._outputs_names = [v.name for v in self.variables if v.causality == "output"]
 
     def _settings(self):
         gains = model.ControllerGains(self.lam, self.k1, self.k2, self.Ts, self.E_max)
@@ -403,12 +406,12 @@ class BacksteppingController(_ContractSlave):
             except (ValueError, ArithmeticError):
                 # reported with names and values at exitInitializationMode; a getter
                 # must not raise (pythonfmu would corrupt its references)
-                return dict.fromkeys(self._outputs_names, math.nan)
+                return self._nan_outputs()
         try:
             return self._outputs_for(self._gains, self._refset, self._model, self._law)
         except (ValueError, ArithmeticError) as exc:
             self.error(f"the control law failed at t = {self.time!r}: {exc!r}; E is NaN")
-            return dict.fromkeys(self._outputs_names, math.nan)
+            return self._nan_outputs()
 
     def _outputs_for(
         self, gains: model.ControllerGains, refset: model.ReferenceSettings,
@@ -420,7 +423,7 @@ class BacksteppingController(_ContractSlave):
             bad = next(n for n, v in zip(("theta1", "omega1", "tau_a"), x) if not math.isfinite(v))
             if self._model is not None:
                 self.error(f"input {bad} = {getattr(self, bad)!r} at t = {self.time!r}: E is NaN")
-            return dict.fromkeys(self._outputs_names, math.nan)
+            return self._nan_outputs()
         external = _NO_REFERENCE if refset.kind != model.REFERENCE_EXTERNAL else model.Reference(
             self.theta1_ref, self.dtheta1_ref, self.ddtheta1_ref, self.dddtheta1_ref
         )
