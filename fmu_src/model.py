@@ -386,8 +386,7 @@ class HeldVoltageIntegrator:
     def __init__(self, model: ReducedModel, max_substep: float = 5e-3) -> None:
         self.model = model
         self.max_substep = max_substep  # s
-        self._last_key: tuple | None = None
-        self._last_functions: list = []
+        # The linear part of the last step's start (law 2 predicts several voltages from one)
         self._last_start: tuple | None = None
         self._last_linear: tuple = ()
 
@@ -405,12 +404,9 @@ class HeldVoltageIntegrator:
         J12 = 1.0 / M  # 1/(kg.m^2)
         J21 = -m.b  # N.m/rad
         J22 = -m.a  # 1/s
-        key = (J11, J12, hs)
-        if key != self._last_key:  # repeated predictions from one state share them
-            self._last_functions = _matrix_functions(J11, J12, J21, J22, hs)
-            self._last_key = key
+        functions = _matrix_functions(J11, J12, J21, J22, hs)
         self._last_start = (x[0], x[1], h)
-        self._last_linear = (nsub, hs, J11, J12, self._last_functions, M, Phi)
+        self._last_linear = (nsub, hs, J11, J12, functions, M, Phi)
         return self._last_linear
 
     def voltage_gain(self, x: tuple, h: float) -> tuple[float, float]:
@@ -612,18 +608,19 @@ class SampledLaw:
         E1 = E0 + (target - s0) / gain
         if abs(E1 - E0) <= 1e-12 * max(1.0, abs(E0)):
             return E1  # the guess is on target to rounding
-        s1 = self._s_after(x, E1, ref_next)
-        slope = (s1 - s0) / (E1 - E0)  # rad/s per V
-        if not (slope > 0.0 and math.isfinite(slope)):
-            return E1
-        E2 = E1 + (target - s1) / slope
-        if abs(E2 - E1) <= 3e-3 * abs(E1 - E0):
-            return E2  # the linear part's slope was within 0.3 %: E2 is second-order close
-        s2 = self._s_after(x, E2, ref_next)
-        slope = (s2 - s1) / (E2 - E1)
-        if not (slope > 0.0 and math.isfinite(slope)):
-            return E2
-        return E2 + (target - s2) / slope
+        # Secant steps through the last two predictions: one when the linear part's slope
+        # was within 0.3 % (the next voltage is then second-order close), else a second.
+        Ea, sa, Eb = E0, s0, E1
+        for _ in range(2):
+            sb = self._s_after(x, Eb, ref_next)
+            slope = (sb - sa) / (Eb - Ea)  # rad/s per V
+            if not (slope > 0.0 and math.isfinite(slope)):
+                return Eb
+            E = Eb + (target - sb) / slope
+            if abs(E - Eb) <= 3e-3 * abs(Eb - Ea):
+                return E
+            Ea, sa, Eb = Eb, sb, E
+        return E
 
 
 def limit(E: float, E_max: float) -> float:
