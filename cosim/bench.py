@@ -225,7 +225,6 @@ def profile_report(plant: Path, controller: Path, per_step_us: float | None = No
     import pstats
 
     prof = cProfile.Profile()
-    run = None
     prof.enable()
     run = run_scenario(plant, controller, "cubic", 2, echo=None)
     prof.disable()

@@ -101,28 +101,19 @@ def _initialized(fmus, which, values=None):
     return s
 
 
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
-def test_plant_rejects_non_finite_input_at_the_step(fmus, bad):
-    s = _initialized(fmus, "plant")
+@pytest.mark.parametrize("which, name, bad", [
+    ("plant", "E", math.nan), ("plant", "E", math.inf), ("plant", "E", -math.inf),
+    ("controller", "theta1", math.nan), ("controller", "omega1", math.nan),
+    ("controller", "tau_a", math.nan),
+])
+def test_non_finite_input_is_rejected_at_the_step(fmus, which, name, bad):
+    s = _initialized(fmus, which)
     try:
-        s.fmu.setReal([s.vr("E")], [bad])
+        s.fmu.setReal([s.vr(name)], [bad])
         with pytest.raises(FMICallException) as exc:
             s.fmu.doStep(0.0, 0.01)
         assert exc.value.status == 2
-        assert f"input E = {bad!r}" in s.log[-1].message
-    finally:
-        s.close()
-
-
-@pytest.mark.parametrize("name", ["theta1", "omega1", "tau_a"])
-def test_controller_rejects_non_finite_sensor_at_the_step(fmus, name):
-    s = _initialized(fmus, "controller")
-    try:
-        s.fmu.setReal([s.vr(name)], [math.nan])
-        with pytest.raises(FMICallException) as exc:
-            s.fmu.doStep(0.0, 0.01)
-        assert exc.value.status == 2
-        assert f"input {name} = nan" in s.log[-1].message
+        assert f"input {name} = {bad!r}" in s.log[-1].message
     finally:
         s.close()
 

@@ -15,14 +15,18 @@ def _by_name(slave):
     return {v.name: vr for vr, v in slave.vars.items()}
 
 
-def _plant(**params):
-    s = FingerPlant(instance_name="p")
+def _initialized(cls, name, **params):
+    s = cls(instance_name=name)
     for k, v in params.items():
         setattr(s, k, v)
     s.setup_experiment(0.0, None, None)
     s.enter_initialization_mode()
     s.exit_initialization_mode()
     return s
+
+
+def _plant(**params):
+    return _initialized(FingerPlant, "p", **params)
 
 
 def test_value_references_follow_the_contract_order():
@@ -90,13 +94,7 @@ def test_plant_discards_a_diverging_step():
 
 
 def _controller(**params):
-    c = BacksteppingController(instance_name="c")
-    for k, v in params.items():
-        setattr(c, k, v)
-    c.setup_experiment(0.0, None, None)
-    c.enter_initialization_mode()
-    c.exit_initialization_mode()
-    return c
+    return _initialized(BacksteppingController, "c", **params)
 
 
 def test_controller_has_direct_feedthrough():
