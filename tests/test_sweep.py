@@ -39,6 +39,9 @@ def test_sweep_runs_on_a_scheduler_given_by_address(fmus):
                       dashboard_address=None) as cluster:
         remote, rate = run_sweep(specs, fmus["plant"], fmus["controller"], "cubic", 2, 0.5,
                                  scheduler=cluster.scheduler_address, progress=False)
+        prefix = cluster.scheduler.task_prefixes.get("run_one")
+        ran_here = prefix.state_counts["memory"] if prefix is not None else 0
+    assert ran_here == 6  # the runs went through that scheduler, not a cluster of its own
     assert rate > 0
     assert [r["status"] for r in remote] == ["ok"] * 6
     assert remote == local
