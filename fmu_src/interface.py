@@ -10,8 +10,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from enum import IntEnum
 
-from .model import ControllerGains, FingerParameters, ReferenceSettings
+from .model import (
+    FINITE,
+    Bound,
+    ControllerGains,
+    FingerParameters,
+    Law,
+    ReferenceKind,
+    ReferenceSettings,
+    describe_codes,
+    fmi_name,
+)
 
 DEG = 180.0 / math.pi  # deg per rad
 
@@ -54,6 +65,34 @@ class Var:
     variability: str | None = None  # None: "fixed" for parameters, "continuous" else
     depends: tuple[str, ...] = ()  # outputs: the inputs they depend on at an instant
     init_depends: tuple[str, ...] = ()  # outputs: extra exact-initial variables at init
+    bound: Bound | None = None  # Real parameters and checked inputs: what values are valid
+    codes: type[IntEnum] | None = None  # Integer parameters: the registry of valid codes
+
+    @property
+    def min(self) -> float | int | None:
+        """The modelDescription's min (a strict lower bound is written as the bound)."""
+        if self.codes is not None:
+            return min(int(c) for c in self.codes)
+        return self.bound.lower if self.bound is not None else None
+
+    @property
+    def max(self) -> float | int | None:
+        """The modelDescription's max."""
+        if self.codes is not None:
+            return max(int(c) for c in self.codes)
+        return self.bound.upper if self.bound is not None else None
+
+    @property
+    def rule(self) -> str | None:
+        """The validity rule in words, as the description states it."""
+        if self.codes is not None:
+            return describe_codes(self.codes)
+        return self.bound.text() if self.bound is not None else None
+
+    @property
+    def full_description(self) -> str:
+        """The description with the validity rule appended, as written for hosts."""
+        return self.description if self.rule is None else f"{self.description} ({self.rule})"
 
     @property
     def display_unit(self) -> str | None:
@@ -99,9 +138,15 @@ PLANT_PARAMETER_NAMES = tuple(_PLANT_PARAMS)
 _DEFAULT_PLANT = FingerParameters()
 
 
+def bound_of(cls: type, name: str) -> Bound:
+    """The bound a model parameter dataclass declares for its FMI variable `name`."""
+    return next(f.metadata["bound"] for f in fields(cls) if fmi_name(f) == name)
+
+
 def _plant_parameters(prefix: str = "") -> list[Var]:
     return [
-        Var(name, "Real", "parameter", f"{prefix}{text}", getattr(_DEFAULT_PLANT, name), unit)
+        Var(name, "Real", "parameter", f"{prefix}{text}", getattr(_DEFAULT_PLANT, name), unit,
+            bound=bound_of(FingerParameters, name))
         for name, (unit, text) in _PLANT_PARAMS.items()
     ]
 
@@ -112,8 +157,11 @@ _START = ("theta1_start", "omega1_start", "start_at_equilibrium")
 _INIT_TAU = ("theta1_start", "start_at_equilibrium") + _GEOMETRY
 _INIT_ALL = _START + PLANT_PARAMETER_NAMES
 
+THETA1_LIMIT_BOUND = Bound(lower=0.0, lower_strict=True, allow_inf=True)
+
 PLANT_VARIABLES: tuple[Var, ...] = (
-    Var("E", "Real", "input", "motor input voltage, held over the communication step", 0.0, "V"),
+    Var("E", "Real", "input", "motor input voltage, held over the communication step", 0.0, "V",
+        bound=FINITE),
     Var("theta1", "Real", "output", "proximal joint angle from the x axis", None, "rad",
         init_depends=("theta1_start",)),
     Var("omega1", "Real", "output", "proximal joint angular velocity", None, "rad/s",
@@ -129,18 +177,21 @@ PLANT_VARIABLES: tuple[Var, ...] = (
     Var("slider_x", "Real", "output", "slider displacement r1*theta1", None, "m",
         init_depends=("theta1_start", "r1")),
     *_plant_parameters(),
-    Var("theta1_start", "Real", "parameter", "initial proximal joint angle", 0.0, "rad"),
-    Var("omega1_start", "Real", "parameter", "initial proximal joint velocity", 0.0, "rad/s"),
+    Var("theta1_start", "Real", "parameter",
+        "initial proximal joint angle, within +-theta1_limit", 0.0, "rad", bound=FINITE),
+    Var("omega1_start", "Real", "parameter", "initial proximal joint velocity", 0.0, "rad/s",
+        bound=FINITE),
     Var("start_at_equilibrium", "Boolean", "parameter",
         "start with the motor torque that holds the finger at rest at theta1_start "
         "(false: start with zero current)", True),
     Var("theta1_limit", "Real", "parameter",
         "joint-angle bound: a step that leaves |theta1| <= theta1_limit is discarded "
-        "(inf: only a non-finite state is)",
-        math.pi, "rad"),
+        "(inf: only a non-finite state is; tunable between steps)",
+        math.pi, "rad", variability="tunable", bound=THETA1_LIMIT_BOUND),
 )
 
 _DEFAULT_GAINS = ControllerGains()
+DEFAULT_LAW = Law.SAMPLED
 _DEFAULT_REF = ReferenceSettings()
 _SENSORS = ("theta1", "omega1", "tau_a")
 _REF_INPUTS = ("theta1_ref", "dtheta1_ref", "ddtheta1_ref", "dddtheta1_ref")
@@ -152,9 +203,10 @@ _REF_PARAMS = ("reference", "step_amplitude", "step_time", "cubic_a2", "cubic_a3
 _E_DEPENDS = _SENSORS + _REF_INPUTS
 
 CONTROLLER_VARIABLES: tuple[Var, ...] = (
-    Var("theta1", "Real", "input", "measured proximal joint angle", 0.0, "rad"),
-    Var("omega1", "Real", "input", "measured proximal joint velocity", 0.0, "rad/s"),
-    Var("tau_a", "Real", "input", "measured motor torque", 0.0, "N.m"),
+    Var("theta1", "Real", "input", "measured proximal joint angle", 0.0, "rad", bound=FINITE),
+    Var("omega1", "Real", "input", "measured proximal joint velocity", 0.0, "rad/s",
+        bound=FINITE),
+    Var("tau_a", "Real", "input", "measured motor torque", 0.0, "N.m", bound=FINITE),
     Var("theta1_ref", "Real", "input", "external reference angle (reference = 0)", 0.0, "rad"),
     Var("dtheta1_ref", "Real", "input", "first derivative of the external reference",
         0.0, "rad/s"),
@@ -177,24 +229,28 @@ CONTROLLER_VARIABLES: tuple[Var, ...] = (
         depends=_SENSORS + _REF_INPUTS[:3], init_depends=_CTRL_ALL_PARAMS),
     Var("x3d", "Real", "output", "virtual control, the desired motor torque (eq. 23)", None,
         "N.m", depends=_SENSORS[:2] + _REF_INPUTS[:3], init_depends=_CTRL_ALL_PARAMS),
-    Var("lambda", "Real", "parameter", "error surface slope", _DEFAULT_GAINS.lam, "1/s"),
-    Var("k1", "Real", "parameter", "decay rate of s", _DEFAULT_GAINS.k1, "1/s"),
-    Var("k2", "Real", "parameter", "decay rate of eta (law 1)", _DEFAULT_GAINS.k2, "1/s"),
+    Var("lambda", "Real", "parameter", "error surface slope", _DEFAULT_GAINS.lam, "1/s",
+        bound=bound_of(ControllerGains, "lambda")),
+    Var("k1", "Real", "parameter", "decay rate of s", _DEFAULT_GAINS.k1, "1/s",
+        bound=bound_of(ControllerGains, "k1")),
+    Var("k2", "Real", "parameter", "decay rate of eta (law 1)", _DEFAULT_GAINS.k2, "1/s",
+        bound=bound_of(ControllerGains, "k2")),
     *_plant_parameters("controller model: "),
-    Var("law", "Integer", "parameter",
-        "1 = the paper's eq. (31), 2 = sampled-data backstepping for a held voltage", 2),
+    Var("law", "Integer", "parameter", "control law", int(DEFAULT_LAW), codes=Law),
     Var("Ts", "Real", "parameter", "sampling period law 2 holds the voltage for",
-        _DEFAULT_GAINS.Ts, "s"),
-    Var("E_max", "Real", "parameter", "voltage limit", _DEFAULT_GAINS.E_max, "V"),
-    Var("reference", "Integer", "parameter",
-        "0 = external inputs, 1 = step, 2 = cubic polynomial", _DEFAULT_REF.kind),
+        _DEFAULT_GAINS.Ts, "s", bound=bound_of(ControllerGains, "Ts")),
+    Var("E_max", "Real", "parameter", "voltage limit", _DEFAULT_GAINS.E_max, "V",
+        bound=bound_of(ControllerGains, "E_max")),
+    Var("reference", "Integer", "parameter", "reference in use", int(_DEFAULT_REF.kind),
+        codes=ReferenceKind),
     Var("step_amplitude", "Real", "parameter", "step reference amplitude",
-        _DEFAULT_REF.step_amplitude, "rad"),
-    Var("step_time", "Real", "parameter", "step reference time", _DEFAULT_REF.step_time, "s"),
+        _DEFAULT_REF.step_amplitude, "rad", bound=bound_of(ReferenceSettings, "step_amplitude")),
+    Var("step_time", "Real", "parameter", "step reference time", _DEFAULT_REF.step_time, "s",
+        bound=bound_of(ReferenceSettings, "step_time")),
     Var("cubic_a2", "Real", "parameter", "cubic reference a2 in a2*t^2 + a3*t^3",
-        _DEFAULT_REF.cubic_a2, "rad/s2"),
+        _DEFAULT_REF.cubic_a2, "rad/s2", bound=bound_of(ReferenceSettings, "cubic_a2")),
     Var("cubic_a3", "Real", "parameter", "cubic reference a3 in a2*t^2 + a3*t^3",
-        _DEFAULT_REF.cubic_a3, "rad/s3"),
+        _DEFAULT_REF.cubic_a3, "rad/s3", bound=bound_of(ReferenceSettings, "cubic_a3")),
 )
 
 PLANT_DESCRIPTION = (
@@ -209,3 +265,33 @@ CONTROLLER_DESCRIPTION = (
 
 # (startTime, stopTime, stepSize) [s] of both FMUs' DefaultExperiment
 DEFAULT_EXPERIMENT = (0.0, 10.0, 0.01)
+
+
+def variable(variables: tuple[Var, ...], name: str) -> Var:
+    """The contract variable `name` of a variable list."""
+    return next(v for v in variables if v.name == name)
+
+
+def validity(v: Var, value: float | int | bool) -> str | None:
+    """What is wrong with value for variable v in words ('must be > 0'), or None."""
+    if v.codes is not None:
+        return None if value in {int(c) for c in v.codes} else (
+            f"is not a known code ({describe_codes(v.codes)})")
+    if v.bound is not None:
+        return v.bound.violation(value)
+    return None
+
+
+# --- the FMI 2.0 co-simulation state machine (names shared by the Python and C FMUs) ------
+
+FMI_STATES = ("instantiated", "initialization mode", "step complete", "step failed",
+              "terminated", "error", "fatal")
+
+
+def allowed_set_states(v: Var) -> tuple[str, ...]:
+    """States in which fmi2Set* may change variable v (FMI 2.0, table of 4.2.4)."""
+    if v.causality == "output":
+        return ()
+    if v.causality == "input" or v.fmi_variability == "tunable":
+        return ("instantiated", "initialization mode", "step complete")
+    return ("instantiated", "initialization mode")

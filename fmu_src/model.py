@@ -14,87 +14,192 @@ from __future__ import annotations
 
 import cmath
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
+from enum import IntEnum
 from typing import NamedTuple
 
-LAW_PAPER = 1
-LAW_SAMPLED = 2
+# --- codes and bounds: the one registry of what a parameter may be ----------------------
 
-REFERENCE_EXTERNAL = 0
-REFERENCE_STEP = 1
-REFERENCE_CUBIC = 2
+
+class Law(IntEnum):
+    """Codes of parameter `law`."""
+
+    PAPER = 1
+    SAMPLED = 2
+
+
+class ReferenceKind(IntEnum):
+    """Codes of parameter `reference`."""
+
+    EXTERNAL = 0
+    STEP = 1
+    CUBIC = 2
+
+
+# What each code means, per registry (IntEnum members of two registries compare equal)
+CODE_TEXT: dict[type[IntEnum], dict[int, str]] = {
+    Law: {
+        Law.PAPER: "the paper's eq. (31)",
+        Law.SAMPLED: "sampled-data backstepping for a held voltage",
+    },
+    ReferenceKind: {
+        ReferenceKind.EXTERNAL: "external inputs",
+        ReferenceKind.STEP: "step",
+        ReferenceKind.CUBIC: "cubic polynomial",
+    },
+}
+
+LAW_PAPER = Law.PAPER
+LAW_SAMPLED = Law.SAMPLED
+REFERENCE_EXTERNAL = ReferenceKind.EXTERNAL
+REFERENCE_STEP = ReferenceKind.STEP
+REFERENCE_CUBIC = ReferenceKind.CUBIC
+
+
+def describe_codes(codes: type[IntEnum]) -> str:
+    """'1 = ..., 2 = ...' for a code registry."""
+    return ", ".join(f"{int(c)} = {CODE_TEXT[codes][c]}" for c in codes)
+
+
+def code_of(codes: type[IntEnum], name: str, value: int) -> IntEnum:
+    """The member of codes with that value, or ValueError naming the parameter and value."""
+    try:
+        return codes(value)
+    except ValueError:
+        raise ValueError(
+            f"parameter {name} = {value!r} is not a known code ({describe_codes(codes)})"
+        ) from None
+
+
+@dataclass(frozen=True)
+class Bound:
+    """What values a Real parameter or input may take.
+
+    Finite unless allow_inf (+inf only); at least `lower` (strictly above it when
+    lower_strict); at most `upper`. None: no bound on that side.
+    """
+
+    lower: float | None = None
+    upper: float | None = None
+    lower_strict: bool = False
+    allow_inf: bool = False
+
+    def violation(self, value: float) -> str | None:
+        """What is wrong with value ('must be > 0', 'is not finite'), or None."""
+        if math.isnan(value) or (math.isinf(value) and not (self.allow_inf and value > 0.0)):
+            if not (math.isinf(value) and self.lower is not None and value < 0.0):
+                return "is not finite"
+        if self.lower is not None:
+            if self.lower_strict and not value > self.lower:
+                return f"must be > {self.lower:g}"
+            if not self.lower_strict and not value >= self.lower:
+                return f"must be >= {self.lower:g}"
+        if self.upper is not None and not value <= self.upper:
+            return f"must be <= {self.upper:g}"
+        return None
+
+    def text(self) -> str:
+        """The rule in words, for descriptions: '> 0', '>= 0', 'finite'."""
+        parts = []
+        if self.lower is not None:
+            parts.append(f"{'>' if self.lower_strict else '>='} {self.lower:g}")
+        if self.upper is not None:
+            parts.append(f"<= {self.upper:g}")
+        if not parts:
+            return "finite"
+        return " and ".join(parts) + (", inf allowed" if self.allow_inf else "")
+
+
+FINITE = Bound()
+POSITIVE = Bound(lower=0.0, lower_strict=True)
+NON_NEGATIVE = Bound(lower=0.0)
+
+
+def check_value(name: str, value: float, bound: Bound) -> None:
+    """ValueError 'parameter NAME = VALUE must be ...' when value breaks bound."""
+    problem = bound.violation(value)
+    if problem is not None:
+        raise ValueError(f"parameter {name} = {value!r} {problem}")
+
+
+def _param(default: float, bound: Bound, name: str | None = None):
+    """A dataclass field with its bound (and its FMI name where it differs)."""
+    meta = {"bound": bound} if name is None else {"bound": bound, "fmi_name": name}
+    return field(default=default, metadata=meta)
+
+
+def fmi_name(f) -> str:
+    """FMI variable name of a parameter dataclass field."""
+    return f.metadata.get("fmi_name", f.name)
+
+
+def _validate(obj) -> None:
+    for f in fields(obj):
+        bound = f.metadata.get("bound")
+        if bound is not None:
+            check_value(fmi_name(f), getattr(obj, f.name), bound)
 
 
 @dataclass(frozen=True)
 class FingerParameters:
-    """Finger, slider and DC-motor parameters (DESIGN §1 defaults)."""
+    """Finger, slider and DC-motor parameters (DESIGN §1 defaults), each with its bound.
 
-    m1: float = 0.050  # kg, proximal link mass
-    m2: float = 0.040  # kg, distal link mass
-    l1: float = 0.060  # m, proximal link length
-    l2: float = 0.040  # m, distal link length
-    r1: float = 0.010  # m, proximal joint pulley radius
-    r2: float = 0.008  # m, distal joint pulley radius
-    ra: float = 0.010  # m, motor pulley radius
-    J: float = 1.5e-4  # kg.m^2, motor rotor inertia
-    B: float = 0.03  # N.m.s/rad, motor viscous damping
-    m_slider: float = 0.020  # kg, slider mass
-    k_s1: float = 0.05  # N.m/rad, proximal joint spring
-    k_s2: float = 0.03  # N.m/rad, distal joint spring
-    g: float = 9.81  # m/s^2, gravity along -y in the finger plane
-    L: float = 0.5e-3  # H, armature inductance
-    Ra: float = 2.0  # Ohm, armature resistance
-    Kt: float = 0.025  # N.m/A, torque constant
-    Kb: float = 0.025  # V.s/rad, back-EMF constant
+    Zero is valid for the springs, the damping and the slider mass; g may have either
+    sign (gravity along -y or +y of the finger plane) or be zero.
+    """
+
+    m1: float = _param(0.050, POSITIVE)  # kg, proximal link mass
+    m2: float = _param(0.040, POSITIVE)  # kg, distal link mass
+    l1: float = _param(0.060, POSITIVE)  # m, proximal link length
+    l2: float = _param(0.040, POSITIVE)  # m, distal link length
+    r1: float = _param(0.010, POSITIVE)  # m, proximal joint pulley radius
+    r2: float = _param(0.008, POSITIVE)  # m, distal joint pulley radius
+    ra: float = _param(0.010, POSITIVE)  # m, motor pulley radius
+    J: float = _param(1.5e-4, POSITIVE)  # kg.m^2, motor rotor inertia
+    B: float = _param(0.03, NON_NEGATIVE)  # N.m.s/rad, motor viscous damping
+    m_slider: float = _param(0.020, NON_NEGATIVE)  # kg, slider mass
+    k_s1: float = _param(0.05, NON_NEGATIVE)  # N.m/rad, proximal joint spring
+    k_s2: float = _param(0.03, NON_NEGATIVE)  # N.m/rad, distal joint spring
+    g: float = _param(9.81, FINITE)  # m/s^2, gravity along -y in the finger plane
+    L: float = _param(0.5e-3, POSITIVE)  # H, armature inductance
+    Ra: float = _param(2.0, POSITIVE)  # Ohm, armature resistance
+    Kt: float = _param(0.025, POSITIVE)  # N.m/A, torque constant
+    Kb: float = _param(0.025, POSITIVE)  # V.s/rad, back-EMF constant
 
     def validate(self) -> None:
-        """Raise ValueError naming the first parameter that is not physically valid.
-
-        Zero is valid for the springs, the damping and the slider mass; g may have either
-        sign (gravity along -y or +y of the finger plane) or be zero.
-        """
-        nonneg = {"k_s1", "k_s2", "B", "m_slider"}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not math.isfinite(value):
-                raise ValueError(f"parameter {f.name} = {value!r} is not finite")
-            if f.name == "g":
-                continue
-            if f.name in nonneg:
-                if value < 0.0:
-                    raise ValueError(f"parameter {f.name} = {value!r} must be >= 0")
-            elif value <= 0.0:
-                raise ValueError(f"parameter {f.name} = {value!r} must be > 0")
+        """Raise ValueError naming the first parameter outside its bound."""
+        _validate(self)
 
 
 @dataclass(frozen=True)
 class ControllerGains:
     """Backstepping gains (paper values) and the sampled-data settings."""
 
-    lam: float = 3.4  # 1/s, error-surface slope lambda in s = de/dt + lambda*e
-    k1: float = 28.0  # 1/s, decay rate of s
-    k2: float = 40.0  # 1/s, decay rate of eta (law 1)
-    Ts: float = 0.01  # s, sampling period the held voltage is designed for (law 2)
-    E_max: float = 24.0  # V, voltage limit
+    lam: float = _param(3.4, POSITIVE, "lambda")  # 1/s, slope lambda in s = de/dt + lambda*e
+    k1: float = _param(28.0, POSITIVE)  # 1/s, decay rate of s
+    k2: float = _param(40.0, POSITIVE)  # 1/s, decay rate of eta (law 1)
+    Ts: float = _param(0.01, POSITIVE)  # s, sampling period the held voltage is designed for
+    E_max: float = _param(24.0, POSITIVE)  # V, voltage limit
 
     def validate(self) -> None:
-        """Raise ValueError naming the first gain that is not valid."""
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not math.isfinite(value) or value <= 0.0:
-                name = "lambda" if f.name == "lam" else f.name
-                raise ValueError(f"parameter {name} = {value!r} must be finite and > 0")
+        """Raise ValueError naming the first gain outside its bound."""
+        _validate(self)
 
 
 @dataclass(frozen=True)
 class ReferenceSettings:
     """Which reference the controller follows, and its shape parameters."""
 
-    kind: int = REFERENCE_STEP  # 0 external, 1 step, 2 cubic polynomial
-    step_amplitude: float = math.radians(60.0)  # rad
-    step_time: float = 0.0  # s
-    cubic_a2: float = 0.0314  # rad/s^2, theta1_d = a2*t^2 + a3*t^3
-    cubic_a3: float = -0.0021  # rad/s^3
+    kind: int = field(default=ReferenceKind.STEP, metadata={"fmi_name": "reference"})
+    step_amplitude: float = _param(math.radians(60.0), FINITE)  # rad
+    step_time: float = _param(0.0, FINITE)  # s
+    cubic_a2: float = _param(0.0314, FINITE)  # rad/s^2, theta1_d = a2*t^2 + a3*t^3
+    cubic_a3: float = _param(-0.0021, FINITE)  # rad/s^3
+
+    def validate(self) -> None:
+        """Raise ValueError for an unknown reference code or a non-finite shape parameter."""
+        code_of(ReferenceKind, "reference", self.kind)
+        _validate(self)
 
 
 class Reference(NamedTuple):
@@ -275,6 +380,8 @@ class ReducedModel:
 
 # --- fixed-step exponential integrator for the held-voltage step --------------------------
 
+MAX_SUBSTEP = 5e-3  # s, longest inner step of the plant's integrator
+MAX_SUBSTEPS = 10_000  # inner steps one communication step may take: bounds its run time
 _SERIES_RADIUS = 0.1  # below |z|, phi functions by Taylor series (no cancellation)
 _SERIES_TERMS = 10  # 0.1^10/10! < 1e-16
 
@@ -383,12 +490,16 @@ class HeldVoltageIntegrator:
     1e-8 rad of a tight-tolerance implicit integration.
     """
 
-    def __init__(self, model: ReducedModel, max_substep: float = 5e-3) -> None:
+    def __init__(self, model: ReducedModel, max_substep: float = MAX_SUBSTEP) -> None:
         self.model = model
         self.max_substep = max_substep  # s
         # The linear part of the last step's start (law 2 predicts several voltages from one)
         self._last_start: tuple | None = None
         self._last_linear: tuple = ()
+
+    def substeps(self, h: float) -> int:
+        """Number of inner steps for an interval of h seconds."""
+        return max(1, math.ceil(h / self.max_substep - 1e-9))
 
     def _linear_part(self, x: tuple, h: float) -> tuple:
         """Substeps, substep length, J11, J12, the matrix functions, M'' and Phi for a step
@@ -396,7 +507,7 @@ class HeldVoltageIntegrator:
         if (x[0], x[1], h) == self._last_start:
             return self._last_linear
         m = self.model
-        nsub = max(1, math.ceil(h / self.max_substep - 1e-9))
+        nsub = self.substeps(h)
         hs = h / nsub  # s
         M, _, Phi, _, dPhi_dw = m.terms(x[0], x[1])
         # Linear part: (w, tau)' = [[J11, J12], [J21, J22]] (w, tau) + (Nw, Nt), th' = w

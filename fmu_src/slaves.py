@@ -13,27 +13,37 @@ from typing import NoReturn
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
-from pythonfmu.variables import Boolean, Integer, Real
+from pythonfmu.variables import Boolean, Integer, Real, String
 
 from . import model
 from .interface import (
     CONTROLLER_DESCRIPTION,
     CONTROLLER_VARIABLES,
     DEFAULT_EXPERIMENT,
+    FMI_STATES,
     PLANT_DESCRIPTION,
     PLANT_PARAMETER_NAMES,
     PLANT_VARIABLES,
     Var,
+    allowed_set_states,
+    validity,
 )
 
 _NO_REFERENCE = model.Reference(0.0, 0.0, 0.0, 0.0)  # stands in when the reference is internal
-_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
-_CAST = {"Real": float, "Integer": int, "Boolean": bool}
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
 
 
 def _attr(name: str) -> str:
     """Python attribute holding FMI variable `name` ('lambda' is a keyword)."""
     return "lam" if name == "lambda" else name
+
+
+class FMICallRejected(Exception):
+    """A call the FMU refuses; its repr is the message, so a host's log shows words."""
+
+    def __repr__(self) -> str:
+        return str(self.args[0]) if self.args else "rejected"
 
 
 def raise_in_fmu(slave: Fmi2Slave, exc: Exception) -> NoReturn:
@@ -55,8 +65,30 @@ def time_matches(current: float, expected: float, step: float) -> bool:
     return math.isclose(current, expected, rel_tol=1e-9, abs_tol=1e-9 * max(step, 1e-300))
 
 
+# FMI 2.0 co-simulation states (interface.FMI_STATES) and where each callback is allowed,
+# in the manner of the Reference FMUs' masks.
+INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED, _, FATAL = FMI_STATES
+_ANYWHERE = frozenset(s for s in FMI_STATES if s != FATAL)
+ALLOWED: dict[str, frozenset[str]] = {
+    "fmi2SetupExperiment": frozenset({INSTANTIATED}),
+    "fmi2EnterInitializationMode": frozenset({INSTANTIATED}),
+    "fmi2ExitInitializationMode": frozenset({INITIALIZATION_MODE}),
+    "fmi2DoStep": frozenset({STEP_COMPLETE}),
+    "fmi2Terminate": frozenset({STEP_COMPLETE, STEP_FAILED}),
+    "fmi2Get": frozenset({INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED}),
+    "fmi2GetFMUstate": _ANYWHERE,
+    "fmi2SetFMUstate": _ANYWHERE,
+}
+
+
+def not_allowed(function: str, state: str) -> str:
+    """The words for a call made in a state where FMI 2.0 forbids it."""
+    return f"{function} is not allowed in state {state}"
+
+
 class _ContractSlave(Fmi2Slave):
-    """Registers the variables of a contract list; values live in plain attributes."""
+    """Registers the variables of a contract list, holds the FMI state machine and checks
+    every call against it; values live in plain attributes."""
 
     variables: tuple[Var, ...] = ()
 
@@ -64,11 +96,14 @@ class _ContractSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self.default_experiment = DefaultExperiment(*DEFAULT_EXPERIMENT)
         self.time = 0.0  # s, the slave's current communication point
+        self.fmi_state = INSTANTIATED
         self._dirty = True  # an input, parameter or the time changed since outputs were made
         self._outputs: dict[str, float] = {}  # all outputs, made when first read after a change
         self._real_out: dict[int, str] = {}  # value reference -> name, Real outputs
-        self._real_get: dict[int, object] = {}  # value reference -> getter, other Real variables
-        self._real_set: dict[int, object] = {}  # value reference -> setter, other Real variables
+        self._get: dict[str, dict[int, object]] = {t: {} for t in _TYPES}  # type -> vr -> getter
+        self._set: dict[str, dict[int, object]] = {t: {} for t in _TYPES}  # type -> vr -> setter
+        self._var_of: dict[int, Var] = {}
+        self._set_states: dict[int, frozenset[str]] = {}  # vr -> states fmi2Set* may change it
         for v in self.variables:
             attr = _attr(v.name)
             if v.start is not None:
@@ -78,26 +113,111 @@ class _ContractSlave(Fmi2Slave):
                 v.name,
                 causality=getattr(Fmi2Causality, v.causality),
                 variability=getattr(Fmi2Variability, v.fmi_variability),
-                description=v.description,
+                description=v.full_description,
                 getter=self._getter(v),
                 setter=self._setter(v) if v.causality != "output" else None,
             )
             self.register_variable(var)
-            if v.type == "Real":
-                if v.causality == "output":
-                    self._real_out[var.value_reference] = v.name
-                else:
-                    self._real_get[var.value_reference] = var.getter
-                    self._real_set[var.value_reference] = var.setter
+            self._var_of[var.value_reference] = v
+            if v.type == "Real" and v.causality == "output":
+                self._real_out[var.value_reference] = v.name
+            else:
+                self._get[v.type][var.value_reference] = var.getter
+            if v.causality != "output":
+                self._set[v.type][var.value_reference] = var.setter
+            self._set_states[var.value_reference] = frozenset(allowed_set_states(v))
+        self._input_bounds = tuple(
+            (_attr(v.name), f"{v.name} = {{!r}}" + (f" {v.unit}" if v.unit else ""), v.bound)
+            for v in self.variables if v.causality == "input" and v.bound is not None)
 
-    # --- fmi2GetReal / fmi2SetReal ---------------------------------------------------------
-    # pythonfmu's own methods look up and type-check every variable on every call; these
-    # go straight to the getters and setters registered above. A reference that is not a
-    # Real variable (or an output given to fmi2SetReal) goes to pythonfmu's method, which
-    # raises its own error for it.
+    # --- the state machine ------------------------------------------------------------------
 
-    def get_real(self, vrs: list[int]) -> list[float]:
-        out_names = self._real_out
+    def reject(self, message: str) -> NoReturn:
+        """Log message (fmi2Error) and refuse the call: pythonfmu answers fmi2Fatal."""
+        self.error(f"{self.instance_name}: {message}")
+        raise_in_fmu(self, FMICallRejected(f"{self.instance_name}: {message}"))
+
+    def _require(self, function: str) -> None:
+        """Refuse function (fmi2Fatal, nothing changed) unless the state allows it."""
+        if self.fmi_state not in ALLOWED[function]:
+            self.reject(not_allowed(function, self.fmi_state))
+
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        """Start the slave's clock at start_time."""
+        self._require("fmi2SetupExperiment")
+        if not math.isfinite(start_time):
+            self.reject(f"fmi2SetupExperiment: startTime = {start_time!r} is not finite")
+        self.time = float(start_time)
+        self._dirty = True
+
+    def enter_initialization_mode(self) -> None:
+        self._require("fmi2EnterInitializationMode")
+        self.fmi_state = INITIALIZATION_MODE
+
+    def exit_initialization_mode(self) -> None:
+        self._require("fmi2ExitInitializationMode")
+        try:
+            for v in self.variables:
+                if v.causality == "parameter" and v.type != "Boolean":
+                    problem = validity(v, getattr(self, _attr(v.name)))
+                    if problem is not None:
+                        raise ValueError(f"parameter {v.name} = {getattr(self, _attr(v.name))!r} "
+                                         f"{problem}")
+            self.initialize()
+        except ValueError as exc:
+            self.fmi_state = FATAL
+            self.reject(str(exc))
+        self.fmi_state = STEP_COMPLETE
+
+    def initialize(self) -> None:
+        """Check what the bounds cannot (ValueError) and build the model; subclasses."""
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.fmi_state not in ALLOWED["fmi2DoStep"]:
+            # pythonfmu's least severe non-OK answer for a step is fmi2Discard
+            self.error(f"{self.instance_name}: {not_allowed('fmi2DoStep', self.fmi_state)}")
+            return False
+        ok = self.check_step(current_time, step_size) and self.check_inputs(current_time) \
+            and self.step(current_time, step_size)
+        self.fmi_state = STEP_COMPLETE if ok else STEP_FAILED
+        return ok
+
+    def step(self, current_time: float, step_size: float) -> bool:
+        """One communication step from current_time, arguments and inputs checked."""
+        raise NotImplementedError
+
+    def terminate(self) -> None:
+        self._require("fmi2Terminate")
+        self.fmi_state = TERMINATED
+
+    def check_inputs(self, current_time: float) -> bool:
+        """Reject a step whose inputs break their bounds, naming the input and value."""
+        for attr, text, bound in self._input_bounds:
+            value = getattr(self, attr)
+            if bound.violation(value) is not None:
+                self.error(f"{self.instance_name}: input {text.format(value)} at t = {current_time!r}")
+                return False
+        return True
+
+    # --- fmi2Get* / fmi2Set* ------------------------------------------------------------------
+    # pythonfmu's own methods look up and type-check every variable on every call; these go
+    # straight to the registered getters and setters, and check the state and the variable.
+
+    def _no_variable(self, function: str, kind: str, vr: int) -> NoReturn:
+        v = self._var_of.get(vr)
+        if v is None:
+            self.reject(f"{function}: no variable has value reference {vr}")
+        if v.type != kind:
+            self.reject(f"{function}: {v.name} (value reference {vr}) is a {v.type}, not a {kind}")
+        self.reject(f"{function}: {v.name} is an output: it cannot be set")
+
+    def _getter_values(self, kind: str, vrs: list[int]) -> list:
+        function = f"fmi2Get{kind}"
+        if self.fmi_state not in ALLOWED["fmi2Get"]:
+            self.reject(not_allowed(function, self.fmi_state))
+        getters = self._get[kind]
+        out_names = self._real_out if kind == "Real" else {}
         values = []
         outputs = None
         for vr in vrs:
@@ -107,26 +227,59 @@ class _ContractSlave(Fmi2Slave):
                     outputs = self.outputs()
                 values.append(outputs[name])
                 continue
-            get = self._real_get.get(vr)
+            get = getters.get(vr)
             if get is None:
-                return self._checked(super().get_real, vrs)
-            values.append(float(get()))
+                self._no_variable(function, kind, vr)
+            values.append(_CAST[kind](get()))
         return values
 
-    def set_real(self, vrs: list[int], values: list[float]) -> None:
-        try:
-            setters = [self._real_set[vr] for vr in vrs]
-        except KeyError:
-            self._checked(super().set_real, vrs, values)
-            return
-        for set_value, value in zip(setters, values):
+    def _set_values(self, kind: str, vrs: list[int], values: list) -> None:
+        function = f"fmi2Set{kind}"
+        setters = self._set[kind]
+        checked = []
+        for vr, value in zip(vrs, values):
+            set_value = setters.get(vr)
+            if set_value is None:
+                self._no_variable(function, kind, vr)
+            v = self._var_of[vr]
+            if self.fmi_state not in self._set_states[vr]:
+                if v.causality == "parameter" and self.fmi_state == STEP_COMPLETE:
+                    self.reject(f"{function}: parameter {v.name} is {v.fmi_variability}: it cannot "
+                                f"be set in state {self.fmi_state} (only before "
+                                "fmi2ExitInitializationMode)")
+                self.reject(f"{function}: {v.name} cannot be set in state {self.fmi_state}")
+            if v.causality == "parameter" and self.fmi_state == STEP_COMPLETE:
+                problem = validity(v, value)  # a tunable parameter is checked as it is set
+                if problem is not None:
+                    self.reject(f"{function}: parameter {v.name} = {value!r} {problem}")
+            checked.append((set_value, value))
+        for set_value, value in checked:  # all or nothing
             set_value(value)
 
-    def _checked(self, method, *args):
-        try:
-            return method(*args)
-        except (KeyError, TypeError) as exc:
-            raise_in_fmu(self, exc)
+    def get_real(self, vrs: list[int]) -> list[float]:
+        return self._getter_values("Real", vrs)
+
+    def get_integer(self, vrs: list[int]) -> list[int]:
+        return self._getter_values("Integer", vrs)
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        return self._getter_values("Boolean", vrs)
+
+    def get_string(self, vrs: list[int]) -> list[str]:
+        return self._getter_values("String", vrs) if vrs else []
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        self._set_values("Real", vrs, values)
+
+    def set_integer(self, vrs: list[int], values: list[int]) -> None:
+        self._set_values("Integer", vrs, values)
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        self._set_values("Boolean", vrs, values)
+
+    def set_string(self, vrs: list[int], values: list[str]) -> None:
+        if vrs:
+            self._set_values("String", vrs, values)
 
     def _getter(self, v: Var):
         attr = _attr(v.name)
@@ -166,10 +319,11 @@ class _ContractSlave(Fmi2Slave):
     # --- FMU state (fmi2GetFMUstate / fmi2SerializeFMUstate) ------------------------------
 
     # Attributes beyond the FMI variables that a step depends on; subclasses extend it.
-    state_attributes: tuple[str, ...] = ("time",)
+    state_attributes: tuple[str, ...] = ("time", "fmi_state")
 
     def _get_fmu_state(self) -> dict:
         """Everything a later step depends on: inputs, parameters and internal state."""
+        self._require("fmi2GetFMUstate")
         state = {v.name: getattr(self, _attr(v.name)) for v in self.variables
                  if v.causality != "output"}
         for name in self.state_attributes:
@@ -178,6 +332,7 @@ class _ContractSlave(Fmi2Slave):
         return state
 
     def _set_fmu_state(self, state: dict) -> None:
+        self._require("fmi2SetFMUstate")
         for v in self.variables:
             if v.causality != "output":
                 setattr(self, _attr(v.name), state[v.name])
@@ -188,12 +343,6 @@ class _ContractSlave(Fmi2Slave):
 
     def restored(self) -> None:
         """Rebuild what follows from parameters after a state was set."""
-        self._dirty = True
-
-    def setup_experiment(self, start_time: float, stop_time: float | None,
-                         tolerance: float | None) -> None:
-        """Start the slave's clock at start_time."""
-        self.time = float(start_time)
         self._dirty = True
 
     def plant_parameters(self) -> model.FingerParameters:
@@ -223,7 +372,7 @@ class FingerPlant(_ContractSlave):
 
     description = PLANT_DESCRIPTION
     variables = PLANT_VARIABLES
-    state_attributes = ("time", "x", "_slack")
+    state_attributes = (*_ContractSlave.state_attributes, "x", "_slack")
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -243,22 +392,13 @@ class FingerPlant(_ContractSlave):
         tau0 = m.equilibrium_torque(th0) if self.start_at_equilibrium else 0.0
         return m, (th0, self.omega1_start, tau0)
 
-    def exit_initialization_mode(self) -> None:
-        try:
-            self._model, self.x = self._build()
-            for name in ("theta1_start", "omega1_start"):
-                if not math.isfinite(getattr(self, name)):
-                    raise ValueError(f"parameter {name} = {getattr(self, name)!r} is not finite")
-            if not (self.theta1_limit > 0.0):
-                raise ValueError(f"parameter theta1_limit = {self.theta1_limit!r} must be > 0")
-            if abs(self.theta1_start) > self.theta1_limit:
-                raise ValueError(
-                    f"parameter theta1_start = {self.theta1_start!r} rad is beyond "
-                    f"theta1_limit = {self.theta1_limit!r} rad"
-                )
-        except ValueError as exc:
-            self.error(f"{self.instance_name}: {exc}")
-            raise_in_fmu(self, exc)
+    def initialize(self) -> None:
+        if abs(self.theta1_start) > self.theta1_limit:
+            raise ValueError(
+                f"parameter theta1_start = {self.theta1_start!r} rad is beyond "
+                f"theta1_limit = {self.theta1_limit!r} rad"
+            )
+        self._model, self.x = self._build()
         self._integrator = model.HeldVoltageIntegrator(self._model)
         self._dirty = True
         self._slack = self._model.tendon_tension(*self.x) < 0.0
@@ -302,11 +442,16 @@ class FingerPlant(_ContractSlave):
 
     # --- stepping -------------------------------------------------------------------------
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        if not self.check_step(current_time, step_size):
-            return False
-        if not math.isfinite(self.E):
-            self.error(f"{self.instance_name}: input E = {self.E!r} V at t = {current_time!r}")
+    def step(self, current_time: float, step_size: float) -> bool:
+        nsub = self._integrator.substeps(step_size)
+        if nsub > model.MAX_SUBSTEPS:
+            self.log(
+                f"{self.instance_name}: communicationStepSize = {step_size!r} s needs {nsub} inner "
+                f"steps, more than the {model.MAX_SUBSTEPS} one fmi2DoStep takes (at most "
+                f"{model.MAX_SUBSTEPS * self._integrator.max_substep:g} s): nothing integrated, "
+                f"the FMU stays at t = {self.time!r} s",
+                Fmi2Status.discard,
+            )
             return False
         x = self._integrator.step(self.x, self.E, step_size)
         t_end = current_time + step_size
@@ -340,7 +485,8 @@ class BacksteppingController(_ContractSlave):
 
     description = CONTROLLER_DESCRIPTION
     variables = CONTROLLER_VARIABLES
-    state_attributes = ("time", "_saturated", "_warned_step", "_initialized")
+    state_attributes = (*_ContractSlave.state_attributes, "_saturated", "_warned_step",
+                        "_initialized")
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -360,23 +506,8 @@ class BacksteppingController(_ContractSlave):
         )
         return gains, refset
 
-    def exit_initialization_mode(self) -> None:
-        try:
-            gains, refset = self._settings()
-            gains.validate()
-            p = self.plant_parameters()
-            p.validate()
-            if self.law not in (model.LAW_PAPER, model.LAW_SAMPLED):
-                raise ValueError(f"parameter law = {self.law!r} must be 1 or 2")
-            if self.reference not in (0, 1, 2):
-                raise ValueError(f"parameter reference = {self.reference!r} must be 0, 1 or 2")
-            for name in ("step_amplitude", "step_time", "cubic_a2", "cubic_a3"):
-                if not math.isfinite(getattr(self, name)):
-                    raise ValueError(f"parameter {name} = {getattr(self, name)!r} is not finite")
-        except ValueError as exc:
-            self.error(f"{self.instance_name}: {exc}")
-            raise_in_fmu(self, exc)
-        self._setup(gains, refset, p)
+    def initialize(self) -> None:
+        self._setup(*self._settings(), self.plant_parameters())
 
     def _setup(self, gains: model.ControllerGains, refset: model.ReferenceSettings,
                p: model.FingerParameters) -> None:
@@ -453,14 +584,7 @@ class BacksteppingController(_ContractSlave):
             "x3d": bt.x3d,
         }
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        if not self.check_step(current_time, step_size):
-            return False
-        for name in ("theta1", "omega1", "tau_a"):
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                self.error(f"{self.instance_name}: input {name} = {value!r} at t = {current_time!r}")
-                return False
+    def step(self, current_time: float, step_size: float) -> bool:
         if not self._warned_step and not math.isclose(step_size, self.Ts, rel_tol=1e-9):
             self.log(
                 f"{self.instance_name}: communication step {step_size!r} s differs from "

@@ -8,7 +8,7 @@ import pytest
 
 from fmu_src import model
 from fmu_src.interface import CONTROLLER_VARIABLES, PLANT_VARIABLES
-from fmu_src.slaves import BacksteppingController, FingerPlant
+from fmu_src.slaves import BacksteppingController, FingerPlant, FMICallRejected
 
 
 def _by_name(slave):
@@ -61,25 +61,31 @@ def test_plant_outputs_follow_start_parameters_in_initialization_mode():
     s = FingerPlant(instance_name="p")
     vr = _by_name(s)
     s.set_real([vr["theta1_start"]], [0.5])
+    s.enter_initialization_mode()
     assert s.get_real([vr["theta1"]])[0] == 0.5
     assert s.get_real([vr["theta2"]])[0] == pytest.approx(0.5 * 0.010 / 0.008, rel=1e-15)
 
 
-def test_plant_rejects_wrong_time_and_nonpositive_step():
+@pytest.mark.parametrize(("t", "h", "words"), [
+    (0.5, 0.01, ["currentCommunicationPoint = 0.5", "t = 0.0"]),
+    (0.0, 0.0, ["communicationStepSize = 0.0"]),
+    (0.0, -0.01, ["communicationStepSize = -0.01"]),
+    (0.0, math.nan, ["communicationStepSize = nan"]),
+])
+def test_plant_rejects_wrong_time_and_nonpositive_step(t, h, words):
     s = _plant()
-    assert not s.do_step(0.5, 0.01)
-    assert "currentCommunicationPoint = 0.5" in s.log_queue[-1].msg
-    assert "t = 0.0" in s.log_queue[-1].msg
-    assert not s.do_step(0.0, 0.0)
-    assert "communicationStepSize = 0.0" in s.log_queue[-1].msg
-    assert not s.do_step(0.0, -0.01)
-    assert s.do_step(0.0, 0.01)
+    assert not s.do_step(t, h)
+    assert all(w in s.log_queue[-1].msg for w in words)
+    assert s.fmi_state == "step failed"  # a discarded step: FMI 2.0's stepFailed
+    assert not s.do_step(0.0, 0.01)  # doStep is not allowed there
+    assert "fmi2DoStep is not allowed in state step failed" in s.log_queue[-1].msg
 
 
 def test_plant_rejects_invalid_parameter_with_its_name_and_value():
     s = FingerPlant(instance_name="p")
     s.m1 = -1.0
-    with pytest.raises(ValueError, match=r"m1 = -1.0"):
+    s.enter_initialization_mode()
+    with pytest.raises(FMICallRejected, match=r"m1 = -1.0 must be > 0"):
         s.exit_initialization_mode()
     assert "m1 = -1.0" in s.log_queue[-1].msg
 
