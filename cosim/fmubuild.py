@@ -9,8 +9,8 @@ because all pythonfmu FMUs in one process share one interpreter and import by na
 
 from __future__ import annotations
 
-import datetime
 import hashlib
+import math
 import shutil
 import subprocess
 import tempfile
@@ -68,6 +68,11 @@ def source_digest() -> str:
     return h.hexdigest()[:10]
 
 
+def stable_guid(*parts: str) -> str:
+    """A GUID that follows from what the FMU is built from (same sources, same GUID)."""
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "fingerfmu:" + ":".join(parts))) + "}"
+
+
 def _fmt(value: float | int | bool) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -84,14 +89,13 @@ def model_description(
 
     source_files: C sources shipped in sources/ (a native FMU that needs no tool).
     """
-    stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    # no generationDateAndTime: two builds of the same sources give the same file
     root = Element("fmiModelDescription", {
         "fmiVersion": "2.0",
         "modelName": model_name,
         "guid": guid,
         "description": description,
         "generationTool": generation_tool,
-        "generationDateAndTime": stamp.replace("+00:00", "Z"),
         "variableNamingConvention": "flat",
         "numberOfEventIndicators": "0",
     })
@@ -131,7 +135,7 @@ def model_description(
         attrs = {
             "name": v.name,
             "valueReference": str(vr),
-            "description": v.description,
+            "description": v.full_description,
             "causality": v.causality,
             "variability": v.fmi_variability,
         }
@@ -143,6 +147,10 @@ def model_description(
             tattrs["unit"] = v.unit
             if v.display_unit is not None:
                 tattrs["displayUnit"] = v.display_unit
+        if v.min is not None:
+            tattrs["min"] = _fmt(v.min)
+        if v.max is not None:
+            tattrs["max"] = _fmt(v.max)
         if v.start is not None:
             tattrs["start"] = _fmt(v.start)
         SubElement(sv, v.type, tattrs)
@@ -194,7 +202,7 @@ def build_fmu(model_name: str, out_dir: Path) -> Path:
     if fmu != target:
         fmu.replace(target)
     xml = model_description(
-        model_name, variables, description, "{" + str(uuid.uuid4()) + "}",
+        model_name, variables, description, stable_guid(model_name, source_digest()),
         f"fingerfmu build_fmu.py (pythonfmu {pythonfmu_version})",
     )
     _replace_in_zip(target, "modelDescription.xml", xml)
@@ -222,75 +230,137 @@ NATIVE_NAME = "FingerPlantNative"
 NATIVE_DIR = SOURCE_DIR / "native"
 NATIVE_DESCRIPTION = interface.PLANT_DESCRIPTION + " (native C implementation, no Python)"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+# The generic glue, the model and integrator, and the plant's equations (model.h is the seam)
+NATIVE_SOURCES = ("fmi2_glue.c", "finger_model.c", "finger_plant.c")
+NATIVE_HEADERS = ("model.h", "finger_model.h", "finger_plant.h")
+# Warnings the sources are kept free of, under gcc, clang and x86_64-w64-mingw32-gcc
+C_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic")
 
 
-def native_header(guid: str) -> str:
-    """finger_plant_vars.h: value references, names, types and start values of the plant,
-    written from fmu_src.interface (the C code has no list of its own)."""
-    variables = interface.PLANT_VARIABLES
-    n = len(variables)
+def _c_double(x: float) -> str:
+    if math.isnan(x):
+        return "NAN"
+    if math.isinf(x):
+        return "INFINITY" if x > 0 else "(-INFINITY)"
+    return repr(float(x))
 
-    def cstr(v: Var) -> str:
-        return '"' + v.name + '"'
 
-    def real_start(v: Var) -> str:
-        return repr(float(v.start)) if v.type == "Real" and v.start is not None else "NAN"
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
+
+def config_header(variables: tuple[Var, ...], guid: str, data_header: str) -> str:
+    """config.h of a native FMU: the variable table (names, types, causality, variability,
+    start, bounds, units, codes), the GUID, the log categories and the integrator's limits,
+    all written from fmu_src (the C code has no list of its own)."""
+    from fmu_src import model
+
+    flag = {"min": "VAR_HAS_MIN", "max": "VAR_HAS_MAX", "strict": "VAR_MIN_STRICT",
+            "inf": "VAR_ALLOW_INF", "checked": "VAR_CHECKED", "codes": "VAR_CODES"}
+
+    def row(v: Var) -> str:
+        flags = []
+        if v.bound is not None or v.codes is not None:
+            flags.append(flag["checked"])
+        if v.codes is not None:
+            flags += [flag["codes"], flag["min"], flag["max"]]
+        elif v.bound is not None:
+            if v.bound.lower is not None:
+                flags.append(flag["min"])
+            if v.bound.upper is not None:
+                flags.append(flag["max"])
+            if v.bound.lower_strict:
+                flags.append(flag["strict"])
+            if v.bound.allow_inf:
+                flags.append(flag["inf"])
+        start = float(v.start) if v.start is not None else math.nan
+        lo, hi = v.min, v.max
+        codes = model.describe_codes(v.codes) if v.codes is not None else ""
+        return ("    {" + ", ".join([
+            _c_string(v.name), f"'{v.type[0]}'", f"'{v.causality[0]}'", f"'{v.fmi_variability[0]}'",
+            _c_double(start), _c_double(lo if lo is not None else math.nan),
+            _c_double(hi if hi is not None else math.nan), " | ".join(flags) or "0",
+            _c_string(v.unit or ""), _c_string(codes)]) + "}")
+
+    cats = list(LOG_CATEGORIES)
     lines = [
         "/* Written by cosim/fmubuild.py from fmu_src/interface.py: do not edit. */",
-        "#ifndef FINGER_PLANT_VARS_H",
-        "#define FINGER_PLANT_VARS_H",
+        "#ifndef CONFIG_H",
+        "#define CONFIG_H",
         "#include <math.h>",
         f'#define MODEL_GUID "{guid}"',
-        f"#define N_VARS {n}",
+        f'#define MODEL_DATA_HEADER "{data_header}"',
+        f"#define N_VARS {len(variables)}",
+        f"#define MAX_SUBSTEP {model.MAX_SUBSTEP!r}",
+        f"#define MAX_SUBSTEPS {model.MAX_SUBSTEPS}",
+        f"#define N_LOG_CATEGORIES {len(cats)}",
+        "#define LOG_CATEGORY_NAMES {" + ", ".join(_c_string(c) for c in cats) + "}",
+        f"#define LOG_CATEGORY_LIST {_c_string(', '.join(cats))}",
     ]
+    assert cats[-1] == "logAll"
     lines += [f"#define VR_{v.name} {i}" for i, v in enumerate(variables)]
-    lines.append("static const char *const VAR_NAME[N_VARS] = {"
-                 + ", ".join(cstr(v) for v in variables) + "};")
-    lines.append("static const char VAR_TYPE[N_VARS] = {"
-                 + ", ".join(f"'{v.type[0]}'" for v in variables) + "};")
-    lines.append("static const char VAR_CAUSALITY[N_VARS] = {"
-                 + ", ".join(f"'{v.causality[0]}'" for v in variables) + "};")
-    lines.append("static const double REAL_START[N_VARS] = {"
-                 + ", ".join(real_start(v) for v in variables) + "};")
-    lines.append("static const int BOOL_START[N_VARS] = {"
-                 + ", ".join("1" if v.type == "Boolean" and v.start else "0" for v in variables)
-                 + "};")
-    params = interface.PLANT_PARAMETER_NAMES
-    lines.append(f"#define N_PLANT_PARAMS {len(params)}")
-    lines.append("static const int PLANT_PARAM_VR[N_PLANT_PARAMS] = {"
-                 + ", ".join(f"VR_{p}" for p in params) + "};")
+    lines.append("/* the variable table, by value reference (VarInfo of model.h) */")
+    lines.append("#define VAR_TABLE { \\")
+    lines += [row(v) + ", \\" for v in variables]
+    lines.append("}")
     lines.append("#endif")
     return "\n".join(lines) + "\n"
+
+
+def native_digest(variables: tuple[Var, ...]) -> str:
+    """Hash of what a native FMU is built from: its C sources, the contract, this builder."""
+    h = hashlib.sha256()
+    for name in NATIVE_SOURCES + NATIVE_HEADERS:
+        h.update((NATIVE_DIR / name).read_bytes())
+    for name in ("interface.py", "model.py"):
+        h.update((SOURCE_DIR / name).read_bytes())
+    h.update(Path(__file__).read_bytes())
+    h.update(repr(variables).encode())
+    return h.hexdigest()[:16]
+
+
+def compile_native(src: Path, out: Path, cc: str, target: str = "linux64") -> None:
+    """Compile the sources in src into the shared library out (warnings are errors)."""
+    sources = [str(src / n) for n in NATIVE_SOURCES]
+    extra = ["-shared"] + (["-fPIC"] if target == "linux64" else ["-static-libgcc"])
+    libs = ["-lm"] if target == "linux64" else []
+    proc = subprocess.run([cc, *extra, *C_FLAGS, "-Werror", f"-I{src}", "-o", str(out), *sources, *libs],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{cc} failed to compile the native FMU:\n{proc.stderr}")
+
+
+def stage_native_sources(dest: Path, variables: tuple[Var, ...], guid: str, data_header: str) -> None:
+    """Copy the C sources, the FMI headers and the generated config.h into dest."""
+    import fmpy
+
+    headers = Path(fmpy.__file__).parent / "c-code"
+    for name in NATIVE_SOURCES + NATIVE_HEADERS:
+        shutil.copy2(NATIVE_DIR / name, dest / name)
+    (dest / "config.h").write_text(config_header(variables, guid, data_header))
+    for h in FMI_HEADERS:
+        shutil.copy2(headers / h, dest / h)
 
 
 def build_native(out_dir: Path, cc: str | None = None) -> Path:
     """Compile the C plant with the system C compiler against fmpy's FMI headers and pack
     FingerPlantNative.fmu (linux64 binary and its sources) into out_dir."""
-    import fmpy
-
     cc = cc or shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         raise FileNotFoundError("no C compiler (cc or gcc) on PATH for the native plant")
-    headers = Path(fmpy.__file__).parent / "c-code"
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    guid = "{" + str(uuid.uuid4()) + "}"
+    variables = interface.PLANT_VARIABLES
+    guid = stable_guid(NATIVE_NAME, native_digest(variables))
     with tempfile.TemporaryDirectory(prefix="fingernative_") as tmp:
         tmp = Path(tmp)
         src = tmp / "sources"
         src.mkdir()
-        shutil.copy2(NATIVE_DIR / "finger_plant.c", src / "finger_plant.c")
-        (src / "finger_plant_vars.h").write_text(native_header(guid))
-        for h in FMI_HEADERS:
-            shutil.copy2(headers / h, src / h)
+        stage_native_sources(src, variables, guid, "finger_plant.h")
         lib = tmp / f"{NATIVE_NAME}.so"
-        subprocess.run(
-            [cc, "-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-Wall",
-             "-Werror", f"-I{src}", "-o", str(lib), str(src / "finger_plant.c"), "-lm"],
-            check=True, capture_output=True, text=True)
-        xml = model_description(NATIVE_NAME, interface.PLANT_VARIABLES, NATIVE_DESCRIPTION,
-                                guid, "fingerfmu build_fmu.py (native C)", ("finger_plant.c",))
+        compile_native(src, lib, cc)
+        xml = model_description(NATIVE_NAME, variables, NATIVE_DESCRIPTION,
+                                guid, "fingerfmu build_fmu.py (native C)", NATIVE_SOURCES)
         target = out_dir / f"{NATIVE_NAME}.fmu"
         with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)

@@ -76,6 +76,7 @@ ALLOWED: dict[str, frozenset[str]] = {
     "fmi2DoStep": frozenset({STEP_COMPLETE}),
     "fmi2Terminate": frozenset({STEP_COMPLETE, STEP_FAILED}),
     "fmi2Get": frozenset({INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED}),
+    "fmi2Set": frozenset({INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE}),
     "fmi2GetFMUstate": _ANYWHERE,
     "fmi2SetFMUstate": _ANYWHERE,
 }
@@ -129,6 +130,15 @@ class _ContractSlave(Fmi2Slave):
         self._input_bounds = tuple(
             (_attr(v.name), f"{v.name} = {{!r}}" + (f" {v.unit}" if v.unit else ""), v.bound)
             for v in self.variables if v.causality == "input" and v.bound is not None)
+
+    def to_xml(self, model_options: dict[str, str] | None = None):
+        """pythonfmu's build reads start values through the getters before any FMI call
+        (the build then replaces the modelDescription it writes)."""
+        saved, self.fmi_state = self.fmi_state, INITIALIZATION_MODE
+        try:
+            return super().to_xml(model_options or {})
+        finally:
+            self.fmi_state = saved
 
     # --- the state machine ------------------------------------------------------------------
 
@@ -209,7 +219,7 @@ class _ContractSlave(Fmi2Slave):
         if v is None:
             self.reject(f"{function}: no variable has value reference {vr}")
         if v.type != kind:
-            self.reject(f"{function}: {v.name} (value reference {vr}) is a {v.type}, not a {kind}")
+            self.reject(f"{function}: {v.name} (value reference {vr}) is of type {v.type}, not {kind}")
         self.reject(f"{function}: {v.name} is an output: it cannot be set")
 
     def _getter_values(self, kind: str, vrs: list[int]) -> list:
@@ -235,6 +245,8 @@ class _ContractSlave(Fmi2Slave):
 
     def _set_values(self, kind: str, vrs: list[int], values: list) -> None:
         function = f"fmi2Set{kind}"
+        if self.fmi_state not in ALLOWED["fmi2Set"]:
+            self.reject(not_allowed(function, self.fmi_state))
         setters = self._set[kind]
         checked = []
         for vr, value in zip(vrs, values):

@@ -15,7 +15,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from cosim import cli
-from cosim.fmubuild import build_native
+from cosim.fmubuild import NATIVE_HEADERS, NATIVE_SOURCES, build_native
 from cosim.master import Slave
 from cosim.scenarios import run_scenario
 from fmu_src.interface import PLANT_PARAMETER_NAMES
@@ -23,7 +23,9 @@ from fmu_src.interface import PLANT_PARAMETER_NAMES
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
                                 reason="no C compiler")
 OUTPUTS = ("theta1", "omega1", "tau_a", "theta2", "current", "tendon_tension", "slider_x")
-TOL = 1e-9  # rad, rad/s, N.m (and A, N, m): both plants run the same method in doubles
+# Both plants run the same operations in the same order (pow for x**2, CPython's complex
+# formulas), so their outputs are equal to the bit
+TOL = 0.0
 
 
 @pytest.fixture(scope="module")
@@ -35,13 +37,14 @@ def test_native_fmu_validates_and_loads_no_python(native):
     assert validate_fmu(str(native)) == []
     with zipfile.ZipFile(native) as z:
         names = z.namelist()
-        assert "sources/finger_plant.c" in names and "binaries/linux64/FingerPlantNative.so" in names
+        assert {f"sources/{n}" for n in NATIVE_SOURCES + NATIVE_HEADERS + ("config.h",)} <= set(names)
+        assert "binaries/linux64/FingerPlantNative.so" in names
         lib = z.read("binaries/linux64/FingerPlantNative.so")
     assert b"libpython" not in lib and b"Py_Initialize" not in lib
     md = read_model_description(str(native))
     assert md.coSimulation.needsExecutionTool is False
     files = [f for b in md.buildConfigurations for fs in b.sourceFileSets for f in fs.sourceFiles]
-    assert files == ["finger_plant.c"]
+    assert files == list(NATIVE_SOURCES)
 
 
 @pytest.mark.skipif(shutil.which("fmutool") is None, reason="fmu-manipulation-toolbox not installed")

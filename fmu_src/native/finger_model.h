@@ -1,0 +1,52 @@
+/* The reduced finger + slider + DC-motor model and its held-voltage integrator, in C.
+ *
+ * A line-by-line port of fmu_src/model.py (ReducedModel, HeldVoltageIntegrator), the one
+ * home of the equations: the same operations in the same order, so that the native FMUs
+ * give the Python FMUs' numbers to the last bit. No FMI in here, and no C99 complex
+ * arithmetic (the C compiler of Visual Studio has none): complex numbers are a struct
+ * with CPython's own formulas for products, quotients and exp.
+ */
+#ifndef FINGER_MODEL_H
+#define FINGER_MODEL_H
+
+/* Parameters in FingerParameters' field order (fmu_src/model.py) */
+typedef struct {
+    double m1, m2, l1, l2, r1, r2, ra, J, B, m_slider, k_s1, k_s2, g, L, Ra, Kt, Kb;
+} FingerParameters;
+
+/* Constants of the reduced equation M''(th) th'' + Phi(th, w) = tau_a and of eq. (17) */
+typedef struct {
+    FingerParameters p;
+    double rho, n, A0, A1, ga, gb, ks, Jm, Bm, a, b, c;
+} ReducedModel;
+
+void reduced_model_init(ReducedModel *m, const FingerParameters *p);
+void inertia_and_bias(const ReducedModel *m, double th, double w, double *M, double *Phi);
+/* M'', dM''/dth, Phi, dPhi/dth, dPhi/dw */
+void model_terms(const ReducedModel *m, double th, double w, double out[5]);
+double acceleration(const ReducedModel *m, double th, double w, double tau);
+double tendon_tension(const ReducedModel *m, double th, double w, double tau);
+double equilibrium_torque(const ReducedModel *m, double th);
+double voltage_for_torque(const ReducedModel *m, double tau, double w);
+
+/* ETDRK4 over an interval with the voltage held; max_substep as in Python */
+typedef struct {
+    const ReducedModel *model;
+    double max_substep;
+    /* the linear part of the last start (law 2 predicts several voltages from one) */
+    int have_last;
+    double last_th, last_w, last_h;
+    int nsub;
+    double hs, J11, J12, M0, Phi0;
+    double F[12][4];
+} HeldVoltageIntegrator;
+
+void integrator_init(HeldVoltageIntegrator *it, const ReducedModel *m, double max_substep);
+long integrator_substeps(const HeldVoltageIntegrator *it, double h);
+/* x = (theta1, omega1, tau_a), advanced by h seconds with E held */
+void integrator_step(HeldVoltageIntegrator *it, double x[3], double E, double h);
+/* (d theta1, d omega1)/dE after one substep of the linear part; returns 0 if h is more
+ * than one substep */
+int integrator_voltage_gain(HeldVoltageIntegrator *it, const double x[3], double h, double out[2]);
+
+#endif

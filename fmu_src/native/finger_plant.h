@@ -1,0 +1,13 @@
+/* The plant's own data in a ModelInstance (model.h) */
+#ifndef FINGER_PLANT_H
+#define FINGER_PLANT_H
+#include "finger_model.h"
+
+typedef struct {
+    ReducedModel model;
+    HeldVoltageIntegrator integrator;
+    double x[3];     /* theta1, omega1, tau_a */
+    int initialized; /* x and model are set (after fmi2ExitInitializationMode) */
+    int slack;       /* the tendon is slack now (one warning per episode) */
+} ModelData;
+#endif
