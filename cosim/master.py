@@ -30,6 +30,7 @@ from fmpy.fmi2 import (
     fmi2Real,
     fmi2True,
     fmi2ValueReference,
+    fmi2Discard,
     fmi2Warning,
 )
 
@@ -88,6 +89,8 @@ class Slave:
             shutil.rmtree(self._dir, ignore_errors=True)
             raise
         self._alive = True
+        self.initialized = False  # fmi2ExitInitializationMode returned OK
+        self.failed = False  # a call returned fmi2Error or fmi2Fatal: no fmi2Terminate
 
     def _logger(self, component, instance, status, category, message) -> None:
         entry = LogEntry(
@@ -143,6 +146,7 @@ class Slave:
         def read() -> None:
             status = f(c, refs, n, values)
             if status > fmi2Warning:
+                self.failed = status > fmi2Discard
                 raise FMICallException(function="fmi2GetReal", status=status)
 
         return read, values
@@ -157,6 +161,7 @@ class Slave:
         def write() -> None:
             status = f(c, refs, n, values)
             if status > fmi2Warning:
+                self.failed = status > fmi2Discard
                 raise FMICallException(function="fmi2SetReal", status=status)
 
         return write
@@ -169,9 +174,19 @@ class Slave:
         def step(t: float, h: float) -> None:
             status = f(c, t, h, fmi2True)
             if status > fmi2Warning:
+                self.failed = status > fmi2Discard
                 raise FMICallException(function="fmi2DoStep", status=status)
 
         return step
+
+    @contextmanager
+    def calling(self) -> Iterator[None]:
+        """Mark the slave failed when a call inside returns fmi2Error or fmi2Fatal."""
+        try:
+            yield
+        except FMICallException as exc:
+            self.failed = exc.status is None or exc.status > fmi2Discard
+            raise
 
     def set_start_values(self, values: dict[str, float | int | bool]) -> None:
         """Set parameters or inputs by name, each with the setter of its type."""
@@ -198,17 +213,20 @@ class Slave:
     def reset(self, echo: Callable[[str], None] | None = print) -> None:
         """fmi2Reset: back to the state after instantiation, with an empty log."""
         self.fmu.reset()
+        self.initialized = self.failed = False
         self.log.clear()
         self._echo = echo
 
     def close(self) -> None:
-        """Terminate and free the instance, unload the library, remove the extraction."""
+        """Terminate (where FMI allows it: after initialization, before any error) and free
+        the instance, unload the library, remove the extraction."""
         if self._alive:
             self._alive = False
-            try:
-                self.fmu.terminate()
-            except FMICallException:
-                pass
+            if self.initialized and not self.failed:
+                try:
+                    self.fmu.terminate()
+                except FMICallException:
+                    pass
             try:
                 self.fmu.freeInstance()
             except (FMICallException, OSError):
@@ -405,13 +423,17 @@ class Master:
     def initialize(self, start_values: dict[str, dict[str, float | int | bool]]) -> None:
         """Set start values, enter initialization, exchange once, exit initialization."""
         for name, s in self.slaves.items():
-            s.fmu.setupExperiment(startTime=self.t0, stopTime=self.tf)
-            s.set_start_values(start_values.get(name, {}))
+            with s.calling():
+                s.fmu.setupExperiment(startTime=self.t0, stopTime=self.tf)
+                s.set_start_values(start_values.get(name, {}))
         for s in self.slaves.values():
-            s.fmu.enterInitializationMode()
+            with s.calling():
+                s.fmu.enterInitializationMode()
         self._exchange()
         for s in self.slaves.values():
-            s.fmu.exitInitializationMode()
+            with s.calling():
+                s.fmu.exitInitializationMode()
+            s.initialized = True
 
     def run(self, record: dict[str, list[str]], recorder: Recorder,
             start_values: dict[str, dict[str, float | int | bool]] | None = None) -> RunResult:

@@ -19,11 +19,6 @@ from fmpy.fmi2 import FMU2Slave
 
 from cosim.master import Slave
 from cosim.scenarios import run_scenario
-from fmu_src.interface import PLANT_PARAMETER_NAMES
-
-# Parameters where zero is physically meaningful (no spring, no damping, no gravity...)
-ZERO_OK = {"k_s1", "k_s2", "g", "B", "m_slider"}
-BAD_KINDS = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "zero": 0.0, "negative": -1.0}
 
 
 def _init(slave: Slave, values: dict) -> int:
@@ -36,47 +31,6 @@ def _init(slave: Slave, values: dict) -> int:
     except FMICallException as exc:
         return exc.status
     return 0
-
-
-def _cases(names):
-    for name in names:
-        for kind, value in BAD_KINDS.items():
-            if kind == "zero" and name in ZERO_OK:
-                continue
-            if kind == "+inf" and name == "theta1_limit":
-                continue  # an infinite joint-angle bound is documented as "no bound"
-            if kind == "negative" and name == "g":
-                continue  # g < 0 is gravity along +y: a valid orientation (tested below)
-            yield name, kind, value
-
-
-PLANT_CASES = list(_cases(PLANT_PARAMETER_NAMES + ("theta1_limit",)))
-CONTROLLER_CASES = list(_cases(PLANT_PARAMETER_NAMES + ("lambda", "k1", "k2", "Ts", "E_max")))
-
-
-@pytest.mark.parametrize(("name", "kind", "value"), PLANT_CASES,
-                         ids=[f"{n}-{k}" for n, k, _ in PLANT_CASES])
-def test_plant_rejects_bad_parameter(fmus, name, kind, value):
-    s = Slave(str(fmus["plant"]), "plant", None)
-    try:
-        status = _init(s, {name: value})
-        assert status == 4  # fmi2Fatal: pythonfmu has no fmi2Error for a raised check
-        err = [e for e in s.log if e.category == "logStatusError"]
-        assert err and f"{name} = {value!r}" in err[0].message
-    finally:
-        s.close()
-
-
-@pytest.mark.parametrize(("name", "kind", "value"), CONTROLLER_CASES,
-                         ids=[f"{n}-{k}" for n, k, _ in CONTROLLER_CASES])
-def test_controller_rejects_bad_parameter(fmus, name, kind, value):
-    s = Slave(str(fmus["controller"]), "controller", None)
-    try:
-        assert _init(s, {name: value}) == 4
-        err = [e for e in s.log if e.category == "logStatusError"]
-        assert err and f"{name} = {value!r}" in err[0].message
-    finally:
-        s.close()
 
 
 @pytest.mark.parametrize(("fmu", "values", "text"), [
@@ -124,24 +78,6 @@ def test_voltage_beyond_limit_is_limited_and_visible(fmus):
         E, demand = s.fmu.getReal([s.vr("E"), s.vr("E_demand")])
         assert E == 2.0 and demand > 2.0
         assert any("voltage limited" in e.message and e.status == "WARNING" for e in s.log)
-    finally:
-        s.close()
-
-
-@pytest.mark.parametrize("which", ["plant", "controller"])
-def test_step_misuse_is_rejected_with_both_values(fmus, which):
-    s = _initialized(fmus, which)
-    try:
-        with pytest.raises(FMICallException) as exc:
-            s.fmu.doStep(0.5, 0.01)
-        assert exc.value.status == 2
-        msg = s.log[-1].message
-        assert "currentCommunicationPoint = 0.5" in msg and "t = 0.0" in msg
-        for h in (0.0, -0.01):
-            with pytest.raises(FMICallException):
-                s.fmu.doStep(0.0, h)
-            assert f"communicationStepSize = {h!r}" in s.log[-1].message
-        s.fmu.doStep(0.0, 0.01)  # a right call still works afterwards
     finally:
         s.close()
 

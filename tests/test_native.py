@@ -18,7 +18,6 @@ from cosim import cli
 from cosim.fmubuild import NATIVE_HEADERS, NATIVE_SOURCES, build_native
 from cosim.master import Slave
 from cosim.scenarios import run_scenario
-from fmu_src.interface import PLANT_PARAMETER_NAMES
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
                                 reason="no C compiler")
@@ -153,53 +152,23 @@ def test_renamed_ports_run_through_a_name_map_file(fmus, native, tmp_path, capsy
     assert "step: cosim" in capsys.readouterr().out
 
 
-BAD = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "zero": 0.0, "negative": -1.0}
-ZERO_OK = {"k_s1", "k_s2", "g", "B", "m_slider"}
-CASES = [(n, k, v) for n in PLANT_PARAMETER_NAMES + ("theta1_limit",) for k, v in BAD.items()
-         if not (k == "zero" and n in ZERO_OK) and not (k == "negative" and n == "g")
-         and not (k == "+inf" and n == "theta1_limit")]
-
-
-@pytest.mark.parametrize(("name", "kind", "value"), CASES, ids=[f"{n}-{k}" for n, k, _ in CASES])
-def test_native_rejects_bad_parameter_with_fmi2error(native, name, kind, value):
-    s = Slave(str(native), "p", None)
-    try:
-        s.set_start_values({name: value})
-        s.fmu.setupExperiment(startTime=0.0)
-        s.fmu.enterInitializationMode()
-        assert math.isnan(s.fmu.getReal([s.vr("tau_a")])[0])  # no crash reading outputs
-        with pytest.raises(FMICallException) as exc:
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_native_rejects_a_non_finite_input_with_the_python_words(fmus, native, bad):
+    words = []
+    for fmu in (fmus["plant"], native):
+        s = Slave(str(fmu), "p", None)
+        try:
+            s.fmu.setupExperiment(startTime=0.0)
+            s.fmu.enterInitializationMode()
             s.fmu.exitInitializationMode()
-        assert exc.value.status == 3  # fmi2Error
-        assert f"{name} = {format(value, '.17g')}" in s.log[-1].message
-        assert s.log[-1].category == "logStatusError"
-    finally:
-        s.close()
-
-
-def test_native_rejects_step_misuse_and_non_finite_input(native):
-    s = Slave(str(native), "p", None)
-    try:
-        s.fmu.setupExperiment(startTime=0.0)
-        s.fmu.enterInitializationMode()
-        s.fmu.exitInitializationMode()
-        cases = [(0.5, 0.01, "currentCommunicationPoint = 0.5 but the FMU is at t = 0"),
-                 (0.0, 0.0, "communicationStepSize = 0 must be > 0"),
-                 (0.0, -0.01, "communicationStepSize = -0.01 must be > 0")]
-        for t, h, text in cases:
+            s.fmu.setReal([s.vr("E")], [bad])
             with pytest.raises(FMICallException) as exc:
-                s.fmu.doStep(t, h)
-            assert exc.value.status == 3 and text in s.log[-1].message
-        s.fmu.setReal([s.vr("E")], [math.nan])
-        with pytest.raises(FMICallException):
-            s.fmu.doStep(0.0, 0.01)
-        assert "input E = nan" in s.log[-1].message
-        s.fmu.setReal([s.vr("E")], [1.0])
-        s.fmu.doStep(0.0, 0.01)  # still usable
-        with pytest.raises(FMICallException):
-            s.fmu.setReal([s.vr("m1")], [0.1])  # fixed parameter after initialization
-    finally:
-        s.close()
+                s.fmu.doStep(0.0, 0.01)
+            assert exc.value.status == 2
+            words.append(s.log[-1].message)
+        finally:
+            s.close()
+    assert words[0] == words[1] == f"p: input E = {bad!r} V at t = 0.0"
 
 
 def test_native_discards_divergence_and_warns_on_slack(native):

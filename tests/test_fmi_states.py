@@ -1,0 +1,306 @@
+"""Every FMI 2.0 function in every state, on every FMU, against the standard's table.
+
+The table below is this test's own statement of FMI 2.0 section 4.2.4 (co-simulation
+state machine): where each function may be called. A call outside it must change nothing
+and return a non-OK status (fmi2Error from the native FMU; from pythonfmu, which has no
+fmi2Error, fmi2Fatal, or fmi2Discard for fmi2DoStep) with a log line naming the function
+and the state in words; no Python exception text may reach the host's log.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import shutil
+import subprocess
+from collections.abc import Callable
+
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2LastSuccessfulTime, fmi2Terminated
+
+from cosim.fmubuild import build_native
+from cosim.master import Slave
+
+STATES = ("instantiated", "initialization mode", "step complete", "step failed", "terminated",
+          "error")
+_GET = {"initialization mode", "step complete", "step failed", "terminated", "error"}
+_SET = {"instantiated", "initialization mode", "step complete"}
+FMI2_TABLE: dict[str, set[str]] = {  # FMI 2.0, section 4.2.4
+    "fmi2SetupExperiment": {"instantiated"},
+    "fmi2EnterInitializationMode": {"instantiated"},
+    "fmi2ExitInitializationMode": {"initialization mode"},
+    "fmi2DoStep": {"step complete"},
+    "fmi2Terminate": {"step complete", "step failed"},
+    "fmi2Reset": set(STATES),
+    "fmi2GetReal": _GET,
+    "fmi2GetBoolean": _GET,
+    "fmi2GetInteger": _GET,
+    "fmi2SetReal(input)": _SET,
+    "fmi2SetReal(fixed parameter)": {"instantiated", "initialization mode"},
+    "fmi2SetReal(tunable parameter)": _SET,
+    "fmi2GetRealStatus": {"step complete", "step failed", "terminated"},
+    "fmi2GetBooleanStatus": {"step complete", "step failed", "terminated"},
+    "fmi2SetDebugLogging": set(STATES),
+}
+PY_EXCEPTION = re.compile(r"\b\w*(Error|Exception|Interrupt)\(|Traceback|NoneType")
+
+
+@pytest.fixture(scope="module")
+def native(fmus):
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    return build_native(fmus["dir"])
+
+
+# Per FMU: its file, an input and a value, an output, a fixed parameter, a Boolean or
+# Integer variable, and a tunable parameter (or None)
+KINDS = {
+    "plant": ("E", 1.0, "theta1", "m1", ("Boolean", "start_at_equilibrium"), "theta1_limit"),
+    "controller": ("theta1", 0.1, "E", "lambda", ("Integer", "law"), None),
+    "native": ("E", 1.0, "theta1", "m1", ("Boolean", "start_at_equilibrium"), "theta1_limit"),
+}
+
+
+def _open(fmus, native, kind: str) -> Slave:
+    return Slave(str(native if kind == "native" else fmus[kind]), kind, None)
+
+
+def _reach(s: Slave, state: str) -> None:
+    """Bring a fresh instance into state with allowed calls only."""
+    if state == "instantiated":
+        return
+    if state == "error":
+        s.fmu.setReal([s.vr("m1")], [-1.0])
+    s.fmu.setupExperiment(startTime=0.0)
+    s.fmu.enterInitializationMode()
+    if state == "initialization mode":
+        return
+    if state == "error":
+        with pytest.raises(FMICallException) as exc:
+            s.fmu.exitInitializationMode()
+        assert exc.value.status == 3
+        return
+    s.fmu.exitInitializationMode()
+    if state == "step failed":
+        with pytest.raises(FMICallException) as exc:
+            s.fmu.doStep(0.5, 0.01)  # wrong time: discarded
+        assert exc.value.status == 2
+    elif state == "terminated":
+        s.fmu.terminate()
+
+
+def _calls(s: Slave, kind: str) -> dict[str, Callable[[], object]]:
+    inp, value, out, fixed, (other_type, other), tunable = KINDS[kind]
+    calls = {
+        "fmi2SetupExperiment": lambda: s.fmu.setupExperiment(startTime=0.0),
+        "fmi2EnterInitializationMode": s.fmu.enterInitializationMode,
+        "fmi2ExitInitializationMode": s.fmu.exitInitializationMode,
+        "fmi2DoStep": lambda: s.fmu.doStep(0.0, 0.01),
+        "fmi2Terminate": s.fmu.terminate,
+        "fmi2Reset": s.fmu.reset,
+        "fmi2GetReal": lambda: s.fmu.getReal([s.vr(out)]),
+        f"fmi2Get{other_type}": lambda: getattr(s.fmu, f"get{other_type}")([s.vr(other)]),
+        "fmi2SetReal(input)": lambda: s.fmu.setReal([s.vr(inp)], [value]),
+        "fmi2SetReal(fixed parameter)": lambda: s.fmu.setReal([s.vr(fixed)], [0.06]),
+    }
+    if tunable:
+        calls["fmi2SetReal(tunable parameter)"] = lambda: s.fmu.setReal([s.vr(tunable)], [2.0])
+    if kind == "native":  # status functions and logging: pythonfmu answers these itself
+        calls["fmi2GetRealStatus"] = lambda: s.fmu.getRealStatus(fmi2LastSuccessfulTime)
+        calls["fmi2GetBooleanStatus"] = lambda: s.fmu.getBooleanStatus(fmi2Terminated)
+        calls["fmi2SetDebugLogging"] = lambda: s.fmu.setDebugLogging(True, [])
+    return calls
+
+
+def _status(call: Callable[[], object]) -> int:
+    try:
+        call()
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
+def _function(label: str) -> str:
+    return label.split("(")[0]
+
+
+def _expected_words(label: str, state: str, kind: str) -> str:
+    fixed = KINDS[kind][3]
+    if label == "fmi2SetReal(fixed parameter)" and state == "step complete":
+        return f"fmi2SetReal: parameter {fixed} is fixed: it cannot be set in state step complete"
+    return f"{_function(label)} is not allowed in state {state}"
+
+
+# An allowed call in each state, to show a refused call left the state as it was
+_STILL_THERE = {
+    "instantiated": lambda s: s.fmu.enterInitializationMode(),
+    "initialization mode": lambda s: s.fmu.exitInitializationMode(),
+    "step complete": lambda s: s.fmu.doStep(0.0, 0.01),
+    "step failed": lambda s: s.fmu.terminate(),
+    "terminated": lambda s: s.fmu.getReal([0]),
+    "error": lambda s: s.fmu.reset(),
+}
+
+def _labels(kind: str) -> list[str]:
+    inp, value, out, fixed, (other_type, _), tunable = KINDS[kind]
+    labels = ["fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode",
+              "fmi2DoStep", "fmi2Terminate", "fmi2Reset", "fmi2GetReal", f"fmi2Get{other_type}",
+              "fmi2SetReal(input)", "fmi2SetReal(fixed parameter)"]
+    if tunable:
+        labels.append("fmi2SetReal(tunable parameter)")
+    if kind == "native":
+        labels += ["fmi2GetRealStatus", "fmi2GetBooleanStatus", "fmi2SetDebugLogging"]
+    return labels
+
+
+CASES = [(kind, state, label) for kind in KINDS for state in STATES for label in _labels(kind)
+         if not (state == "error" and kind != "native")]  # pythonfmu has no error state
+
+
+@pytest.mark.parametrize(("kind", "state", "label"), CASES,
+                         ids=[f"{k}-{s.replace(' ', '_')}-{lb}" for k, s, lb in CASES])
+def test_every_function_in_every_state(fmus, native, kind, state, label):
+    s = _open(fmus, native, kind)
+    try:
+        _reach(s, state)
+        before = len(s.log)
+        status = _status(_calls(s, kind)[label])
+        new = [e.message for e in s.log[before:]]
+        allowed = state in FMI2_TABLE[label]
+        if allowed:
+            assert status in (0, 1), (status, new)
+        else:
+            if kind == "native":
+                assert status == 3, new  # fmi2Error
+            else:
+                assert status == (2 if label == "fmi2DoStep" else 4), new
+            words = _expected_words(label, state, kind)
+            assert any(words in m for m in new), (words, new)
+            if kind == "native" or label == "fmi2DoStep":  # nothing changed: go on as before
+                assert _status(lambda: _STILL_THERE[state](s)) in (0, 1), s.messages()
+        assert not any(PY_EXCEPTION.search(e.message) for e in s.log), [e.message for e in s.log]
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("kind", list(KINDS))
+def test_refused_set_leaves_the_value(fmus, native, kind):
+    """A fixed parameter set after initialization keeps its value (checked on the native
+    FMU, which stays usable after fmi2Error), and a bad tunable value is refused."""
+    if kind != "native":
+        pytest.skip("pythonfmu answers a refused call with fmi2Fatal: the instance is done")
+    s = _open(fmus, native, kind)
+    try:
+        _reach(s, "step complete")
+        assert _status(lambda: s.fmu.setReal([s.vr("m1")], [0.06])) == 3
+        assert s.fmu.getReal([s.vr("m1")]) == [0.05]
+        assert _status(lambda: s.fmu.setReal([s.vr("theta1_limit")], [-1.0])) == 3
+        assert "parameter theta1_limit = -1.0 must be > 0" in s.log[-1].message
+        assert s.fmu.getReal([s.vr("theta1_limit")]) == [math.pi]
+        s.fmu.setReal([s.vr("theta1_limit")], [math.inf])  # tunable, and inf is allowed
+        assert s.fmu.getReal([s.vr("theta1_limit")]) == [math.inf]
+        s.fmu.doStep(0.0, 0.01)
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("kind", list(KINDS))
+@pytest.mark.parametrize(("call", "words"), [
+    (lambda s: s.fmu.getReal([987654]), "fmi2GetReal: no variable has value reference 987654"),
+    (lambda s: s.fmu.setReal([s.vr(KINDS[s.name][2])], [1.0]), "is an output: it cannot be set"),
+    (lambda s: s.fmu.getReal([s.vr(KINDS[s.name][4][1])]), "is of type"),
+], ids=["unknown-vr", "write-output", "wrong-type"])
+def test_wrong_variables_are_named_in_words(fmus, native, kind, call, words):
+    s = _open(fmus, native, kind)
+    try:
+        _reach(s, "step complete")
+        status = _status(lambda: call(s))
+        assert status == (3 if kind == "native" else 4)
+        assert any(words in e.message for e in s.log), s.messages()
+        assert not any(PY_EXCEPTION.search(e.message) for e in s.log), s.messages()
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("kind", list(KINDS))
+@pytest.mark.parametrize(("t", "h", "words"), [
+    (0.5, 0.01, "currentCommunicationPoint = 0.5 but the FMU is at t = 0.0"),
+    (0.0, 0.0, "communicationStepSize = 0.0 must be > 0"),
+    (0.0, -0.01, "communicationStepSize = -0.01 must be > 0"),
+    (0.0, math.inf, "communicationStepSize = inf must be > 0"),
+], ids=["wrong-time", "zero-step", "negative-step", "infinite-step"])
+def test_step_arguments_are_refused_with_both_values(fmus, native, kind, t, h, words):
+    """The same words from all three FMUs; the step is discarded (step failed state)."""
+    s = _open(fmus, native, kind)
+    try:
+        _reach(s, "step complete")
+        assert _status(lambda: s.fmu.doStep(t, h)) == 2
+        assert any(words in e.message for e in s.log), s.messages()
+        assert _status(lambda: s.fmu.doStep(0.0, 0.01)) in (2, 3)  # doStep not allowed now
+        assert "fmi2DoStep is not allowed in state step failed" in s.log[-1].message
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("kind", ["plant", "native"])
+def test_a_very_long_step_returns_at_once_and_says_why(fmus, native, kind):
+    """1e6 s in one fmi2DoStep: refused (fmi2Discard) in bounded time, nothing integrated,
+    fmi2LastSuccessfulTime stays at the step's start; both plants use the same words."""
+    import time
+
+    s = _open(fmus, native, kind)
+    try:
+        _reach(s, "step complete")
+        s.fmu.doStep(0.0, 0.01)
+        wall = time.perf_counter()
+        assert _status(lambda: s.fmu.doStep(0.01, 1e6)) == 2
+        assert time.perf_counter() - wall < 0.5
+        words = ("communicationStepSize = 1000000.0 s needs 200000000 inner steps, more than the "
+                 "10000 one fmi2DoStep takes (at most 50 s): nothing integrated, the FMU stays at "
+                 "t = 0.01 s")
+        assert any(words in e.message for e in s.log), s.messages()
+        assert s.fmu.getRealStatus(fmi2LastSuccessfulTime) == 0.01
+        assert s.fmu.getBooleanStatus(fmi2Terminated)
+        # the longest step it takes: 50 s, 10000 inner steps
+        t = _open(fmus, native, kind)
+        try:
+            _reach(t, "step complete")
+            wall = time.perf_counter()
+            t.fmu.doStep(0.0, 50.0)
+            assert time.perf_counter() - wall < 1.0
+        finally:
+            t.close()
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("kind", ["plant", "native"])
+def test_fmpy_simulate_after_a_discard_keeps_its_rows(fmus, native, tmp_path, kind):
+    """fmpy simulate ends cleanly after the plant discards a diverging step (E = 100 V)."""
+    fmu = native if kind == "native" else fmus["plant"]
+    out = tmp_path / "out.csv"
+    r = subprocess.run(["fmpy", "simulate", str(fmu), "--start-values", "E", "100",
+                        "--output-file", str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rows = out.read_text().splitlines()
+    assert len(rows) > 5 and rows[-1].startswith("0.1,")  # up to the last successful time
+
+
+def test_native_logging_categories_are_honoured(native):
+    """loggingOn and fmi2SetDebugLogging switch categories; an unknown one is refused."""
+    s = Slave(str(native), "native", None)
+    try:
+        s.fmu.setDebugLogging(False, [])  # everything off
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.fmu.exitInitializationMode()
+        assert _status(lambda: s.fmu.doStep(0.5, 0.01)) == 2
+        assert s.log == []
+        s.fmu.setDebugLogging(True, ["logStatusError"])
+        assert _status(lambda: s.fmu.doStep(0.0, 0.01)) == 3
+        assert [e.category for e in s.log] == ["logStatusError"]
+        assert _status(lambda: s.fmu.setDebugLogging(True, ["logNoSuchThing"])) == 3
+        assert "unknown log category 'logNoSuchThing'" in s.log[-1].message
+    finally:
+        s.close()
