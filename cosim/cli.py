@@ -12,11 +12,15 @@ import time
 from pathlib import Path
 
 from fmu_src import model
+from fmu_src.interface import DEFAULT_LAW
 
 from . import reference as monolithic
 from .metrics import Metrics, compute
 from .plots import plot_run
 from .scenarios import SCENARIOS, UNLIMITED_VOLTAGE, run_scenario, step_of
+
+LAWS = [int(code) for code in model.Law]
+LAW_HELP = f"control law: {model.describe_codes(model.Law)} (default {int(DEFAULT_LAW)})"
 
 DEFAULT_BUILD = Path("build")
 
@@ -233,8 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="co-simulate the paper's scenarios")
     run.add_argument("--scenario", choices=[*SCENARIOS, "all"], default="all")
     _fmu_arguments(run)
-    run.add_argument("--law", type=int, choices=[1, 2], default=2,
-                     help="1 = paper's eq. (31), 2 = sampled-data law (default)")
+    run.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
     run.add_argument("--step-size", type=float, default=0.01, help="communication step [s]")
     run.add_argument("--stop-time", type=float, default=10.0, help="stop time [s]")
     run.add_argument("--out", type=Path, default=Path("results"), help="output directory")
@@ -249,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     ssp = sub.add_parser("export-ssp", help="write the loop as an SSP 1.0 package")
     _fmu_arguments(ssp)
     ssp.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
-    ssp.add_argument("--law", type=int, choices=[1, 2], default=2)
+    ssp.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
     ssp.add_argument("--e-max", type=float)
     ssp.add_argument("--step-size", type=float, default=0.01)
     ssp.add_argument("--stop-time", type=float, default=10.0)
@@ -275,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--lambdas", default="2,3.4,5", help="gains: comma-separated lambda values")
     sweep.add_argument("--k1s", default="14,28,56", help="gains: comma-separated k1 values")
     sweep.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
-    sweep.add_argument("--law", type=int, choices=[1, 2], default=2)
+    sweep.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
     sweep.add_argument("--stop-time", type=float, default=10.0)
     sweep.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                        help="local Dask workers (default: one per core)")

@@ -27,10 +27,10 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Discard,
     fmi2Real,
     fmi2True,
     fmi2ValueReference,
-    fmi2Discard,
     fmi2Warning,
 )
 

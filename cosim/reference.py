@@ -60,16 +60,14 @@ class _Controller:
         self.setup = setup
         self.model = model.ReducedModel(setup.controller_plant)
         self.law = model.SampledLaw(self.model, setup.gains)
+        self.code = model.code_of(model.Law, "law", setup.law)  # an unknown law is an error
         self.none = model.Reference(0.0, 0.0, 0.0, 0.0)
 
     def __call__(self, t: float, x: tuple) -> tuple[float, float]:
         s = self.setup
         ref = model.reference(s.reference, t, self.none)
         bt = model.backstepping_terms(self.model, s.gains, x, ref)
-        if s.law == model.LAW_PAPER:
-            E = model.paper_law(self.model, s.gains, bt, x)
-        else:
-            E = self.law.voltage(x, bt, model.reference_ahead(s.reference, t, ref, s.gains.Ts))
+        E = model.demanded_voltage(self.code, self.model, s.gains, self.law, x, bt, s.reference, t, ref)
         return model.limit(E, s.gains.E_max), ref.theta
 
 

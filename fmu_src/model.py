@@ -734,6 +734,18 @@ class SampledLaw:
         return E
 
 
+def demanded_voltage(
+    law: Law, model: ReducedModel, gains: ControllerGains, sampled: SampledLaw, x: tuple,
+    bt: BacksteppingTerms, settings: ReferenceSettings, t: float, ref: Reference,
+) -> float:
+    """The voltage [V] law asks for at time t, unlimited (law is a member of Law)."""
+    if law == Law.PAPER:
+        return paper_law(model, gains, bt, x)
+    if law == Law.SAMPLED:
+        return sampled.voltage(x, bt, reference_ahead(settings, t, ref, gains.Ts))
+    raise ValueError(f"law = {law!r} is not a known code ({describe_codes(Law)})")
+
+
 def limit(E: float, E_max: float) -> float:
     """E clipped to [-E_max, E_max]."""
     return max(-E_max, min(E_max, E))

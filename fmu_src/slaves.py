@@ -572,10 +572,8 @@ class BacksteppingController(_ContractSlave):
         )
         ref = model.reference(refset, self.time, external)
         bt = model.backstepping_terms(m, gains, x, ref)
-        if self.law == model.LAW_PAPER:
-            demand = model.paper_law(m, gains, bt, x)
-        else:
-            demand = law.voltage(x, bt, model.reference_ahead(refset, self.time, ref, gains.Ts))
+        code = model.code_of(model.Law, "law", self.law)
+        demand = model.demanded_voltage(code, m, gains, law, x, bt, refset, self.time, ref)
         limited = model.limit(demand, gains.E_max)
         saturated = limited != demand
         if saturated and not self._saturated and self._model is not None:

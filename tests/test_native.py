@@ -206,3 +206,19 @@ def test_fmpy_compile_rebuilds_the_binary_from_the_shipped_sources(native, tmp_p
     a = simulate_fmu(str(stripped), start_values={"E": 1.0}, stop_time=0.5, output_interval=0.01)
     b = simulate_fmu(str(native), start_values={"E": 1.0}, stop_time=0.5, output_interval=0.01)
     assert max(abs(x - y) for x, y in zip(a["theta1"], b["theta1"])) <= TOL
+
+
+@pytest.mark.parametrize(("cc", "target"), [("gcc", "linux64"), ("clang", "linux64"),
+                                            ("x86_64-w64-mingw32-gcc", "win64")])
+def test_native_sources_compile_without_warnings(tmp_path, cc, target):
+    """-Wall -Wextra -pedantic -Werror under gcc, clang and mingw-w64 (no C99 complex, which
+    the Visual Studio compiler of fmpy compile on Windows lacks)."""
+    from cosim.fmubuild import compile_native, stage_native_sources
+    from fmu_src.interface import PLANT_VARIABLES
+
+    if shutil.which(cc) is None:
+        pytest.skip(f"{cc} is not installed (.ci/run installs it)")
+    stage_native_sources(tmp_path, PLANT_VARIABLES, "{guid}", "finger_plant.h")
+    text = "".join((tmp_path / n).read_text() for n in NATIVE_SOURCES + NATIVE_HEADERS)
+    assert "<complex.h>" not in text and "_Complex" not in text and "double complex" not in text
+    compile_native(tmp_path, tmp_path / ("lib.dll" if target == "win64" else "lib.so"), cc, target)
