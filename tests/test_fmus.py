@@ -231,3 +231,22 @@ def test_cli_builds_missing_fmus(tmp_path, capsys):
     assert (build / "FingerPlant.fmu").is_file() and (tmp_path / "r" / "step_law2.png").is_file()
     assert "t_settle" in capsys.readouterr().out
     shutil.rmtree(build)
+
+
+def test_builds_are_reproducible(fmus, tmp_path):
+    """The GUID follows from the sources, and no build time is written: two builds of the
+    same sources give byte-identical modelDescriptions (native one included)."""
+    import shutil
+    import zipfile
+
+    from cosim.fmubuild import build_all, build_native
+
+    again = build_all(tmp_path)
+    for first, second in zip((fmus["plant"], fmus["controller"]), again):
+        with zipfile.ZipFile(first) as a, zipfile.ZipFile(second) as b:
+            assert a.read("modelDescription.xml") == b.read("modelDescription.xml")
+    if shutil.which("cc") or shutil.which("gcc"):
+        one, two = build_native(tmp_path / "n1"), build_native(tmp_path / "n2")
+        with zipfile.ZipFile(one) as a, zipfile.ZipFile(two) as b:
+            assert a.read("modelDescription.xml") == b.read("modelDescription.xml")
+            assert b'guid="{' in a.read("modelDescription.xml")
