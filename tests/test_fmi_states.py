@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import pytest
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import fmi2LastSuccessfulTime, fmi2Terminated
+from fmpy.fmi2 import fmi2DoStepStatus, fmi2LastSuccessfulTime, fmi2PendingStatus, fmi2Terminated
 
 from cosim.fmubuild import build_native
 from cosim.master import Slave
@@ -39,9 +39,29 @@ FMI2_TABLE: dict[str, set[str]] = {  # FMI 2.0, section 4.2.4
     "fmi2SetReal(input)": _SET,
     "fmi2SetReal(fixed parameter)": {"instantiated", "initialization mode"},
     "fmi2SetReal(tunable parameter)": _SET,
+    "fmi2SetBoolean(fixed parameter)": {"instantiated", "initialization mode"},
+    "fmi2SetInteger(fixed parameter)": {"instantiated", "initialization mode"},
+    "fmi2GetFMUstate": set(STATES),
+    "fmi2GetStatus": {"step complete", "step failed", "terminated"},
     "fmi2GetRealStatus": {"step complete", "step failed", "terminated"},
     "fmi2GetBooleanStatus": {"step complete", "step failed", "terminated"},
+    "fmi2GetIntegerStatus": {"step complete", "step failed", "terminated"},
+    "fmi2GetStringStatus": {"step complete", "step failed", "terminated"},
     "fmi2SetDebugLogging": set(STATES),
+    "fmi2GetDirectionalDerivative": _GET,
+    "fmi2SetRealInputDerivatives": _SET,
+    "fmi2GetRealOutputDerivatives": {"step complete", "step failed", "terminated", "error"},
+    "fmi2CancelStep": set(),  # only while an asynchronous step is pending: never here
+}
+# Allowed, but not offered by the native FMU (its capability flags say so): fmi2Error with
+# the reason; and status kinds that have no value of that type
+NATIVE_REFUSED = {
+    "fmi2GetFMUstate": "is not supported (canGetAndSetFMUstate is false)",
+    "fmi2GetDirectionalDerivative": "is not supported (providesDirectionalDerivative is false)",
+    "fmi2SetRealInputDerivatives": "is not supported (canInterpolateInputs is false)",
+    "fmi2GetRealOutputDerivatives": "is not supported (maxOutputDerivativeOrder is 0)",
+    "fmi2GetIntegerStatus": "has no Integer value",
+    "fmi2GetStringStatus": "no step is pending",
 }
 PY_EXCEPTION = re.compile(r"\b\w*(Error|Exception|Interrupt)\(|Traceback|NoneType")
 
@@ -106,10 +126,23 @@ def _calls(s: Slave, kind: str) -> dict[str, Callable[[], object]]:
     }
     if tunable:
         calls["fmi2SetReal(tunable parameter)"] = lambda: s.fmu.setReal([s.vr(tunable)], [2.0])
-    if kind == "native":  # status functions and logging: pythonfmu answers these itself
+    calls[f"fmi2Set{other_type}(fixed parameter)"] = \
+        lambda: getattr(s.fmu, f"set{other_type}")([s.vr(other)], [1])
+    calls["fmi2GetFMUstate"] = s.fmu.getFMUstate
+    if kind == "native":  # these pythonfmu answers itself, without the slave
+        calls["fmi2GetStatus"] = lambda: s.fmu.getStatus(fmi2DoStepStatus)
         calls["fmi2GetRealStatus"] = lambda: s.fmu.getRealStatus(fmi2LastSuccessfulTime)
         calls["fmi2GetBooleanStatus"] = lambda: s.fmu.getBooleanStatus(fmi2Terminated)
+        calls["fmi2GetIntegerStatus"] = lambda: s.fmu.getIntegerStatus(fmi2DoStepStatus)
+        calls["fmi2GetStringStatus"] = lambda: s.fmu.getStringStatus(fmi2PendingStatus)
         calls["fmi2SetDebugLogging"] = lambda: s.fmu.setDebugLogging(True, [])
+        calls["fmi2GetDirectionalDerivative"] = \
+            lambda: s.fmu.getDirectionalDerivative([s.vr(out)], [s.vr(inp)], [1.0])
+        calls["fmi2SetRealInputDerivatives"] = \
+            lambda: s.fmu.setRealInputDerivatives([s.vr(inp)], [1], [0.0])
+        calls["fmi2GetRealOutputDerivatives"] = \
+            lambda: s.fmu.getRealOutputDerivatives([s.vr(out)], [1])
+        calls["fmi2CancelStep"] = s.fmu.cancelStep
     return calls
 
 
@@ -126,9 +159,9 @@ def _function(label: str) -> str:
 
 
 def _expected_words(label: str, state: str, kind: str) -> str:
-    fixed = KINDS[kind][3]
-    if label == "fmi2SetReal(fixed parameter)" and state == "step complete":
-        return f"fmi2SetReal: parameter {fixed} is fixed: it cannot be set in state step complete"
+    if label.endswith("(fixed parameter)") and state == "step complete":
+        name = KINDS[kind][3] if label.startswith("fmi2SetReal") else KINDS[kind][4][1]
+        return f"{_function(label)}: parameter {name} is fixed: it cannot be set in state step complete"
     return f"{_function(label)} is not allowed in state {state}"
 
 
@@ -146,11 +179,15 @@ def _labels(kind: str) -> list[str]:
     inp, value, out, fixed, (other_type, _), tunable = KINDS[kind]
     labels = ["fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode",
               "fmi2DoStep", "fmi2Terminate", "fmi2Reset", "fmi2GetReal", f"fmi2Get{other_type}",
-              "fmi2SetReal(input)", "fmi2SetReal(fixed parameter)"]
+              "fmi2SetReal(input)", "fmi2SetReal(fixed parameter)",
+              f"fmi2Set{other_type}(fixed parameter)", "fmi2GetFMUstate"]
     if tunable:
         labels.append("fmi2SetReal(tunable parameter)")
     if kind == "native":
-        labels += ["fmi2GetRealStatus", "fmi2GetBooleanStatus", "fmi2SetDebugLogging"]
+        labels += ["fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetBooleanStatus",
+                   "fmi2GetIntegerStatus", "fmi2GetStringStatus", "fmi2SetDebugLogging",
+                   "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives",
+                   "fmi2GetRealOutputDerivatives", "fmi2CancelStep"]
     return labels
 
 
@@ -168,7 +205,9 @@ def test_every_function_in_every_state(fmus, native, kind, state, label):
         status = _status(_calls(s, kind)[label])
         new = [e.message for e in s.log[before:]]
         allowed = state in FMI2_TABLE[label]
-        if allowed:
+        if allowed and kind == "native" and label in NATIVE_REFUSED:
+            assert status == 3 and any(NATIVE_REFUSED[label] in m for m in new), (status, new)
+        elif allowed:
             assert status in (0, 1), (status, new)
         else:
             if kind == "native":
