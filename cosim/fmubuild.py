@@ -16,6 +16,7 @@ import subprocess
 import tempfile
 import uuid
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
@@ -226,13 +227,41 @@ def build_all(out_dir: Path) -> list[Path]:
 
 # --- the native plant: the same interface, a C implementation, no Python -----------------
 
-NATIVE_NAME = "FingerPlantNative"
 NATIVE_DIR = SOURCE_DIR / "native"
-NATIVE_DESCRIPTION = interface.PLANT_DESCRIPTION + " (native C implementation, no Python)"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
-# The generic glue, the model and integrator, and the plant's equations (model.h is the seam)
-NATIVE_SOURCES = ("fmi2_glue.c", "finger_model.c", "finger_plant.c")
-NATIVE_HEADERS = ("model.h", "finger_model.h", "finger_plant.h")
+
+
+@dataclass(frozen=True)
+class NativeSpec:
+    """What a native FMU is built from: its variables, the generic glue, the model and
+    integrator, its own equations (model file) behind model.h, and their headers."""
+
+    variables: tuple[Var, ...]
+    description: str
+    sources: tuple[str, ...]
+    headers: tuple[str, ...]
+    data_header: str  # the model file's header, which defines its ModelData
+
+
+_COMMON_HEADERS = ("model.h", "finger_model.h", "finger_parameters.h")
+NATIVE_FMUS: dict[str, NativeSpec] = {
+    "FingerPlantNative": NativeSpec(
+        interface.PLANT_VARIABLES,
+        interface.PLANT_DESCRIPTION + " (native C implementation, no Python)",
+        ("fmi2_glue.c", "finger_model.c", "finger_plant.c"),
+        (*_COMMON_HEADERS, "finger_plant.h"), "finger_plant.h"),
+    "BacksteppingControllerNative": NativeSpec(
+        interface.CONTROLLER_VARIABLES,
+        interface.CONTROLLER_DESCRIPTION + " (native C implementation, no Python)",
+        ("fmi2_glue.c", "finger_model.c", "backstepping.c", "backstepping_controller.c"),
+        (*_COMMON_HEADERS, "backstepping.h", "backstepping_controller.h"),
+        "backstepping_controller.h"),
+}
+NATIVE_NAME = "FingerPlantNative"
+NATIVE_CONTROLLER_NAME = "BacksteppingControllerNative"
+NATIVE_SOURCES = NATIVE_FMUS[NATIVE_NAME].sources
+NATIVE_HEADERS = NATIVE_FMUS[NATIVE_NAME].headers
+WIN64_CC = "x86_64-w64-mingw32-gcc"
 # Warnings the sources are kept free of, under gcc, clang and x86_64-w64-mingw32-gcc
 C_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic")
 
@@ -307,64 +336,80 @@ def config_header(variables: tuple[Var, ...], guid: str, data_header: str) -> st
     return "\n".join(lines) + "\n"
 
 
-def native_digest(variables: tuple[Var, ...]) -> str:
+def native_digest(spec: NativeSpec) -> str:
     """Hash of what a native FMU is built from: its C sources, the contract, this builder."""
     h = hashlib.sha256()
-    for name in NATIVE_SOURCES + NATIVE_HEADERS:
+    for name in spec.sources + spec.headers:
         h.update((NATIVE_DIR / name).read_bytes())
     for name in ("interface.py", "model.py"):
         h.update((SOURCE_DIR / name).read_bytes())
     h.update(Path(__file__).read_bytes())
-    h.update(repr(variables).encode())
+    h.update(repr(spec.variables).encode())
     return h.hexdigest()[:16]
 
 
-def compile_native(src: Path, out: Path, cc: str, target: str = "linux64") -> None:
-    """Compile the sources in src into the shared library out (warnings are errors)."""
-    sources = [str(src / n) for n in NATIVE_SOURCES]
+def compile_native(src: Path, out: Path, cc: str, target: str = "linux64",
+                   sources: tuple[str, ...] = NATIVE_SOURCES) -> None:
+    """Compile the sources in src into the shared library out (warnings are errors). The
+    win64 DLL links libgcc statically, so that it needs only system DLLs."""
     extra = ["-shared"] + (["-fPIC"] if target == "linux64" else ["-static-libgcc"])
     libs = ["-lm"] if target == "linux64" else []
-    proc = subprocess.run([cc, *extra, *C_FLAGS, "-Werror", f"-I{src}", "-o", str(out), *sources, *libs],
-                          capture_output=True, text=True)
+    proc = subprocess.run([cc, *extra, *C_FLAGS, "-Werror", f"-I{src}", "-o", str(out),
+                           *[str(src / n) for n in sources], *libs], capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"{cc} failed to compile the native FMU:\n{proc.stderr}")
 
 
-def stage_native_sources(dest: Path, variables: tuple[Var, ...], guid: str, data_header: str) -> None:
+def stage_native_sources(dest: Path, variables: tuple[Var, ...], guid: str, data_header: str,
+                         spec: NativeSpec | None = None) -> None:
     """Copy the C sources, the FMI headers and the generated config.h into dest."""
     import fmpy
 
+    spec = spec or NATIVE_FMUS[NATIVE_NAME]
     headers = Path(fmpy.__file__).parent / "c-code"
-    for name in NATIVE_SOURCES + NATIVE_HEADERS:
+    for name in spec.sources + spec.headers:
         shutil.copy2(NATIVE_DIR / name, dest / name)
     (dest / "config.h").write_text(config_header(variables, guid, data_header))
     for h in FMI_HEADERS:
         shutil.copy2(headers / h, dest / h)
 
 
-def build_native(out_dir: Path, cc: str | None = None) -> Path:
-    """Compile the C plant with the system C compiler against fmpy's FMI headers and pack
-    FingerPlantNative.fmu (linux64 binary and its sources) into out_dir."""
+def build_native(out_dir: Path, cc: str | None = None, name: str = NATIVE_NAME,
+                 win64: bool | None = None) -> Path:
+    """Compile a native FMU (the plant by default) with the system C compiler against
+    fmpy's FMI headers and pack it with its sources into out_dir: a linux64 binary, and a
+    win64 DLL cross-compiled with mingw-w64 when it is installed (win64=None) or asked."""
+    spec = NATIVE_FMUS[name]
     cc = cc or shutil.which("cc") or shutil.which("gcc")
     if cc is None:
-        raise FileNotFoundError("no C compiler (cc or gcc) on PATH for the native plant")
+        raise FileNotFoundError(f"no C compiler (cc or gcc) on PATH for {name}")
+    if win64 is None:
+        win64 = shutil.which(WIN64_CC) is not None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    variables = interface.PLANT_VARIABLES
-    guid = stable_guid(NATIVE_NAME, native_digest(variables))
+    guid = stable_guid(name, native_digest(spec))
     with tempfile.TemporaryDirectory(prefix="fingernative_") as tmp:
         tmp = Path(tmp)
         src = tmp / "sources"
         src.mkdir()
-        stage_native_sources(src, variables, guid, "finger_plant.h")
-        lib = tmp / f"{NATIVE_NAME}.so"
-        compile_native(src, lib, cc)
-        xml = model_description(NATIVE_NAME, variables, NATIVE_DESCRIPTION,
-                                guid, "fingerfmu build_fmu.py (native C)", NATIVE_SOURCES)
-        target = out_dir / f"{NATIVE_NAME}.fmu"
+        stage_native_sources(src, spec.variables, guid, spec.data_header, spec)
+        libs = {f"binaries/linux64/{name}.so": tmp / f"{name}.so"}
+        compile_native(src, libs[f"binaries/linux64/{name}.so"], cc, "linux64", spec.sources)
+        if win64:
+            dll = libs[f"binaries/win64/{name}.dll"] = tmp / f"{name}.dll"
+            compile_native(src, dll, WIN64_CC, "win64", spec.sources)
+        xml = model_description(name, spec.variables, spec.description, guid,
+                                "fingerfmu build_fmu.py (native C)", spec.sources)
+        target = out_dir / f"{name}.fmu"
         with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)
-            z.write(lib, f"binaries/linux64/{NATIVE_NAME}.so")
+            for arcname, lib in libs.items():
+                z.write(lib, arcname)
             for f in sorted(src.iterdir()):
                 z.write(f, f"sources/{f.name}")
     return target
+
+
+def build_natives(out_dir: Path, cc: str | None = None) -> list[Path]:
+    """Build every native FMU into out_dir."""
+    return [build_native(out_dir, cc, name) for name in NATIVE_FMUS]

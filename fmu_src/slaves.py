@@ -165,15 +165,22 @@ class _ContractSlave(Fmi2Slave):
         self._require("fmi2EnterInitializationMode")
         self.fmi_state = INITIALIZATION_MODE
 
+    def invalid_parameter(self) -> str | None:
+        """The first parameter outside its bound or codes, as a message, or None."""
+        for v in self.variables:
+            if v.causality == "parameter" and v.type != "Boolean":
+                value = getattr(self, _attr(v.name))
+                problem = validity(v, value)
+                if problem is not None:
+                    return f"parameter {v.name} = {value!r} {problem}"
+        return None
+
     def exit_initialization_mode(self) -> None:
         self._require("fmi2ExitInitializationMode")
         try:
-            for v in self.variables:
-                if v.causality == "parameter" and v.type != "Boolean":
-                    problem = validity(v, getattr(self, _attr(v.name)))
-                    if problem is not None:
-                        raise ValueError(f"parameter {v.name} = {getattr(self, _attr(v.name))!r} "
-                                         f"{problem}")
+            problem = self.invalid_parameter()
+            if problem is not None:
+                raise ValueError(problem)
             self.initialize()
         except ValueError as exc:
             self.fmi_state = FATAL
@@ -397,9 +404,7 @@ class FingerPlant(_ContractSlave):
     # --- initialization -----------------------------------------------------------------
 
     def _build(self) -> tuple[model.ReducedModel, tuple]:
-        p = self.plant_parameters()
-        p.validate()
-        m = model.ReducedModel(p)
+        m = model.ReducedModel(self.plant_parameters())
         th0 = self.theta1_start
         tau0 = m.equilibrium_torque(th0) if self.start_at_equilibrium else 0.0
         return m, (th0, self.omega1_start, tau0)
@@ -432,12 +437,11 @@ class FingerPlant(_ContractSlave):
     def _compute(self) -> dict[str, float]:
         """All outputs now (in initialization mode: from the start parameters)."""
         if self.x is None:
-            try:
-                m, x = self._build()
-            except (ValueError, ArithmeticError):
-                # invalid parameters: exitInitializationMode reports them with names and
-                # values; a getter must not raise (pythonfmu would corrupt its references)
+            if self.invalid_parameter() is not None:
+                # exitInitializationMode reports it with name and value; the outputs of an
+                # invalid model are NaN
                 return self._nan_outputs()
+            m, x = self._build()
         else:
             m, x = self._model, self.x
         th, w, tau = x
@@ -538,23 +542,12 @@ class BacksteppingController(_ContractSlave):
 
     def _compute(self) -> dict[str, float]:
         if self._model is None:  # initialization mode: from the current parameters
-            try:
-                gains, refset = self._settings()
-                p = self.plant_parameters()
-                p.validate()
-                gains.validate()
-                m = model.ReducedModel(p)
-                law = model.SampledLaw(m, gains)
-                return self._outputs_for(gains, refset, m, law)
-            except (ValueError, ArithmeticError):
-                # reported with names and values at exitInitializationMode; a getter
-                # must not raise (pythonfmu would corrupt its references)
-                return self._nan_outputs()
-        try:
-            return self._outputs_for(self._gains, self._refset, self._model, self._law)
-        except (ValueError, ArithmeticError) as exc:
-            self.error(f"the control law failed at t = {self.time!r}: {exc!r}; E is NaN")
-            return self._nan_outputs()
+            if self.invalid_parameter() is not None:
+                return self._nan_outputs()  # reported with name and value at exit
+            gains, refset = self._settings()
+            m = model.ReducedModel(self.plant_parameters())
+            return self._outputs_for(gains, refset, m, model.SampledLaw(m, gains))
+        return self._outputs_for(self._gains, self._refset, self._model, self._law)
 
     def _outputs_for(
         self, gains: model.ControllerGains, refset: model.ReferenceSettings,
@@ -565,15 +558,24 @@ class BacksteppingController(_ContractSlave):
         if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])):
             bad = next(n for n, v in zip(("theta1", "omega1", "tau_a"), x) if not math.isfinite(v))
             if self._model is not None:
-                self.error(f"input {bad} = {getattr(self, bad)!r} at t = {self.time!r}: E is NaN")
+                self.error(f"{self.instance_name}: input {bad} = {getattr(self, bad)!r} at "
+                           f"t = {self.time!r}: E is NaN")
             return self._nan_outputs()
         external = _NO_REFERENCE if refset.kind != model.REFERENCE_EXTERNAL else model.Reference(
             self.theta1_ref, self.dtheta1_ref, self.ddtheta1_ref, self.dddtheta1_ref
         )
         ref = model.reference(refset, self.time, external)
         bt = model.backstepping_terms(m, gains, x, ref)
-        code = model.code_of(model.Law, "law", self.law)
-        demand = model.demanded_voltage(code, m, gains, law, x, bt, refset, self.time, ref)
+        try:
+            code = model.code_of(model.Law, "law", self.law)
+            demand = model.demanded_voltage(code, m, gains, law, x, bt, refset, self.time, ref)
+        except (ValueError, ArithmeticError):  # a math function out of its range
+            demand = math.nan
+        if not math.isfinite(demand):
+            if self._model is not None:
+                self.error(f"{self.instance_name}: the control law gives no finite voltage at "
+                           f"t = {self.time!r} (E_demand = {demand!r}): E is NaN")
+            return self._nan_outputs()
         limited = model.limit(demand, gains.E_max)
         saturated = limited != demand
         if saturated and not self._saturated and self._model is not None:

@@ -73,4 +73,5 @@ def parameter_cases(variables: tuple[Var, ...], one_per_rule: bool = False) -> l
 
 PLANT_CASES = parameter_cases(PLANT_VARIABLES)
 PLANT_RULE_CASES = parameter_cases(PLANT_VARIABLES, one_per_rule=True)
+CONTROLLER_CASES = parameter_cases(CONTROLLER_VARIABLES)
 CONTROLLER_RULE_CASES = parameter_cases(CONTROLLER_VARIABLES, one_per_rule=True)

@@ -7,11 +7,17 @@ import math
 import shutil
 
 import pytest
-from contract_cases import CONTROLLER_RULE_CASES, PLANT_CASES, PLANT_RULE_CASES, Case
+from contract_cases import (
+    CONTROLLER_CASES,
+    CONTROLLER_RULE_CASES,
+    PLANT_CASES,
+    PLANT_RULE_CASES,
+    Case,
+)
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
-from cosim.fmubuild import build_native
+from cosim.fmubuild import NATIVE_CONTROLLER_NAME, build_native
 from cosim.master import Slave
 from fmu_src.interface import CONTROLLER_VARIABLES, PLANT_VARIABLES
 
@@ -25,14 +31,17 @@ def native(fmus):
     return build_native(fmus["dir"])
 
 
-def _fmu(fmus, native_fixture, which):
-    return native_fixture if which == "native" else fmus[which]
+@pytest.fixture(scope="module")
+def native_controller(fmus):
+    if not HAS_CC:
+        pytest.skip("no C compiler")
+    return build_native(fmus["dir"], name=NATIVE_CONTROLLER_NAME)
 
 
-@pytest.mark.parametrize("which", ["plant", "controller", "native"])
+@pytest.mark.parametrize("which", ["plant", "controller", "native", "native_controller"])
 def test_model_descriptions_declare_the_bounds(fmus, request, which):
-    fmu = request.getfixturevalue("native") if which == "native" else fmus[which]
-    variables = CONTROLLER_VARIABLES if which == "controller" else PLANT_VARIABLES
+    fmu = request.getfixturevalue(which) if which.startswith("native") else fmus[which]
+    variables = CONTROLLER_VARIABLES if which.endswith("controller") else PLANT_VARIABLES
     md = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
     for v in variables:
         declared = md[v.name]
@@ -97,6 +106,11 @@ def test_python_controller_answers_each_rule(fmus, case):
 @pytest.mark.parametrize("case", PLANT_CASES, ids=[c.id for c in PLANT_CASES])
 def test_native_plant_answers_every_parameter(native, case):
     _check(str(native), case, refused=3)
+
+
+@pytest.mark.parametrize("case", CONTROLLER_CASES, ids=[c.id for c in CONTROLLER_CASES])
+def test_native_controller_answers_every_parameter(native_controller, case):
+    _check(str(native_controller), case, refused=3)
 
 
 def test_cross_parameter_rule_and_outputs_in_initialization(fmus, native):

@@ -19,7 +19,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2DoStepStatus, fmi2LastSuccessfulTime, fmi2PendingStatus, fmi2Terminated
 
-from cosim.fmubuild import build_native
+from cosim.fmubuild import NATIVE_CONTROLLER_NAME, build_native
 from cosim.master import Slave
 
 STATES = ("instantiated", "initialization mode", "step complete", "step failed", "terminated",
@@ -73,17 +73,26 @@ def native(fmus):
     return build_native(fmus["dir"])
 
 
+@pytest.fixture(scope="module")
+def native_controller(fmus):
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    return build_native(fmus["dir"], name=NATIVE_CONTROLLER_NAME)
+
+
 # Per FMU: its file, an input and a value, an output, a fixed parameter, a Boolean or
 # Integer variable, and a tunable parameter (or None)
 KINDS = {
     "plant": ("E", 1.0, "theta1", "m1", ("Boolean", "start_at_equilibrium"), "theta1_limit"),
     "controller": ("theta1", 0.1, "E", "lambda", ("Integer", "law"), None),
     "native": ("E", 1.0, "theta1", "m1", ("Boolean", "start_at_equilibrium"), "theta1_limit"),
+    "native-controller": ("theta1", 0.1, "E", "lambda", ("Integer", "law"), None),
 }
 
 
-def _open(fmus, native, kind: str) -> Slave:
-    return Slave(str(native if kind == "native" else fmus[kind]), kind, None)
+def _open(fmus, native, kind: str, native_controller=None) -> Slave:
+    fmu = {"native": native, "native-controller": native_controller}.get(kind) or fmus[kind]
+    return Slave(str(fmu), kind, None)
 
 
 def _reach(s: Slave, state: str) -> None:
@@ -129,7 +138,7 @@ def _calls(s: Slave, kind: str) -> dict[str, Callable[[], object]]:
     calls[f"fmi2Set{other_type}(fixed parameter)"] = \
         lambda: getattr(s.fmu, f"set{other_type}")([s.vr(other)], [1])
     calls["fmi2GetFMUstate"] = s.fmu.getFMUstate
-    if kind == "native":  # these pythonfmu answers itself, without the slave
+    if kind.startswith("native"):  # these pythonfmu answers itself, without the slave
         calls["fmi2GetStatus"] = lambda: s.fmu.getStatus(fmi2DoStepStatus)
         calls["fmi2GetRealStatus"] = lambda: s.fmu.getRealStatus(fmi2LastSuccessfulTime)
         calls["fmi2GetBooleanStatus"] = lambda: s.fmu.getBooleanStatus(fmi2Terminated)
@@ -183,7 +192,7 @@ def _labels(kind: str) -> list[str]:
               f"fmi2Set{other_type}(fixed parameter)", "fmi2GetFMUstate"]
     if tunable:
         labels.append("fmi2SetReal(tunable parameter)")
-    if kind == "native":
+    if kind.startswith("native"):
         labels += ["fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetBooleanStatus",
                    "fmi2GetIntegerStatus", "fmi2GetStringStatus", "fmi2SetDebugLogging",
                    "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives",
@@ -192,31 +201,32 @@ def _labels(kind: str) -> list[str]:
 
 
 CASES = [(kind, state, label) for kind in KINDS for state in STATES for label in _labels(kind)
-         if not (state == "error" and kind != "native")]  # pythonfmu has no error state
+         if not (state == "error" and not kind.startswith("native"))]  # pythonfmu: no error state
 
 
 @pytest.mark.parametrize(("kind", "state", "label"), CASES,
                          ids=[f"{k}-{s.replace(' ', '_')}-{lb}" for k, s, lb in CASES])
-def test_every_function_in_every_state(fmus, native, kind, state, label):
-    s = _open(fmus, native, kind)
+def test_every_function_in_every_state(fmus, native, native_controller, kind, state, label):
+    s = _open(fmus, native, kind, native_controller)
     try:
         _reach(s, state)
         before = len(s.log)
         status = _status(_calls(s, kind)[label])
         new = [e.message for e in s.log[before:]]
         allowed = state in FMI2_TABLE[label]
-        if allowed and kind == "native" and label in NATIVE_REFUSED:
+        native_fmu = kind.startswith("native")
+        if allowed and native_fmu and label in NATIVE_REFUSED:
             assert status == 3 and any(NATIVE_REFUSED[label] in m for m in new), (status, new)
         elif allowed:
             assert status in (0, 1), (status, new)
         else:
-            if kind == "native":
+            if native_fmu:
                 assert status == 3, new  # fmi2Error
             else:
                 assert status == (2 if label == "fmi2DoStep" else 4), new
             words = _expected_words(label, state, kind)
             assert any(words in m for m in new), (words, new)
-            if kind == "native" or label == "fmi2DoStep":  # nothing changed: go on as before
+            if native_fmu or label == "fmi2DoStep":  # nothing changed: go on as before
                 assert _status(lambda: _STILL_THERE[state](s)) in (0, 1), s.messages()
         assert not any(PY_EXCEPTION.search(e.message) for e in s.log), [e.message for e in s.log]
     finally:
@@ -250,12 +260,12 @@ def test_refused_set_leaves_the_value(fmus, native, kind):
     (lambda s: s.fmu.setReal([s.vr(KINDS[s.name][2])], [1.0]), "is an output: it cannot be set"),
     (lambda s: s.fmu.getReal([s.vr(KINDS[s.name][4][1])]), "is of type"),
 ], ids=["unknown-vr", "write-output", "wrong-type"])
-def test_wrong_variables_are_named_in_words(fmus, native, kind, call, words):
-    s = _open(fmus, native, kind)
+def test_wrong_variables_are_named_in_words(fmus, native, native_controller, kind, call, words):
+    s = _open(fmus, native, kind, native_controller)
     try:
         _reach(s, "step complete")
         status = _status(lambda: call(s))
-        assert status == (3 if kind == "native" else 4)
+        assert status == (3 if kind.startswith("native") else 4)
         assert any(words in e.message for e in s.log), s.messages()
         assert not any(PY_EXCEPTION.search(e.message) for e in s.log), s.messages()
     finally:
@@ -269,9 +279,10 @@ def test_wrong_variables_are_named_in_words(fmus, native, kind, call, words):
     (0.0, -0.01, "communicationStepSize = -0.01 must be > 0"),
     (0.0, math.inf, "communicationStepSize = inf must be > 0"),
 ], ids=["wrong-time", "zero-step", "negative-step", "infinite-step"])
-def test_step_arguments_are_refused_with_both_values(fmus, native, kind, t, h, words):
-    """The same words from all three FMUs; the step is discarded (step failed state)."""
-    s = _open(fmus, native, kind)
+def test_step_arguments_are_refused_with_both_values(fmus, native, native_controller, kind, t, h,
+                                                    words):
+    """The same words from all FMUs; the step is discarded (step failed state)."""
+    s = _open(fmus, native, kind, native_controller)
     try:
         _reach(s, "step complete")
         assert _status(lambda: s.fmu.doStep(t, h)) == 2

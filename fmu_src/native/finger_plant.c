@@ -8,33 +8,11 @@
 #include <string.h>
 
 #include "model.h"
-
-static FingerParameters parameters(const ModelInstance *inst) {
-    const double *r = inst->r;
-    FingerParameters p;
-    p.m1 = r[VR_m1];
-    p.m2 = r[VR_m2];
-    p.l1 = r[VR_l1];
-    p.l2 = r[VR_l2];
-    p.r1 = r[VR_r1];
-    p.r2 = r[VR_r2];
-    p.ra = r[VR_ra];
-    p.J = r[VR_J];
-    p.B = r[VR_B];
-    p.m_slider = r[VR_m_slider];
-    p.k_s1 = r[VR_k_s1];
-    p.k_s2 = r[VR_k_s2];
-    p.g = r[VR_g];
-    p.L = r[VR_L];
-    p.Ra = r[VR_Ra];
-    p.Kt = r[VR_Kt];
-    p.Kb = r[VR_Kb];
-    return p;
-}
+#include "finger_parameters.h"
 
 /* The model and the start state from the parameters as set now */
 static void build(const ModelInstance *inst, ReducedModel *m, double x[3]) {
-    FingerParameters p = parameters(inst);
+    FingerParameters p = finger_parameters(inst->r);
     reduced_model_init(m, &p);
     double th0 = inst->r[VR_theta1_start];
     x[0] = th0;

@@ -1,0 +1,165 @@
+/* A closed-loop FMI 2.0 co-simulation host in C, for tests: a plant and a controller,
+ * coupled as the master couples them (plant outputs -> controller inputs -> controller E
+ * -> plant input, then both step), with no Python anywhere in the process. Builds for
+ * linux64 (dlopen) and win64 (LoadLibrary; runs under Wine).
+ *
+ * usage: loop_host PLANT_DIR PLANT_ID PLANT_GUID CTRL_DIR CTRL_ID CTRL_GUID STEPS
+ *                  VR_THETA1 VR_OMEGA1 VR_TAU_A VR_E  CVR_THETA1 CVR_OMEGA1 CVR_TAU_A CVR_E
+ * Prints "python: absent" or "python: loaded" (from the process's own module list), then
+ * one line per communication point: k theta1 omega1 tau_a E (%.17g).
+ */
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#ifdef _WIN32
+#include <windows.h>
+#include <tlhelp32.h>
+typedef HMODULE Library;
+static Library open_library(const char *path) { return LoadLibraryA(path); }
+static void *symbol(Library lib, const char *name) { return (void *)GetProcAddress(lib, name); }
+#define BINARIES "win64"
+#define SUFFIX ".dll"
+static int python_loaded(void) {
+    HANDLE snap = CreateToolhelp32Snapshot(TH32CS_SNAPMODULE, GetCurrentProcessId());
+    MODULEENTRY32 me;
+    int found = 0;
+    if (snap == INVALID_HANDLE_VALUE) return -1;
+    me.dwSize = sizeof me;
+    for (BOOL ok = Module32First(snap, &me); ok; ok = Module32Next(snap, &me))
+        if (_strnicmp(me.szModule, "python", 6) == 0) found = 1;
+    CloseHandle(snap);
+    return found;
+}
+#else
+#include <dlfcn.h>
+typedef void *Library;
+static Library open_library(const char *path) { return dlopen(path, RTLD_NOW | RTLD_LOCAL); }
+static void *symbol(Library lib, const char *name) { return dlsym(lib, name); }
+#define BINARIES "linux64"
+#define SUFFIX ".so"
+static int python_loaded(void) {
+    char line[4096];
+    int found = 0;
+    FILE *maps = fopen("/proc/self/maps", "r");
+    if (!maps) return -1;
+    while (fgets(line, sizeof line, maps))
+        if (strstr(line, "libpython")) found = 1;
+    fclose(maps);
+    return found;
+}
+#endif
+
+static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
+                   fmi2String category, fmi2String message, ...) {
+    va_list args;
+    (void)env;
+    va_start(args, message);
+    fprintf(stderr, "[%d] %s %s: ", (int)status, instance ? instance : "", category ? category : "");
+    vfprintf(stderr, message, args);
+    fprintf(stderr, "\n");
+    va_end(args);
+}
+
+typedef struct {
+    fmi2InstantiateTYPE *instantiate;
+    fmi2SetupExperimentTYPE *setup;
+    fmi2EnterInitializationModeTYPE *enter;
+    fmi2ExitInitializationModeTYPE *exit_init;
+    fmi2DoStepTYPE *step;
+    fmi2GetRealTYPE *get;
+    fmi2SetRealTYPE *set;
+    fmi2TerminateTYPE *terminate;
+    fmi2FreeInstanceTYPE *free_instance;
+    fmi2Component c;
+} Fmu;
+
+#define CHECK(call)                                                                  \
+    do {                                                                             \
+        fmi2Status s_ = (call);                                                      \
+        if (s_ > fmi2Warning) {                                                      \
+            fprintf(stderr, "%s -> %d\n", #call, (int)s_);                           \
+            return 4;                                                                \
+        }                                                                            \
+    } while (0)
+
+static int load(Fmu *f, const char *dir, const char *id, const char *guid, const char *name,
+                const fmi2CallbackFunctions *cb) {
+    char path[4096];
+    snprintf(path, sizeof path, "%s/binaries/%s/%s%s", dir, BINARIES, id, SUFFIX);
+    Library lib = open_library(path);
+    if (!lib) {
+        fprintf(stderr, "cannot load %s\n", path);
+        return 3;
+    }
+    f->instantiate = (fmi2InstantiateTYPE *)symbol(lib, "fmi2Instantiate");
+    f->setup = (fmi2SetupExperimentTYPE *)symbol(lib, "fmi2SetupExperiment");
+    f->enter = (fmi2EnterInitializationModeTYPE *)symbol(lib, "fmi2EnterInitializationMode");
+    f->exit_init = (fmi2ExitInitializationModeTYPE *)symbol(lib, "fmi2ExitInitializationMode");
+    f->step = (fmi2DoStepTYPE *)symbol(lib, "fmi2DoStep");
+    f->get = (fmi2GetRealTYPE *)symbol(lib, "fmi2GetReal");
+    f->set = (fmi2SetRealTYPE *)symbol(lib, "fmi2SetReal");
+    f->terminate = (fmi2TerminateTYPE *)symbol(lib, "fmi2Terminate");
+    f->free_instance = (fmi2FreeInstanceTYPE *)symbol(lib, "fmi2FreeInstance");
+    if (!f->instantiate || !f->setup || !f->enter || !f->exit_init || !f->step || !f->get || !f->set ||
+        !f->terminate || !f->free_instance) {
+        fprintf(stderr, "missing FMI functions in %s\n", path);
+        return 3;
+    }
+    f->c = f->instantiate(name, fmi2CoSimulation, guid, "", cb, fmi2False, fmi2True);
+    if (!f->c) {
+        fprintf(stderr, "instantiate %s failed\n", id);
+        return 4;
+    }
+    return 0;
+}
+
+int main(int argc, char **argv) {
+    if (argc < 16) {
+        fprintf(stderr, "usage: see the head of loop_host.c\n");
+        return 2;
+    }
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    Fmu p, c;
+    int rc = load(&p, argv[1], argv[2], argv[3], "plant", &cb);
+    if (rc) return rc;
+    rc = load(&c, argv[4], argv[5], argv[6], "controller", &cb);
+    if (rc) return rc;
+    int steps = atoi(argv[7]);
+    fmi2ValueReference pout[3], pin, cin[3], cout;
+    for (int k = 0; k < 3; k++) {
+        pout[k] = (fmi2ValueReference)atoi(argv[8 + k]);
+        cin[k] = (fmi2ValueReference)atoi(argv[12 + k]);
+    }
+    pin = (fmi2ValueReference)atoi(argv[11]);
+    cout = (fmi2ValueReference)atoi(argv[15]);
+    int py = python_loaded();
+    printf("python: %s\n", py == 0 ? "absent" : py == 1 ? "loaded" : "unknown");
+    const double h = 0.01;
+    fmi2Real x[3], E;
+    CHECK(p.setup(p.c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+    CHECK(c.setup(c.c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+    CHECK(p.enter(p.c));
+    CHECK(c.enter(c.c));
+    CHECK(p.exit_init(p.c));
+    CHECK(c.exit_init(c.c));
+    for (int k = 0; k <= steps; k++) {
+        double t = k * h; /* t0 + k*h, never accumulated */
+        CHECK(p.get(p.c, pout, 3, x));
+        CHECK(c.set(c.c, cin, 3, x));
+        CHECK(c.get(c.c, &cout, 1, &E));
+        CHECK(p.set(p.c, &pin, 1, &E));
+        printf("%d %.17g %.17g %.17g %.17g\n", k, x[0], x[1], x[2], E);
+        if (k == steps) break;
+        CHECK(p.step(p.c, t, h, fmi2True));
+        CHECK(c.step(c.c, t, h, fmi2True));
+    }
+    CHECK(p.terminate(p.c));
+    CHECK(c.terminate(c.c));
+    p.free_instance(p.c);
+    c.free_instance(c.c);
+    return 0;
+}
