@@ -106,8 +106,19 @@ def _peak_memory(fn) -> float:
     return peak / 2**20
 
 
+def trivial_native_pair(out_dir: Path) -> tuple[Path, Path] | None:
+    """Native plant and controller stand-ins: the generic glue with no equations."""
+    from .fmubuild import TRIVIAL_NATIVE, build_native
+
+    try:
+        return tuple(build_native(out_dir, name=n, win64=False, spec=spec)
+                     for n, spec in TRIVIAL_NATIVE.items())
+    except (FileNotFoundError, RuntimeError):
+        return None
+
+
 def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int = 5,
-              profile: bool = False) -> str:
+              profile: bool = False, native_controller: Path | None = None) -> str:
     """Run all cases and return the report.
 
     The repeats go round the cases (a, b, c, d, a, b, ...), so a change of the machine's
@@ -133,6 +144,12 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
         if native is not None:
             cases["b0"] = ("floor of (b): native + trivial ctrl", cosim(native, floor_ctrl),
                            False)
+        if native is not None and native_controller is not None:
+            cases["e"] = ("native plant + native controller", cosim(native, native_controller),
+                          True)
+            floor = trivial_native_pair(Path(tmp))
+            if floor is not None:
+                cases["e0"] = ("floor of (e): two trivial native FMUs", cosim(*floor), False)
         cases["d"] = ("plain Python + solve_ivp per step", diy_loop, True)
         times: dict[str, list[float]] = {k: [] for k in cases}
         errors: dict[str, float] = {}
@@ -169,9 +186,38 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
     if "b" in med:
         lines.append(f"b = {med['b']:.1f} us per step   (target <= 30; its FMI floor b0 = "
                      f"{med['b0']:.1f})")
+    if "e" in med:
+        lines.append(f"e = {med['e']:.1f} us per step   (target <= 10)")
+        if "e0" in med:
+            lines.append(f"e/e0 = {med['e'] / med['e0']:.2f}   (target <= 1.5)")
+        lines.append(master_costs(native, native_controller))
     if profile:
         lines += ["", profile_report(plant, controller, med["a"])]
     return "\n".join(lines)
+
+
+def master_costs(plant: Path, controller: Path, rounds: int = 20000) -> str:
+    """The master's own cost: one step of the loop, and one FMI call through it, measured
+    on the native pair (C calls that take well under a microsecond)."""
+    from .master import loaded
+
+    with loaded({"plant": str(plant), "controller": str(controller)}, echo=None) as slaves:
+        p = slaves["plant"]
+        for s in slaves.values():
+            s.fmu.setupExperiment(startTime=0.0)
+            s.fmu.enterInitializationMode()
+            s.fmu.exitInitializationMode()
+        read, _ = p.real_reader([p.vr("theta1"), p.vr("omega1"), p.vr("tau_a")])
+        t = time.perf_counter()
+        for _ in range(rounds):
+            read()
+        per_call = (time.perf_counter() - t) / rounds * 1e6
+        t = time.perf_counter()
+        for _ in range(rounds):
+            pass
+        empty = (time.perf_counter() - t) / rounds * 1e6
+    return (f"master: one fmi2GetReal of 3 values through its call closure {per_call:.2f} us "
+            f"(an empty Python loop turn {empty:.3f} us)")
 
 
 # --- where the time of a step goes ---------------------------------------------------------

@@ -181,12 +181,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
-    native = args.native
-    if native is None and (shutil.which("cc") or shutil.which("gcc")):
-        from .fmubuild import build_native
+    native, native_controller = args.native, args.native_controller
+    if shutil.which("cc") or shutil.which("gcc"):
+        from .fmubuild import NATIVE_CONTROLLER_NAME, build_native
 
-        native = build_native(args.build_dir)
-    print(run_bench(plant, controller, native, args.repeats, args.profile))
+        if native is None:
+            native = build_native(args.build_dir)
+        if native_controller is None:
+            native_controller = build_native(args.build_dir, name=NATIVE_CONTROLLER_NAME)
+    print(run_bench(plant, controller, native, args.repeats, args.profile, native_controller))
     return 0
 
 
@@ -265,7 +268,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="cost per communication step, with ratios")
     _fmu_arguments(bench)
     bench.add_argument("--native", type=Path,
-                       help="native plant FMU for case (b) (default: build it with cc)")
+                       help="native plant FMU for cases (b), (e) (default: build it with cc)")
+    bench.add_argument("--native-controller", type=Path,
+                       help="native controller FMU for case (e) (default: build it with cc)")
     bench.add_argument("--repeats", type=int, default=5, help="runs per case")
     bench.add_argument("--profile", action="store_true",
                        help="also profile one run of (a) and print where a step goes")

@@ -257,6 +257,16 @@ NATIVE_FMUS: dict[str, NativeSpec] = {
         (*_COMMON_HEADERS, "backstepping.h", "backstepping_controller.h"),
         "backstepping_controller.h"),
 }
+# The FMI call floor of a native pair for the benchmark: the glue with no equations
+TRIVIAL_NATIVE: dict[str, NativeSpec] = {
+    "TrivialPlantNative": NativeSpec(interface.PLANT_VARIABLES, "no equations (benchmark floor)",
+                                     ("fmi2_glue.c", "trivial_model.c"),
+                                     ("model.h", "trivial_model.h"), "trivial_model.h"),
+    "TrivialControllerNative": NativeSpec(interface.CONTROLLER_VARIABLES,
+                                          "no equations (benchmark floor)",
+                                          ("fmi2_glue.c", "trivial_model.c"),
+                                          ("model.h", "trivial_model.h"), "trivial_model.h"),
+}
 NATIVE_NAME = "FingerPlantNative"
 NATIVE_CONTROLLER_NAME = "BacksteppingControllerNative"
 NATIVE_SOURCES = NATIVE_FMUS[NATIVE_NAME].sources
@@ -375,11 +385,12 @@ def stage_native_sources(dest: Path, variables: tuple[Var, ...], guid: str, data
 
 
 def build_native(out_dir: Path, cc: str | None = None, name: str = NATIVE_NAME,
-                 win64: bool | None = None) -> Path:
+                 win64: bool | None = None, spec: NativeSpec | None = None) -> Path:
     """Compile a native FMU (the plant by default) with the system C compiler against
     fmpy's FMI headers and pack it with its sources into out_dir: a linux64 binary, and a
-    win64 DLL cross-compiled with mingw-w64 when it is installed (win64=None) or asked."""
-    spec = NATIVE_FMUS[name]
+    win64 DLL cross-compiled with mingw-w64 when it is installed (win64=None) or asked.
+    spec: what to build it from, when name is not one of NATIVE_FMUS."""
+    spec = spec or NATIVE_FMUS[name]
     cc = cc or shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         raise FileNotFoundError(f"no C compiler (cc or gcc) on PATH for {name}")

@@ -1,0 +1,7 @@
+/* The data of a trivial model: none (for the FMI call floor of the benchmark) */
+#ifndef TRIVIAL_MODEL_H
+#define TRIVIAL_MODEL_H
+typedef struct {
+    int unused;
+} ModelData;
+#endif
