@@ -84,9 +84,10 @@ def _fmt(value: float | int | bool) -> str:
 
 def model_description(
     model_name: str, variables: tuple[Var, ...], description: str, guid: str,
-    generation_tool: str, source_files: tuple[str, ...] = (),
+    generation_tool: str, source_files: tuple[str, ...] = (), model_exchange: bool = False,
 ) -> bytes:
-    """modelDescription.xml for one FMU of the contract (FMI 2.0 co-simulation).
+    """modelDescription.xml for one FMU of the contract (FMI 2.0 co-simulation, and Model
+    Exchange beside it when model_exchange: the variables then include the derivatives).
 
     source_files: C sources shipped in sources/ (a native FMU that needs no tool).
     """
@@ -100,6 +101,19 @@ def model_description(
         "variableNamingConvention": "flat",
         "numberOfEventIndicators": "0",
     })
+    if model_exchange:
+        me = SubElement(root, "ModelExchange", {
+            "modelIdentifier": model_name,
+            "needsExecutionTool": "false",
+            "completedIntegratorStepNotNeeded": "false",  # it warns of a slack tendon there
+            "canBeInstantiatedOnlyOncePerProcess": "false",
+            "canNotUseMemoryManagementFunctions": "true",
+            "canGetAndSetFMUstate": "false",
+            "canSerializeFMUstate": "false",
+        })
+        files = SubElement(me, "SourceFiles")
+        for name in source_files:
+            SubElement(files, "File", {"name": name})
     cs = SubElement(root, "CoSimulation", {
         "modelIdentifier": model_name,
         "needsExecutionTool": "false" if source_files else "true",
@@ -148,6 +162,10 @@ def model_description(
             tattrs["unit"] = v.unit
             if v.display_unit is not None:
                 tattrs["displayUnit"] = v.display_unit
+        if v.derivative_of is not None:
+            tattrs["derivative"] = str(index[v.derivative_of])
+        if model_exchange and v.name in interface.STATE_NOMINALS:
+            tattrs["nominal"] = _fmt(interface.STATE_NOMINALS[v.name])
         if v.min is not None:
             tattrs["min"] = _fmt(v.min)
         if v.max is not None:
@@ -163,11 +181,24 @@ def model_description(
             deps = sorted(index[d] for d in v.depends)
             SubElement(o, "Unknown", {"index": str(index[v.name]),
                                       "dependencies": " ".join(map(str, deps))})
+        ders = [v for v in variables if v.derivative_of is not None]
+        if ders:
+            dl = SubElement(ms, "Derivatives")
+            for v in ders:
+                deps = sorted(index[d] for d in v.depends)
+                SubElement(dl, "Unknown", {"index": str(index[v.name]),
+                                           "dependencies": " ".join(map(str, deps))})
         iu = SubElement(ms, "InitialUnknowns")
-        for v in outs:
-            deps = sorted({index[d] for d in v.depends + v.init_depends})
+        states = {v.derivative_of for v in ders}
+        for v in sorted(outs + ders, key=lambda v: index[v.name]):
+            # at initialization, a state is known from parameters only: not from an input
+            deps = {index[d] for d in v.init_depends}
+            if v.name not in states:
+                deps |= {index[d] for d in v.depends if d not in states}
+            if v.derivative_of is not None:
+                deps |= {index[d] for d in v.depends if d not in states}
             SubElement(iu, "Unknown", {"index": str(index[v.name]),
-                                       "dependencies": " ".join(map(str, deps))})
+                                       "dependencies": " ".join(map(str, sorted(deps)))})
     return parseString(tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
 
 
@@ -241,15 +272,17 @@ class NativeSpec:
     sources: tuple[str, ...]
     headers: tuple[str, ...]
     data_header: str  # the model file's header, which defines its ModelData
+    model_exchange: bool = False  # offers Model Exchange beside co-simulation
 
 
 _COMMON_HEADERS = ("model.h", "finger_model.h", "finger_parameters.h")
 NATIVE_FMUS: dict[str, NativeSpec] = {
     "FingerPlantNative": NativeSpec(
-        interface.PLANT_VARIABLES,
-        interface.PLANT_DESCRIPTION + " (native C implementation, no Python)",
+        interface.PLANT_VARIABLES + interface.PLANT_DERIVATIVES,
+        interface.PLANT_DESCRIPTION + " (native C implementation, no Python; co-simulation and "
+        "Model Exchange)",
         ("fmi2_glue.c", "finger_model.c", "finger_plant.c"),
-        (*_COMMON_HEADERS, "finger_plant.h"), "finger_plant.h"),
+        (*_COMMON_HEADERS, "finger_plant.h"), "finger_plant.h", model_exchange=True),
     "BacksteppingControllerNative": NativeSpec(
         interface.CONTROLLER_VARIABLES,
         interface.CONTROLLER_DESCRIPTION + " (native C implementation, no Python)",
@@ -288,7 +321,13 @@ def _c_string(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def config_header(variables: tuple[Var, ...], guid: str, data_header: str) -> str:
+def _c_ident(name: str) -> str:
+    """A C identifier for a variable name: der(theta1) -> der_theta1."""
+    return name.replace("(", "_").replace(")", "").replace(".", "_")
+
+
+def config_header(variables: tuple[Var, ...], guid: str, data_header: str,
+                  model_exchange: bool = False) -> str:
     """config.h of a native FMU: the variable table (names, types, causality, variability,
     start, bounds, units, codes), the GUID, the log categories and the integrator's limits,
     all written from fmu_src (the C code has no list of its own)."""
@@ -337,7 +376,16 @@ def config_header(variables: tuple[Var, ...], guid: str, data_header: str) -> st
         f"#define LOG_CATEGORY_LIST {_c_string(', '.join(cats))}",
     ]
     assert cats[-1] == "logAll"
-    lines += [f"#define VR_{v.name} {i}" for i, v in enumerate(variables)]
+    lines += [f"#define VR_{_c_ident(v.name)} {i}" for i, v in enumerate(variables)]
+    ders = [v for v in variables if v.derivative_of is not None]
+    lines.append(f"#define HAS_MODEL_EXCHANGE {1 if model_exchange else 0}")
+    lines.append(f"#define N_STATES {len(ders)}")
+    if ders:
+        lines.append("#define STATE_VRS {" + ", ".join(f"VR_{d.derivative_of}" for d in ders) + "}")
+        lines.append("#define DERIVATIVE_VRS {" + ", ".join(f"VR_{_c_ident(d.name)}" for d in ders)
+                     + "}")
+        lines.append("#define STATE_NOMINALS {" + ", ".join(
+            repr(interface.STATE_NOMINALS[d.derivative_of]) for d in ders) + "}")
     lines.append("/* the variable table, by value reference (VarInfo of model.h) */")
     lines.append("#define VAR_TABLE { \\")
     lines += [row(v) + ", \\" for v in variables]
@@ -371,7 +419,7 @@ def compile_native(src: Path, out: Path, cc: str, target: str = "linux64",
 
 
 def stage_native_sources(dest: Path, variables: tuple[Var, ...], guid: str, data_header: str,
-                         spec: NativeSpec | None = None) -> None:
+                         spec: NativeSpec | None = None, model_exchange: bool = False) -> None:
     """Copy the C sources, the FMI headers and the generated config.h into dest."""
     import fmpy
 
@@ -379,7 +427,7 @@ def stage_native_sources(dest: Path, variables: tuple[Var, ...], guid: str, data
     headers = Path(fmpy.__file__).parent / "c-code"
     for name in spec.sources + spec.headers:
         shutil.copy2(NATIVE_DIR / name, dest / name)
-    (dest / "config.h").write_text(config_header(variables, guid, data_header))
+    (dest / "config.h").write_text(config_header(variables, guid, data_header, model_exchange))
     for h in FMI_HEADERS:
         shutil.copy2(headers / h, dest / h)
 
@@ -403,14 +451,16 @@ def build_native(out_dir: Path, cc: str | None = None, name: str = NATIVE_NAME,
         tmp = Path(tmp)
         src = tmp / "sources"
         src.mkdir()
-        stage_native_sources(src, spec.variables, guid, spec.data_header, spec)
+        stage_native_sources(src, spec.variables, guid, spec.data_header, spec,
+                             spec.model_exchange)
         libs = {f"binaries/linux64/{name}.so": tmp / f"{name}.so"}
         compile_native(src, libs[f"binaries/linux64/{name}.so"], cc, "linux64", spec.sources)
         if win64:
             dll = libs[f"binaries/win64/{name}.dll"] = tmp / f"{name}.dll"
             compile_native(src, dll, WIN64_CC, "win64", spec.sources)
         xml = model_description(name, spec.variables, spec.description, guid,
-                                "fingerfmu build_fmu.py (native C)", spec.sources)
+                                "fingerfmu build_fmu.py (native C)", spec.sources,
+                                spec.model_exchange)
         target = out_dir / f"{name}.fmu"
         with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)

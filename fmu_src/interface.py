@@ -67,6 +67,7 @@ class Var:
     init_depends: tuple[str, ...] = ()  # outputs: extra exact-initial variables at init
     bound: Bound | None = None  # Real parameters and checked inputs: what values are valid
     codes: type[IntEnum] | None = None  # Integer parameters: the registry of valid codes
+    derivative_of: str | None = None  # a state derivative (Model Exchange): of that state
 
     @property
     def min(self) -> float | int | None:
@@ -188,6 +189,21 @@ PLANT_VARIABLES: tuple[Var, ...] = (
         "joint-angle bound: a step that leaves |theta1| <= theta1_limit is discarded "
         "(inf: only a non-finite state is; tunable between steps)",
         math.pi, "rad", variability="tunable", bound=THETA1_LIMIT_BOUND),
+)
+
+# Model Exchange (the native plant): the continuous states are the outputs theta1, omega1,
+# tau_a; their derivatives are local variables, after all the variables above (so value
+# references of the co-simulation contract stay the same in every FMU). `depends`: the
+# states and inputs a derivative depends on; `init_depends`: what it depends on at init.
+PLANT_STATES = ("theta1", "omega1", "tau_a")
+STATE_NOMINALS = {"theta1": 1.0, "omega1": 10.0, "tau_a": 0.1}  # rad, rad/s, N.m
+PLANT_DERIVATIVES: tuple[Var, ...] = (
+    Var("der(theta1)", "Real", "local", "time derivative of theta1", None, "rad/s",
+        derivative_of="theta1", depends=("omega1",), init_depends=("omega1_start",)),
+    Var("der(omega1)", "Real", "local", "time derivative of omega1", None, "rad/s2",
+        derivative_of="omega1", depends=("theta1", "omega1", "tau_a"), init_depends=_INIT_ALL),
+    Var("der(tau_a)", "Real", "local", "time derivative of tau_a (eq. 17)", None, "N.m/s",
+        derivative_of="tau_a", depends=("omega1", "tau_a", "E"), init_depends=_INIT_ALL),
 )
 
 _DEFAULT_GAINS = ControllerGains()

@@ -15,7 +15,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from cosim import cli
-from cosim.fmubuild import NATIVE_HEADERS, NATIVE_SOURCES, build_native
+from cosim.fmubuild import NATIVE_FMUS, NATIVE_HEADERS, NATIVE_SOURCES, build_native
 from cosim.master import Slave
 from cosim.scenarios import run_scenario
 
@@ -59,17 +59,23 @@ def test_fmutool_check_is_clean(native):
 def test_model_descriptions_agree_variable_by_variable(fmus, native):
     py = read_model_description(str(fmus["plant"]))
     c = read_model_description(str(native))
-    assert [v.name for v in py.modelVariables] == [v.name for v in c.modelVariables]
+    # the co-simulation contract, variable by variable; then the derivatives of the states
+    # that Model Exchange adds, after it
+    n = len(py.modelVariables)
+    assert [v.name for v in py.modelVariables] == [v.name for v in c.modelVariables[:n]]
+    assert [v.name for v in c.modelVariables[n:]] == ["der(theta1)", "der(omega1)", "der(tau_a)"]
     for a, b in zip(py.modelVariables, c.modelVariables):
         for attr in ("valueReference", "description", "causality", "variability", "initial",
-                     "type", "unit", "displayUnit", "start"):
+                     "type", "unit", "displayUnit", "start", "min", "max"):
             assert getattr(a, attr) == getattr(b, attr), (a.name, attr)
     for kind in ("outputs", "initialUnknowns"):
         pa = {u.variable.name: sorted(d.name for d in u.dependencies) for u in getattr(py, kind)}
-        ca = {u.variable.name: sorted(d.name for d in u.dependencies) for u in getattr(c, kind)}
+        ca = {u.variable.name: sorted(d.name for d in u.dependencies) for u in getattr(c, kind)
+              if not u.variable.name.startswith("der(")}  # Model Exchange's, the native's own
         assert pa == ca, kind
-    assert [(u.name, [(d.name, d.factor) for d in u.displayUnits]) for u in py.unitDefinitions] \
-        == [(u.name, [(d.name, d.factor) for d in u.displayUnits]) for u in c.unitDefinitions]
+    native_units = {u.name: [(d.name, d.factor) for d in u.displayUnits] for u in c.unitDefinitions}
+    for u in py.unitDefinitions:  # the derivatives bring units of their own
+        assert native_units[u.name] == [(d.name, d.factor) for d in u.displayUnits], u.name
 
 
 def _held_profile_run(fmu, profile, values=None):
@@ -208,17 +214,20 @@ def test_fmpy_compile_rebuilds_the_binary_from_the_shipped_sources(native, tmp_p
     assert max(abs(x - y) for x, y in zip(a["theta1"], b["theta1"])) <= TOL
 
 
+@pytest.mark.parametrize("name", list(NATIVE_FMUS))
 @pytest.mark.parametrize(("cc", "target"), [("gcc", "linux64"), ("clang", "linux64"),
                                             ("x86_64-w64-mingw32-gcc", "win64")])
-def test_native_sources_compile_without_warnings(tmp_path, cc, target):
+def test_native_sources_compile_without_warnings(tmp_path, cc, target, name):
     """-Wall -Wextra -pedantic -Werror under gcc, clang and mingw-w64 (no C99 complex, which
     the Visual Studio compiler of fmpy compile on Windows lacks)."""
     from cosim.fmubuild import compile_native, stage_native_sources
-    from fmu_src.interface import PLANT_VARIABLES
 
     if shutil.which(cc) is None:
         pytest.skip(f"{cc} is not installed (.ci/run installs it)")
-    stage_native_sources(tmp_path, PLANT_VARIABLES, "{guid}", "finger_plant.h")
-    text = "".join((tmp_path / n).read_text() for n in NATIVE_SOURCES + NATIVE_HEADERS)
+    spec = NATIVE_FMUS[name]
+    stage_native_sources(tmp_path, spec.variables, "{guid}", spec.data_header, spec,
+                         spec.model_exchange)
+    text = "".join((tmp_path / n).read_text() for n in spec.sources + spec.headers)
     assert "<complex.h>" not in text and "_Complex" not in text and "double complex" not in text
-    compile_native(tmp_path, tmp_path / ("lib.dll" if target == "win64" else "lib.so"), cc, target)
+    compile_native(tmp_path, tmp_path / ("lib.dll" if target == "win64" else "lib.so"), cc, target,
+                   spec.sources)

@@ -123,6 +123,10 @@ double equilibrium_torque(const ReducedModel *m, double th) {
     return t[2];
 }
 
+double torque_rate(const ReducedModel *m, double w, double tau, double E) {
+    return -m->a * tau - m->b * w + m->c * E;
+}
+
 double voltage_for_torque(const ReducedModel *m, double tau, double w) {
     return (m->p.Ra / m->p.Kt) * tau + m->p.Kb * (m->p.r1 / m->p.ra) * w;
 }

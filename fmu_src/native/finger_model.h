@@ -28,6 +28,8 @@ double acceleration(const ReducedModel *m, double th, double w, double tau);
 double tendon_tension(const ReducedModel *m, double th, double w, double tau);
 double equilibrium_torque(const ReducedModel *m, double th);
 double voltage_for_torque(const ReducedModel *m, double tau, double w);
+/* d tau_a/dt [N.m/s], eq. (17) */
+double torque_rate(const ReducedModel *m, double w, double tau, double E);
 
 /* ETDRK4 over an interval with the voltage held; max_substep as in Python */
 typedef struct {

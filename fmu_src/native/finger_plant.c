@@ -69,6 +69,42 @@ void calculate_values(ModelInstance *inst) {
     inst->r[VR_current] = x[2] / m->p.Kt;
     inst->r[VR_tendon_tension] = tendon_tension(m, x[0], x[1], x[2]);
     inst->r[VR_slider_x] = m->p.r1 * x[0];
+    /* the state derivatives (Model Exchange), with the input E as set */
+    inst->r[VR_der_theta1] = x[1];
+    inst->r[VR_der_omega1] = acceleration(m, x[0], x[1], x[2]);
+    inst->r[VR_der_tau_a] = torque_rate(m, x[1], x[2], inst->r[VR_E]);
+}
+
+/* ---- Model Exchange: the host's integrator moves x ---------------------------------------- */
+
+void model_set_states(ModelInstance *inst, const double x[]) {
+    memcpy(inst->data.x, x, 3 * sizeof(double));
+}
+
+void model_get_derivatives(ModelInstance *inst, double dx[]) {
+    calculate_values(inst);
+    dx[0] = inst->r[VR_der_theta1];
+    dx[1] = inst->r[VR_der_omega1];
+    dx[2] = inst->r[VR_der_tau_a];
+}
+
+Status model_completed_integrator_step(ModelInstance *inst) {
+    ModelData *d = &inst->data;
+    char a[32], b[32], c[32], e[32];
+    const double *x = d->x, lim = inst->r[VR_theta1_limit];
+    if (!isfinite(x[0]) || !isfinite(x[1]) || !isfinite(x[2]) || fabs(x[0]) > lim) {
+        log_message(inst, Discard, "plant diverged at t = %.6g s: theta1 = %s rad, omega1 = %s rad/s, "
+                    "tau_a = %s N.m (|theta1| bound theta1_limit = %s rad): the simulation should "
+                    "terminate", inst->time, repr_double(x[0], a), repr_double(x[1], b),
+                    repr_double(x[2], c), repr_double(lim, e));
+        return Discard;
+    }
+    double T = tendon_tension(&d->model, x[0], x[1], x[2]);
+    if (T < 0.0 && !d->slack)
+        log_message(inst, Warning, "tendon tension %.6g N < 0 at t = %.6g s: the taut-tendon assumption "
+                    "of the model is violated", T, inst->time);
+    d->slack = T < 0.0;
+    return OK;
 }
 
 Status model_do_step(ModelInstance *inst, double t, double h) {

@@ -18,15 +18,16 @@
 const VarInfo VARS[N_VARS] = VAR_TABLE;
 
 /* ---- where each function may be called (FMI 2.0, section 4.2.4) ---------------------------- */
-#define MASK_fmi2SetDebugLogging (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | ErrorState)
+#define ME_MODES (EventMode | ContinuousTimeMode)
+#define MASK_fmi2SetDebugLogging (Instantiated | InitializationMode | ME_MODES | StepComplete | StepFailed | Terminated | ErrorState)
 #define MASK_fmi2FreeInstance MASK_fmi2SetDebugLogging
 #define MASK_fmi2SetupExperiment Instantiated
 #define MASK_fmi2EnterInitializationMode Instantiated
 #define MASK_fmi2ExitInitializationMode InitializationMode
-#define MASK_fmi2Terminate (StepComplete | StepFailed)
+#define MASK_fmi2Terminate (ME_MODES | StepComplete | StepFailed)
 #define MASK_fmi2Reset MASK_fmi2FreeInstance
-#define MASK_fmi2Get (InitializationMode | StepComplete | StepFailed | Terminated | ErrorState)
-#define MASK_fmi2Set (Instantiated | InitializationMode | StepComplete)
+#define MASK_fmi2Get (InitializationMode | ME_MODES | StepComplete | StepFailed | Terminated | ErrorState)
+#define MASK_fmi2Set (Instantiated | InitializationMode | ME_MODES | StepComplete)
 #define MASK_fmi2FMUstate MASK_fmi2FreeInstance
 #define MASK_fmi2GetDirectionalDerivative MASK_fmi2Get
 #define MASK_fmi2SetRealInputDerivatives (Instantiated | InitializationMode | StepComplete)
@@ -34,6 +35,17 @@ const VarInfo VARS[N_VARS] = VAR_TABLE;
 #define MASK_fmi2DoStep StepComplete
 #define MASK_fmi2CancelStep 0
 #define MASK_fmi2GetStatus (StepComplete | StepFailed | Terminated)
+/* Model Exchange */
+#define MASK_fmi2EnterEventMode ME_MODES
+#define MASK_fmi2NewDiscreteStates EventMode
+#define MASK_fmi2EnterContinuousTimeMode EventMode
+#define MASK_fmi2CompletedIntegratorStep ContinuousTimeMode
+#define MASK_fmi2SetTime ME_MODES
+#define MASK_fmi2SetContinuousStates ContinuousTimeMode
+#define MASK_fmi2GetEventIndicators (InitializationMode | ME_MODES | Terminated | ErrorState)
+#define MASK_fmi2GetContinuousStates MASK_fmi2GetEventIndicators
+#define MASK_fmi2GetDerivatives (ME_MODES | Terminated | ErrorState)
+#define MASK_fmi2GetNominalsOfContinuousStates (Instantiated | ME_MODES | Terminated | ErrorState)
 
 static const char *state_name(ModelState s) {
     switch (s) {
@@ -44,6 +56,8 @@ static const char *state_name(ModelState s) {
     case Terminated: return "terminated";
     case ErrorState: return "error";
     case FatalState: return "fatal";
+    case EventMode: return "event mode";
+    case ContinuousTimeMode: return "continuous-time mode";
     default: return "start and end";
     }
 }
@@ -240,7 +254,9 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     const char *who = name ? name : "(null)";
     const char *problem = NULL;
     if (!name || !*name) problem = "fmi2Instantiate: instanceName is empty";
-    else if (type != fmi2CoSimulation) problem = "fmi2Instantiate: only co-simulation is supported";
+    else if (type != fmi2CoSimulation && !(type == fmi2ModelExchange && HAS_MODEL_EXCHANGE))
+        problem = HAS_MODEL_EXCHANGE ? "fmi2Instantiate: unknown fmuType"
+                                     : "fmi2Instantiate: only co-simulation is supported";
     else if (!guid || strcmp(guid, MODEL_GUID) != 0)
         problem = "fmi2Instantiate: the GUID does not match the modelDescription's " MODEL_GUID;
     if (problem) {
@@ -262,6 +278,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     inst->env = keep;
     inst->logger = host_logger;
     inst->log_enabled = loggingOn ? (1u << N_LOG_CATEGORIES) - 1u : 0u;
+    inst->model_exchange = type == fmi2ModelExchange;
     reset_values(inst);
     return inst;
 }
@@ -312,7 +329,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
         inst->state = ErrorState;
         return fmi2Error;
     }
-    inst->state = StepComplete;
+    inst->state = inst->model_exchange ? EventMode : StepComplete;
     inst->dirty = 1;
     return fmi2OK;
 }
@@ -349,12 +366,14 @@ static int check_vr(ModelInstance *inst, const char *function, fmi2ValueReferenc
 static int check_settable(ModelInstance *inst, const char *function, fmi2ValueReference vr,
                           double value) {
     const VarInfo *v = &VARS[vr];
-    if (v->causality == 'o') {
-        log_message(inst, Error, "%s: %s: %s is an output: it cannot be set", inst->name, function, v->name);
+    if (v->causality == 'o' || v->causality == 'l') {
+        log_message(inst, Error, "%s: %s: %s is %s: it cannot be set", inst->name, function, v->name,
+                    v->causality == 'o' ? "an output" : "calculated by the FMU");
         return 1;
     }
-    int mask = v->causality == 'i' || v->variability == 't' ? (Instantiated | InitializationMode | StepComplete)
-                                                              : (Instantiated | InitializationMode);
+    int mask = v->causality == 'i' || v->variability == 't'
+                   ? (Instantiated | InitializationMode | StepComplete | ME_MODES)
+                   : (Instantiated | InitializationMode);
     if (!(inst->state & mask)) {
         if (v->causality == 'p' && inst->state == StepComplete)
             log_message(inst, Error, "%s: %s: parameter %s is %s: it cannot be set in state %s (only "
@@ -365,7 +384,7 @@ static int check_settable(ModelInstance *inst, const char *function, fmi2ValueRe
                         v->name, state_name(inst->state));
         return 1;
     }
-    if (v->causality == 'p' && inst->state == StepComplete) { /* a tunable parameter */
+    if (v->causality == 'p' && (inst->state & (StepComplete | ME_MODES))) { /* a tunable one */
         char why[256], text[32];
         const char *problem = violation((int)vr, value, why, sizeof why);
         if (problem) {
@@ -616,4 +635,113 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2Stri
     BEGIN(fmi2GetStringStatus, MASK_fmi2GetStatus);
     REFUSE("%s: fmi2GetStringStatus: status kind %d: no step is pending (fmi2DoStep never returns "
            "fmi2Pending)", inst->name, (int)k);
+}
+
+/* ---- Model Exchange (HAS_MODEL_EXCHANGE: the model file has continuous states) -------------- */
+
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    BEGIN(fmi2EnterEventMode, MASK_fmi2EnterEventMode);
+    inst->state = EventMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
+    BEGIN(fmi2NewDiscreteStates, MASK_fmi2NewDiscreteStates);
+    /* no events: nothing discrete, no time event */
+    info->newDiscreteStatesNeeded = fmi2False;
+    info->terminateSimulation = fmi2False;
+    info->nominalsOfContinuousStatesChanged = fmi2False;
+    info->valuesOfContinuousStatesChanged = fmi2False;
+    info->nextEventTimeDefined = fmi2False;
+    info->nextEventTime = 0.0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    BEGIN(fmi2EnterContinuousTimeMode, MASK_fmi2EnterContinuousTimeMode);
+    inst->state = ContinuousTimeMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    BEGIN(fmi2CompletedIntegratorStep, MASK_fmi2CompletedIntegratorStep);
+    *enterEventMode = fmi2False;
+    *terminateSimulation = fmi2False;
+#if N_STATES > 0
+    if (model_completed_integrator_step(inst) == Discard) *terminateSimulation = fmi2True;
+#endif
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    BEGIN(fmi2SetTime, MASK_fmi2SetTime);
+    inst->time = time;
+    inst->dirty = 1;
+    return fmi2OK;
+}
+
+static int check_nx(ModelInstance *inst, const char *function, size_t nx) {
+    if (nx == N_STATES) return 0;
+    log_message(inst, Error, "%s: %s: %u continuous states given, the FMU has %d", inst->name, function,
+                (unsigned)nx, N_STATES);
+    return 1;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    BEGIN(fmi2SetContinuousStates, MASK_fmi2SetContinuousStates);
+    if (check_nx(inst, "fmi2SetContinuousStates", nx)) return fmi2Error;
+#if N_STATES > 0
+    model_set_states(inst, x);
+#else
+    (void)x;
+#endif
+    inst->dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t nx) {
+    BEGIN(fmi2GetDerivatives, MASK_fmi2GetDerivatives);
+    if (check_nx(inst, "fmi2GetDerivatives", nx)) return fmi2Error;
+#if N_STATES > 0
+    model_get_derivatives(inst, dx);
+#else
+    (void)dx;
+#endif
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t nz) {
+    (void)z;
+    BEGIN(fmi2GetEventIndicators, MASK_fmi2GetEventIndicators);
+    if (nz != 0)
+        REFUSE("%s: fmi2GetEventIndicators: %u event indicators asked for, the FMU has none", inst->name,
+               (unsigned)nz);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    BEGIN(fmi2GetContinuousStates, MASK_fmi2GetContinuousStates);
+    if (check_nx(inst, "fmi2GetContinuousStates", nx)) return fmi2Error;
+#if N_STATES > 0
+    static const int state_vr[N_STATES] = STATE_VRS;
+    refresh(inst); /* in initialization mode: the start state from the parameters */
+    for (int k = 0; k < N_STATES; k++) x[k] = inst->r[state_vr[k]];
+#else
+    (void)x;
+#endif
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
+    BEGIN(fmi2GetNominalsOfContinuousStates, MASK_fmi2GetNominalsOfContinuousStates);
+    if (check_nx(inst, "fmi2GetNominalsOfContinuousStates", nx)) return fmi2Error;
+#if N_STATES > 0
+    static const double nominal[N_STATES] = STATE_NOMINALS;
+    for (int k = 0; k < N_STATES; k++) x_nominal[k] = nominal[k];
+#else
+    (void)x_nominal;
+#endif
+    return fmi2OK;
 }

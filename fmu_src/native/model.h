@@ -25,7 +25,9 @@ typedef enum {
     StepFailed = 1 << 4,
     Terminated = 1 << 5,
     ErrorState = 1 << 6,
-    FatalState = 1 << 7
+    FatalState = 1 << 7,
+    EventMode = 1 << 8,         /* Model Exchange */
+    ContinuousTimeMode = 1 << 9 /* Model Exchange */
 } ModelState;
 
 /* One variable of the table in config.h */
@@ -58,6 +60,7 @@ typedef struct ModelInstance {
     ModelState state;
     int dirty;        /* an input, parameter or the time changed since calculate_values */
     int last_step;    /* Status of the last fmi2DoStep */
+    int model_exchange; /* instantiated for Model Exchange (else co-simulation) */
     unsigned log_enabled; /* bit k: category k of LOG_CATEGORY enabled */
     char *name;
     LogFunction logger;
@@ -89,5 +92,15 @@ void calculate_values(ModelInstance *inst);
  * and inputs already checked. On OK the glue moves the clock to t + h; on Discard the
  * model has changed nothing. */
 Status model_do_step(ModelInstance *inst, double t, double h);
+
+
+#if N_STATES > 0
+/* ---- Model Exchange, provided by a model file with continuous states -------------------- */
+void model_set_states(ModelInstance *inst, const double x[]);
+/* The derivatives of the states at the current states, inputs and time */
+void model_get_derivatives(ModelInstance *inst, double dx[]);
+/* After an accepted integrator step: Warning/OK; Discard asks the host to terminate */
+Status model_completed_integrator_step(ModelInstance *inst);
+#endif
 
 #endif
