@@ -11,12 +11,15 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from fmu_src import model
 from fmu_src.interface import DEFAULT_LAW
 
 from . import reference as monolithic
 from .metrics import Metrics, compute
 from .plots import plot_run
+from .recording import WARN_BYTES, write_csv
 from .scenarios import SCENARIOS, UNLIMITED_VOLTAGE, run_scenario, step_of
 
 LAWS = [int(code) for code in model.Law]
@@ -86,14 +89,14 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
         wall = time.perf_counter()
         tr = fn(setup)
         wall = time.perf_counter() - wall
-        m = compute(list(tr.time), list(tr.theta1), list(tr.theta1_d), list(tr.E), step)
+        m = compute(tr.time, tr.theta1, tr.theta1_d, tr.E, step)
         rows.append((f"{scenario}: {name}", tr.status, m, wall))
         slug = name.split(",")[0].replace(" ", "_").replace(".", "p")
-        path = out / f"{scenario}_{slug}_law{run_law}.csv"
-        with path.open("w") as f:
-            f.write("time,theta1,omega1,tau_a,theta1_d,E\n")
-            for r in zip(tr.time, tr.theta1, tr.omega1, tr.tau_a, tr.theta1_d, tr.E):
-                f.write(",".join(repr(float(v)) for v in r) + "\n")
+        fields = ("time", "theta1", "omega1", "tau_a", "theta1_d", "E")
+        data = np.empty(len(tr.time), [(f, np.float64) for f in fields])
+        for f in fields:
+            data[f] = getattr(tr, f)
+        write_csv(out / f"{scenario}_{slug}_law{run_law}.csv", data)
     return rows
 
 
@@ -112,19 +115,26 @@ def cmd_run(args: argparse.Namespace) -> int:
               " pass --e-max to limit it")
     rows = []
     failed = []
+    record = None
+    if args.record is not None:
+        record = [c.strip() for c in args.record.split(",") if c.strip()]
+        if not record:
+            raise ValueError(f"--record {args.record!r} names no variable")
     for scenario in scenarios:
         run = run_scenario(
             plant, controller, scenario, args.law, args.step_size, args.stop_time, out,
-            args.name_map, e_max, args.scheme,
+            args.name_map, e_max, args.scheme, record=record,
+            output_interval=args.output_interval, warn_bytes=WARN_BYTES,
         )
         res = run.result
         name = f"{scenario}: cosim {args.scheme} {args.step_size:g}s, law {args.law}"
         rows.append((name, res.status, run.metrics, res.wall_time))
         rec = res.recorder
-        if rec.rows:
-            png = plot_run(rec.columns, rec.rows, f"{name} ({res.status})",
-                           out / f"{scenario}_law{args.law}.png")
-            print(f"wrote {run.csv} ({len(rec.rows)} rows) and {png}")
+        if len(rec):
+            png = plot_run(run.npy, f"{name} ({res.status})", out / f"{scenario}_law{args.law}.png")
+            print(f"wrote {run.csv}, {run.npy} ({len(rec)} rows) and {png}")
+        if run.metrics is None and len(rec):
+            print(f"{scenario}: no metrics (they need plant.theta1 and plant.E recorded)")
         if res.status != "ok":
             failed.append((name, res.message))
         if args.reference:
@@ -144,7 +154,7 @@ def _run_ssp(args: argparse.Namespace) -> int:
     out = Path(args.out)
     result, metrics = run_ssp(args.ssp, out, args.step_size, args.stop_time)
     name = f"{Path(args.ssp).name}: cosim gauss-seidel {args.step_size:g}s"
-    print(f"wrote {out / (Path(args.ssp).stem + '.csv')} ({len(result.recorder.rows)} rows)")
+    print(f"wrote {out / (Path(args.ssp).stem + '.csv')} ({len(result.recorder)} rows)")
     print()
     print(format_table([(name, result.status, metrics, result.wall_time)]))
     if result.status != "ok":
@@ -251,6 +261,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-reference", dest="reference", action="store_false",
                      help="skip the monolithic scipy reference runs")
     run.add_argument("--ssp", type=Path, help="run the system of an SSP package instead")
+    run.add_argument("--record", metavar="COLUMNS",
+                     help="comma-separated role.name variables to record, e.g. "
+                     "plant.theta1,plant.E,controller.law (default: the contract's outputs)")
+    run.add_argument("--output-interval", type=int, default=1, metavar="N",
+                     help="record every N-th communication step (and the last)")
     run.set_defaults(func=cmd_run)
     ssp = sub.add_parser("export-ssp", help="write the loop as an SSP 1.0 package")
     _fmu_arguments(ssp)
@@ -300,6 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `cosim` console command; returns the exit status."""
     args = build_parser().parse_args(argv)
+    if args.command == "run" and args.output_interval < 1:
+        print(f"cosim: --output-interval = {args.output_interval!r} must be >= 1", file=sys.stderr)
+        return 2
     if args.command in ("run", "sweep"):
         for name in ("step_size", "stop_time") if args.command == "run" else ("stop_time",):
             value = getattr(args, name)

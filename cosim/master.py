@@ -15,19 +15,22 @@ import math
 import shutil
 import tempfile
 import time as _time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
+import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
+    fmi2Boolean,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
     fmi2Discard,
+    fmi2Integer,
     fmi2Real,
     fmi2True,
     fmi2ValueReference,
@@ -38,6 +41,192 @@ from .connections import Connection, evaluation_order
 from .recording import Recorder
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+# --- the call plan: which FMI calls a communication point makes, by type ---------------
+
+KINDS = ("Real", "Integer", "Boolean")  # the FMI 2.0 get/set families the master uses
+_KIND_OF_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer",
+                 "Boolean": "Boolean"}
+
+
+class VariableTypeError(TypeError):
+    """A variable of a type the master cannot read, or a connection between two types."""
+
+
+@dataclass(frozen=True)
+class VarInfo:
+    """What the call plan needs to know of one FMI variable."""
+
+    name: str
+    vr: int
+    type: str  # the modelDescription's type: Real, Integer, Enumeration, Boolean, String
+    causality: str
+    variability: str | None
+
+
+@dataclass(frozen=True)
+class Get:
+    """fmi2Get<kind>(slave, vrs) into the kind's staging array from `offset` on."""
+
+    slave: str
+    kind: str
+    vrs: tuple[int, ...]
+    offset: int
+
+
+@dataclass(frozen=True)
+class Set:
+    """fmi2Set<kind>(slave, vrs) from the kind's staging array from `offset` on (the
+    first entries of the source's get)."""
+
+    slave: str
+    kind: str
+    vrs: tuple[int, ...]
+    offset: int
+
+
+@dataclass(frozen=True)
+class Source:
+    """Where a recorded value is after the exchange: kind's staging array, index."""
+
+    kind: str
+    index: int
+
+
+@dataclass(frozen=True)
+class CallPlan:
+    """The FMI calls of one communication point and where the recorded values land.
+
+    `exchange` runs at every point, `recording` (the gets of values no connection
+    needs) only at the points that are recorded. Staging arrays are one per kind, of
+    `sizes[kind]` entries; entry 0 of the Real one is left to the recorder (time).
+    """
+
+    exchange: tuple[Get | Set, ...]
+    recording: tuple[Get, ...]
+    sources: tuple[Source, ...]
+    sizes: tuple[tuple[str, int], ...]
+
+
+def kind_of(slave: str, var: VarInfo) -> str:
+    """The get/set family of a variable; VariableTypeError naming it if there is none."""
+    kind = _KIND_OF_TYPE.get(var.type)
+    if kind is None:
+        raise VariableTypeError(
+            f"{slave}.{var.name}: type {var.type} is not supported "
+            f"(Real, Integer, Enumeration, Boolean)")
+    return kind
+
+
+def plan_calls(
+    variables: Mapping[str, Mapping[str, VarInfo]],
+    feedthrough: Mapping[str, Mapping[str, set[str]]],
+    connections: Sequence[Connection],
+    record: Mapping[str, Sequence[str]],
+    scheme: str = "gauss-seidel",
+) -> CallPlan:
+    """The calls of one communication point, made from the variables' descriptions only.
+
+    `connections` are in evaluation order. Consecutive connections between the same two
+    slaves and of the same kind are one get on the source and one set on the destination,
+    from the same staging entries. Gauss-Seidel sets each group right after its get;
+    Jacobi makes every get before any set. A recorded variable is taken
+
+    - for a connected input, from the value the exchange sets;
+    - else from the last get of its kind on its slave, when no input set after that get
+      can change it (a parameter, an input, a constant, fixed or tunable variable, or an
+      output whose declared dependencies exclude those inputs);
+    - else from one more get of its kind on its slave after the exchange, made only at
+      recorded points.
+
+    Raises KeyError for an unknown variable and VariableTypeError for an unsupported type
+    or a connection between different types, naming the variables.
+    """
+    if scheme not in ("gauss-seidel", "jacobi"):
+        raise ValueError(f"scheme = {scheme!r} must be 'gauss-seidel' or 'jacobi'")
+
+    def info(slave: str, name: str) -> VarInfo:
+        try:
+            return variables[slave][name]
+        except KeyError:
+            raise KeyError(f"{slave}: no variable named '{name}'") from None
+
+    gets: list[tuple[str, str, list[int]]] = []  # (slave, kind, vrs)
+    sets: list[tuple[str, str, list[int], int]] = []  # (slave, kind, vrs, source get)
+    last_key = None
+    for c in connections:
+        src, dst = info(c.src, c.src_var), info(c.dst, c.dst_var)
+        kind = kind_of(c.src, src)
+        if kind_of(c.dst, dst) != kind or src.type != dst.type:
+            raise VariableTypeError(
+                f"connection {c.src}.{c.src_var} -> {c.dst}.{c.dst_var}: {c.src}.{c.src_var} "
+                f"is {src.type}, {c.dst}.{c.dst_var} is {dst.type}")
+        key = (c.src, c.dst, kind)
+        if key == last_key:
+            gets[-1][2].append(src.vr)
+            sets[-1][2].append(dst.vr)
+        else:
+            gets.append((c.src, kind, [src.vr]))
+            sets.append((c.dst, kind, [dst.vr], len(gets) - 1))
+        last_key = key
+    if scheme == "gauss-seidel":
+        order = [op for g in range(len(gets)) for op in (("get", g), ("set", g))]
+    else:
+        order = [("get", g) for g in range(len(gets))] + [("set", g) for g in range(len(sets))]
+    n_exchange_gets = len(gets)
+
+    where: list[tuple[int, int]] = []  # per recorded value: (get, position in it)
+    for slave, names in record.items():
+        feed = feedthrough.get(slave, {})
+        by_vr = {(_KIND_OF_TYPE.get(v.type), v.vr): v for v in variables.get(slave, {}).values()}
+        set_here = {(sets[g][1], vr): (sets[g][3], pos) for kind, g in order
+                    if kind == "set" and sets[g][0] == slave for pos, vr in enumerate(sets[g][2])}
+        late: dict[str, list[tuple[int, int]]] = {}  # kind -> [(index in where, vr)]
+        for var_name in names:
+            var = info(slave, var_name)
+            kind = kind_of(slave, var)
+            mine = [n for n, (op, g) in enumerate(order)
+                    if op == "get" and gets[g][0] == slave and gets[g][1] == kind]
+            last = mine[-1] if mine else None
+            later = {by_vr[(sets[g][1], vr)].name for n, (op, g) in enumerate(order)
+                     if op == "set" and sets[g][0] == slave and (last is None or n > last)
+                     for vr in sets[g][2] if (sets[g][1], vr) in by_vr}
+            deps = feed.get(var_name)
+            if (kind, var.vr) in set_here:  # a connected input: the value the exchange sets
+                where.append(set_here[(kind, var.vr)])
+            elif last is not None and (
+                    var.causality in ("parameter", "calculatedParameter", "input")
+                    or var.variability in ("constant", "fixed", "tunable")
+                    or (deps is not None and not deps & later)
+                    or not later):
+                buf = gets[order[last][1]][2]
+                if var.vr not in buf:
+                    buf.append(var.vr)
+                where.append((order[last][1], buf.index(var.vr)))
+            else:
+                late.setdefault(kind, []).append((len(where), var.vr))
+                where.append((-1, -1))
+        for kind, entries in late.items():
+            vrs: list[int] = []
+            for n, vr in entries:
+                if vr not in vrs:
+                    vrs.append(vr)
+                where[n] = (len(gets), vrs.index(vr))
+            gets.append((slave, kind, vrs))
+
+    offsets: list[int] = []
+    sizes = {kind: (1 if kind == "Real" else 0) for kind in KINDS}  # Real entry 0: time
+    for _, kind, vrs in gets:
+        offsets.append(sizes[kind])
+        sizes[kind] += len(vrs)
+    made_gets = [Get(s, kind, tuple(vrs), offsets[g]) for g, (s, kind, vrs) in enumerate(gets)]
+    exchange = tuple(made_gets[g] if op == "get"
+                     else Set(sets[g][0], sets[g][1], tuple(sets[g][2]), offsets[sets[g][3]])
+                     for op, g in order)
+    sources = tuple(Source(gets[g][1], offsets[g] + pos) for g, pos in where)
+    return CallPlan(exchange, tuple(made_gets[n_exchange_gets:]), sources,
+                    tuple(sizes.items()))
 
 
 @dataclass
@@ -135,25 +324,36 @@ class Slave:
             raise RuntimeError(f"{self.filename}: {name} has no declared argument types")
         return f
 
-    def real_reader(self, vrs: list[int]) -> tuple[Callable[[], None], ctypes.Array]:
-        """A call that fills the returned buffer with fmi2GetReal of vrs."""
-        f = self._function("fmi2GetReal")
+    def variable(self, name: str) -> VarInfo:
+        """Name, value reference, type, causality and variability of one variable."""
+        v = self.vars.get(name)
+        if v is None:
+            raise KeyError(f"{self.filename}: no variable named '{name}'")
+        return VarInfo(v.name, v.valueReference, v.type, v.causality, v.variability)
+
+    def reader(self, kind: str, vrs: list[int] | tuple[int, ...], values: ctypes.Array
+               ) -> Callable[[], None]:
+        """A call that fills `values` with fmi2Get<kind> of vrs (kind Real, Integer or
+        Boolean)."""
+        name = f"fmi2Get{kind}"
+        f = self._function(name)
         c = self.fmu.component
         n = len(vrs)
         refs = (fmi2ValueReference * n)(*vrs)
-        values = (fmi2Real * n)()
 
         def read() -> None:
             status = f(c, refs, n, values)
             if status > fmi2Warning:
                 self.failed = status > fmi2Discard
-                raise FMICallException(function="fmi2GetReal", status=status)
+                raise FMICallException(function=name, status=status)
 
-        return read, values
+        return read
 
-    def real_writer(self, vrs: list[int], values: ctypes.Array) -> Callable[[], None]:
-        """A call that does fmi2SetReal of vrs from the first len(vrs) entries of values."""
-        f = self._function("fmi2SetReal")
+    def writer(self, kind: str, vrs: list[int] | tuple[int, ...], values: ctypes.Array
+               ) -> Callable[[], None]:
+        """A call that does fmi2Set<kind> of vrs from the first len(vrs) entries of values."""
+        name = f"fmi2Set{kind}"
+        f = self._function(name)
         c = self.fmu.component
         n = len(vrs)
         refs = (fmi2ValueReference * n)(*vrs)
@@ -162,7 +362,7 @@ class Slave:
             status = f(c, refs, n, values)
             if status > fmi2Warning:
                 self.failed = status > fmi2Discard
-                raise FMICallException(function="fmi2SetReal", status=status)
+                raise FMICallException(function=name, status=status)
 
         return write
 
@@ -337,88 +537,43 @@ class Master:
         for c in connections:
             slaves[c.src].vr(c.src_var)
             slaves[c.dst].vr(c.dst_var)
+        self._vars = {name: {v: s.variable(v) for v in s.vars} for name, s in slaves.items()}
         self._feed = {name: s.feedthrough() for name, s in slaves.items()}
         self.order = evaluation_order(connections, self._feed) if scheme == "gauss-seidel" \
             else list(connections)
-        # Consecutive connections between the same two slaves go in one get and one set.
-        self._groups: list[tuple[str, list[int], str, list[int]]] = []
-        last = None
-        for c in self.order:
-            if last is not None and (last.src, last.dst) == (c.src, c.dst):
-                self._groups[-1][1].append(slaves[c.src].vr(c.src_var))
-                self._groups[-1][3].append(slaves[c.dst].vr(c.dst_var))
-            else:
-                self._groups.append((c.src, [slaves[c.src].vr(c.src_var)],
-                                     c.dst, [slaves[c.dst].vr(c.dst_var)]))
-            last = c
-        self._exchange = self._calls({})[0]
+        self._exchange = self._calls(self.plan({}))[0]  # also checks the connections' types
 
-    def _calls(self, record: dict[str, list[str]]
-               ) -> tuple[Callable[[], None], Callable[[], list[float]]]:
-        """The exchange at one communication point as preallocated FMI calls, and a
-        function that returns the recorded values the exchange leaves behind.
+    def plan(self, record: Mapping[str, Sequence[str]]) -> CallPlan:
+        """The call plan of a communication point recording `record` (see plan_calls)."""
+        return plan_calls(self._vars, self._feed, self.order, record, self.scheme)
 
-        Each group of connections is one fmi2GetReal on the source and one fmi2SetReal on
-        the destination, from the same buffer. A recorded variable is read in the last get
-        of its slave when no input set after that get can change it (an output whose
-        declared dependencies exclude those inputs); a recorded input that the exchange
-        sets is the value set; parameters and inputs nothing connects do not change with
-        the inputs; anything else is read in one more get after the exchange.
-        """
-        gets = [(src, list(svrs)) for src, svrs, _, _ in self._groups]  # buffers start
-        sets = [(dst, dvrs, g) for g, (_, _, dst, dvrs) in enumerate(self._groups)]  # with svrs
-        if self.scheme == "gauss-seidel":
-            order = [op for g in range(len(gets)) for op in (("get", g), ("set", g))]
-        else:
-            order = [("get", g) for g in range(len(gets))] + [("set", g) for g in range(len(sets))]
-        where: list[tuple[int, int]] = []  # per recorded value: (get, position in its buffer)
-        for name, names in record.items():
-            slave = self.slaves[name]
-            feed = self._feed[name]
-            mine = [n for n, (kind, g) in enumerate(order) if kind == "get" and gets[g][0] == name]
-            last = mine[-1] if mine else None
-            set_here = {vr: (g, pos) for kind, g in order if kind == "set" and sets[g][0] == name
-                        for pos, vr in enumerate(sets[g][1])}
-            later = {v.name for n, (kind, g) in enumerate(order)
-                     if kind == "set" and sets[g][0] == name and (last is None or n > last)
-                     for v in slave.md.modelVariables if v.valueReference in sets[g][1]}
-            late: list[tuple[int, int]] = []  # (index in where, value reference)
-            for var_name in names:
-                var = slave.vars[var_name]
-                vr = var.valueReference
-                deps = feed.get(var_name)
-                if vr in set_here:  # a connected input: the value the exchange sets
-                    where.append(set_here[vr])
-                elif last is not None and (
-                        var.causality in ("parameter", "calculatedParameter", "input")
-                        or var.variability in ("constant", "fixed", "tunable")
-                        or (deps is not None and not deps & later)
-                        or not later):
-                    buf = gets[order[last][1]][1]
-                    if vr not in buf:
-                        buf.append(vr)
-                    where.append((order[last][1], buf.index(vr)))
-                else:
-                    late.append((len(where), vr))
-                    where.append((-1, -1))
-            if late:
-                gets.append((name, [vr for _, vr in late]))
-                order.append(("get", len(gets) - 1))
-                for pos, (n, _) in enumerate(late):
-                    where[n] = (len(gets) - 1, pos)
-        readers = [self.slaves[s].real_reader(vrs) for s, vrs in gets]
-        writers = [self.slaves[s].real_writer(vrs, readers[g][1]) for s, vrs, g in sets]
-        calls = [readers[g][0] if kind == "get" else writers[g] for kind, g in order]
-        buffers = [buf for _, buf in readers]
+    def _calls(self, plan: CallPlan
+               ) -> tuple[Callable[[], None], Callable[[], None], dict[str, ctypes.Array]]:
+        """The plan's calls on staging arrays made once: the exchange, the extra gets of
+        a recorded point, and the staging arrays by kind."""
+        ctype = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+        staging = {kind: (ctype[kind] * n)() for kind, n in plan.sizes if n}
+
+        def view(kind: str, offset: int, n: int) -> ctypes.Array:
+            return (ctype[kind] * n).from_buffer(staging[kind], offset * ctypes.sizeof(ctype[kind]))
+
+        def made(op: Get | Set) -> Callable[[], None]:
+            slave = self.slaves[op.slave]
+            buf = view(op.kind, op.offset, len(op.vrs))
+            return (slave.reader if isinstance(op, Get) else slave.writer)(op.kind, op.vrs, buf)
+
+        calls = [made(op) for op in plan.exchange]
+        extra = [made(op) for op in plan.recording]
 
         def exchange() -> None:
             for call in calls:
                 call()
 
-        def row() -> list[float]:
-            return [buffers[g][p] for g, p in where]
+        def read_recorded() -> None:
+            for call in extra:
+                call()
 
-        return exchange, row
+        return exchange, read_recorded, staging
 
     def initialize(self, start_values: dict[str, dict[str, float | int | bool]]) -> None:
         """Set start values, enter initialization, exchange once, exit initialization."""
@@ -435,24 +590,61 @@ class Master:
                 s.fmu.exitInitializationMode()
             s.initialized = True
 
-    def run(self, record: dict[str, list[str]], recorder: Recorder,
-            start_values: dict[str, dict[str, float | int | bool]] | None = None) -> RunResult:
-        """Initialize, step to stop_time and record; stop at the first non-OK status."""
-        exchange, row = self._calls(record)
+    def recorded_rows(self, output_interval: int = 1) -> int:
+        """Rows a full run records: every output_interval-th point and the last one."""
+        return self.n_steps // output_interval + 1 + (1 if self.n_steps % output_interval else 0)
+
+    def run(self, record: Mapping[str, Sequence[str]] | Sequence[tuple[str, str]],
+            recorder: Recorder,
+            start_values: dict[str, dict[str, float | int | bool]] | None = None,
+            output_interval: int = 1) -> RunResult:
+        """Initialize, step to stop_time and record every output_interval-th
+        communication point (and the last); stop at the first non-OK status.
+
+        `record` is {slave: [variable, ...]} or [(slave, variable), ...], in the order of
+        the recorder's columns. Names and types are checked before any FMI call."""
+        if not (isinstance(output_interval, int) and output_interval >= 1):
+            raise ValueError(f"output_interval = {output_interval!r} must be an integer >= 1")
+        pairs = [(s, v) for s, vs in record.items() for v in vs] if isinstance(record, Mapping) \
+            else [tuple(p) for p in record]
+        grouped: dict[str, list[str]] = {}
+        for s, v in pairs:
+            if s not in self.slaves:
+                raise KeyError(f"record: no slave named '{s}' (variable {v!r})")
+            grouped.setdefault(s, []).append(v)
+        plan = self.plan(grouped)
+        position = {p: j for j, p in enumerate((s, v) for s, vs in grouped.items() for v in vs)}
+        sources = [plan.sources[position[p]] for p in pairs]
+        if len(sources) != len(recorder.columns) - 1:
+            raise ValueError(f"{len(sources)} recorded variables for {len(recorder.columns) - 1} "
+                             f"recorder columns {recorder.columns[1:]}")
+        exchange, read_recorded, staging = self._calls(plan)
         steppers = [s.stepper() for s in self.slaves.values()]
+        record_row = recorder.open(
+            [src.kind for src in sources],
+            {kind: np.ctypeslib.as_array(buf) for kind, buf in staging.items()},
+            [src.index for src in sources], self.recorded_rows(output_interval))
+        if plan.recording:
+            def observe(t: float) -> None:
+                read_recorded()
+                record_row(t)
+        else:
+            observe = record_row
         result = RunResult(recorder, "ok", order=self.order)
         wall = _time.perf_counter()
         k = 0
         t = self.t0
+        n = self.n_steps
         phase = "initialization"
         try:
             self.initialize(start_values or {})
             phase = "stepping"
-            for k in range(self.n_steps + 1):
+            for k in range(n + 1):
                 t = self.t0 + k * self.h
                 exchange()
-                recorder.record(t, row())
-                if k == self.n_steps:
+                if k % output_interval == 0 or k == n:
+                    observe(t)
+                if k == n:
                     break
                 for step in steppers:
                     step(t, self.h)

@@ -1,45 +1,113 @@
 """PNG figures of a run like the paper's Figs. 3-7: response vs reference, tracking
-error, error in virtual control eta, and voltage."""
+error, error in virtual control eta, and voltage.
+
+A figure is drawn from the run's rows in memory or from its `.npy` file, read in chunks.
+Runs longer than `MAX_POINTS` are decimated per column to the minimum and the maximum of
+each of MAX_POINTS / 2 equal runs of rows (in time order), so every peak and every
+excursion stays visible while the figure holds a few thousand points whatever the run's
+length (an 8-inch panel at 100 dpi is 800 pixels wide).
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+
+from .recording import READ_ROWS, npy_layout, read_chunks
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+MAX_POINTS = 4000  # points per curve at most
 
-def plot_run(columns: list[str], rows: list[tuple], title: str, path: str | Path) -> Path:
-    """Four stacked panels over time; missing monitoring columns are left out."""
-    col = {name: [r[i] for r in rows] for i, name in enumerate(columns)}
-    t = col["time"]
-    deg = [math.degrees(v) for v in col["plant.theta1"]]
+
+def decimate(chunks: Iterable[np.ndarray], rows: int, columns: Sequence[str],
+             max_points: int = MAX_POINTS) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per column, (time, value) of at most max_points points: every row when there are
+    no more than max_points, else the min and the max of each bucket of rows, in time
+    order. `chunks` gives the `rows` rows in order (any chunk sizes)."""
+    if max_points < 2:
+        raise ValueError(f"max_points = {max_points!r} must be >= 2")
+    bucket = 1 if rows <= max_points else math.ceil(rows / (max_points // 2))
+    out: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {c: [] for c in columns}
+    carry: np.ndarray | None = None
+
+    def take(block: np.ndarray) -> None:
+        t = block["time"]
+        n = len(block) // bucket * bucket if bucket > 1 else len(block)
+        for c in columns:
+            y = block[c].astype(np.float64)
+            if bucket == 1:
+                out[c].append((t.copy(), y))
+                continue
+            yb = y[:n].reshape(-1, bucket)
+            base = np.arange(0, n, bucket)
+            lo, hi = base + yb.argmin(axis=1), base + yb.argmax(axis=1)
+            if n < len(block):  # the last, shorter bucket
+                rest = y[n:]
+                lo = np.append(lo, n + rest.argmin())
+                hi = np.append(hi, n + rest.argmax())
+            first, second = np.minimum(lo, hi), np.maximum(lo, hi)
+            idx = np.stack([first, second], axis=1).ravel()
+            out[c].append((t[idx], y[idx]))
+
+    for chunk in chunks:
+        block = chunk if carry is None else np.concatenate([carry, chunk])
+        whole = len(block) // bucket * bucket
+        if whole:
+            take(block[:whole])
+        carry = block[whole:] if whole < len(block) else None
+    if carry is not None and len(carry):
+        take(carry)
+    return {c: (np.concatenate([p[0] for p in parts]) if parts else np.empty(0),
+                np.concatenate([p[1] for p in parts]) if parts else np.empty(0))
+            for c, parts in out.items()}
+
+
+PANELS = (
+    ("proximal angle [deg]", (("plant.theta1", "theta1 (response)", "-"),
+                              ("controller.theta1_d", "theta1_d (reference)", "--")), True),
+    ("tracking error e [deg]", (("controller.e", None, "-"),), True),
+    ("error in virtual\ncontrol eta [N.m]", (("controller.eta", None, "-"),), False),
+    ("voltage E [V]", (("plant.E", None, "-"),), False),
+)
+
+
+def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
+             max_points: int = MAX_POINTS) -> Path:
+    """Four stacked panels over time from rows (a structured array) or a .npy file;
+    columns the run did not record are left out."""
+    if isinstance(source, (str, Path)):
+        dtype, rows, _ = npy_layout(source)
+    else:
+        dtype, rows = source.dtype, len(source)
+    bucket = 1 if rows <= max_points else math.ceil(rows / (max_points // 2))
+    per_read = max(bucket, READ_ROWS // bucket * bucket)  # whole buckets per read
+    if isinstance(source, (str, Path)):
+        chunks = read_chunks(source, per_read)
+    else:
+        chunks = (source[i:i + per_read] for i in range(0, rows, per_read))
+    wanted = [c for _, panel, _ in PANELS for c, _, _ in panel if c in dtype.names]
+    curves = decimate(chunks, rows, wanted, max_points)
     fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
-    ax = axes[0]
-    ax.plot(t, deg, label="theta1 (response)")
-    if "controller.theta1_d" in col:
-        ax.plot(t, [math.degrees(v) for v in col["controller.theta1_d"]], "--",
-                label="theta1_d (reference)")
-    ax.set_ylabel("proximal angle [deg]")
-    ax.legend(loc="best")
-    ax.set_title(title)
-    ax = axes[1]
-    if "controller.e" in col:
-        ax.plot(t, [math.degrees(v) for v in col["controller.e"]])
-    ax.set_ylabel("tracking error e [deg]")
-    ax = axes[2]
-    if "controller.eta" in col:
-        ax.plot(t, col["controller.eta"])
-    ax.set_ylabel("error in virtual\ncontrol eta [N.m]")
-    ax = axes[3]
-    ax.plot(t, col["plant.E"])
-    ax.set_ylabel("voltage E [V]")
-    ax.set_xlabel("time [s]")
-    for a in axes:
-        a.grid(True, alpha=0.3)
+    for ax, (label, panel, degrees) in zip(axes, PANELS):
+        drawn = False
+        for column, legend, style in panel:
+            if column not in curves:
+                continue
+            t, y = curves[column]
+            ax.plot(t, np.degrees(y) if degrees else y, style, label=legend)
+            drawn = drawn or legend is not None
+        if drawn:
+            ax.legend(loc="best")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time [s]")
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -1,46 +1,379 @@
-"""Recording of co-simulation results: rows kept in memory and written to CSV as they come.
+"""Recording of co-simulation results: typed rows streamed to disk in chunks.
 
-Each row is flushed to disk as it is recorded, so a run that fails, even one whose host
-process dies, leaves every row computed so far in its CSV file.
+A run's rows are a numpy structured array: `time` (float64), then one field per recorded
+variable, float64 for Real, int32 for Integer and Enumeration, bool for Boolean. The
+master's FMI calls leave each communication point's values in staging arrays (one per
+type); the recorder copies the recorded entries into a bounded buffer of `chunk_rows`
+rows, and each full buffer (or, at least once a second, a partial one) goes to disk as
+
+- `.npy`: the rows as they are in memory, after a header that is rewritten at every
+  chunk, so the file is at every moment a valid array of all rows written so far
+  (`numpy.load(path, mmap_mode="r")` maps it, nothing is parsed). Chosen over HDF5 and
+  Parquet because it needs nothing but numpy, appends by plain writes and maps back as
+  the same structured array; h5py or pyarrow would add a dependency and a copy on read.
+- CSV: the same text fmpy's `fmpy.util.write_csv` writes for the same array (quoted
+  header, each value as `str`, which for floats is the shortest text that reads back
+  exactly), by one writer, chunk by chunk. fmpy's function writes a whole array to a
+  fresh file and formats value by value, so it cannot append a run as it goes.
+
+A run that ends in a failure still closes the recorder, so every row recorded is on
+disk; a process that dies loses at most the rows since the last write (one chunk or one
+second). Results that fit in `memory_bytes` are also kept in memory (`data` is then an
+ordinary array); longer ones are handed back as a read-only memory map of the `.npy`
+file (a temporary one, unlinked once mapped, when no path was given), so memory stays
+flat however long the run.
 """
 
 from __future__ import annotations
 
-import csv
+import os
+import shutil
+import tempfile
+import time as _time
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 
+import numpy as np
 
-class Recorder:
-    """Collects rows (time first) and writes them to a CSV file as it goes."""
+CHUNK_ROWS = 4096  # rows buffered before a write
+FLUSH_SECONDS = 1.0  # a partial buffer is written when older than this
+MEMORY_BYTES = 8 * 2**20  # results up to this size are also kept in memory
+WARN_BYTES = 100 * 2**20  # the command line says where results above this size go
+READ_ROWS = 65536  # rows per read when a file is read back in chunks
 
-    def __init__(self, columns: list[str], path: str | Path | None = None) -> None:
-        self.columns = ["time", *columns]
-        self.rows: list[tuple[float, ...]] = []
-        self.path = Path(path) if path is not None else None
-        self._file = None
-        self._writer = None
-        if self.path is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = self.path.open("w", newline="")
-            self._writer = csv.writer(self._file)
-            self._writer.writerow(self.columns)
+_DTYPE = {"Real": np.float64, "Integer": np.int32, "Boolean": np.bool_}
+# Longest text of one value in the CSV: repr of a float64 is at most 24 characters
+# ("-2.2250738585072014e-308"), an int32 11, a bool 5 ("False"); plus the separator.
+_CSV_MAX = {"Real": 25, "Integer": 12, "Boolean": 6}
+_HEADER_ROOM = 20  # digits kept for the row count in the .npy header (any uint64)
+_MAX_HEADER = 2**24  # numpy refuses headers above 10000 characters unless told (many columns)
 
-    def record(self, time: float, values: list[float]) -> None:
-        """Append one row (and write it through to the CSV file)."""
-        row = (time, *values)
-        self.rows.append(row)
-        if self._writer is not None:
-            self._writer.writerow([repr(v) for v in row])
-            self._file.flush()
 
-    def column(self, name: str) -> list[float]:
-        """All recorded values of one column."""
-        i = self.columns.index(name)
-        return [r[i] for r in self.rows]
+def row_dtype(columns: Sequence[str], kinds: Sequence[str]) -> np.dtype:
+    """The structured dtype of rows: time, then one field per column of its kind."""
+    if len(columns) != len(kinds):
+        raise ValueError(f"{len(columns)} columns for {len(kinds)} kinds")
+    names = ["time", *columns]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"columns recorded twice (or named 'time'): {', '.join(dup)}")
+    for name, kind in zip(columns, kinds):
+        if kind not in _DTYPE:
+            raise ValueError(f"{name}: kind {kind!r} must be one of {sorted(_DTYPE)}")
+    return np.dtype([("time", np.float64), *((n, _DTYPE[k]) for n, k in zip(columns, kinds))])
+
+
+def expected_sizes(dtype: np.dtype, rows: int) -> tuple[int, int]:
+    """(.npy bytes exactly, CSV bytes at most) of `rows` rows."""
+    npy = len(_npy_header(dtype, 0)) + rows * dtype.itemsize
+    kinds = [next(k for k, t in _DTYPE.items() if np.dtype(t) == dtype[n]) for n in dtype.names]
+    head = len(_csv_header(dtype.names))
+    return npy, head + rows * sum(_CSV_MAX[k] for k in kinds)
+
+
+def _fmt_bytes(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    raise AssertionError  # not reached
+
+
+# --- the two file formats -----------------------------------------------------------------
+
+def _npy_header(dtype: np.dtype, rows: int) -> bytes:
+    """A version 1.0 (or 2.0 if long) .npy header, padded to the same length for any
+    row count, so it can be rewritten in place as rows are appended."""
+    descr = np.lib.format.dtype_to_descr(dtype)
+    def header(count: str) -> str:
+        return "{'descr': " + repr(descr) + ", 'fortran_order': False, 'shape': (" + count + ",), }"
+
+    text = header(str(rows))
+    room = len(header("9" * _HEADER_ROOM))
+    for magic, size in ((b"\x93NUMPY\x01\x00", 2), (b"\x93NUMPY\x02\x00", 4)):
+        total = len(magic) + size + room + 1
+        total += -total % 64  # numpy aligns the data to 64 bytes
+        length = total - len(magic) - size
+        if size == 2 and length > 0xFFFF:
+            continue
+        body = text.encode("latin1").ljust(length - 1) + b"\n"
+        return magic + length.to_bytes(size, "little") + body
+    raise AssertionError  # not reached: version 2.0 holds any header
+
+
+def _csv_header(names: Sequence[str]) -> str:
+    return ",".join(f'"{n}"' for n in names) + "\n"
+
+
+def _csv_text(chunk: np.ndarray) -> str:
+    """Rows as fmpy's write_csv formats them (str of each value; repr of a Python float
+    is the same text as str of a numpy float64)."""
+    return "".join([",".join(map(repr, row)) + "\n" for row in chunk.tolist()])
+
+
+class _NpyFile:
+    """A .npy file of one structured dtype, appended chunk by chunk."""
+
+    def __init__(self, path: Path, dtype: np.dtype) -> None:
+        self.path = path
+        self.dtype = dtype
+        self.rows = 0
+        self._f = path.open("wb")
+        self._f.write(_npy_header(dtype, 0))
+        self._f.flush()
+
+    def append(self, chunk: np.ndarray) -> None:
+        self._f.write(chunk.tobytes())
+        self.rows += len(chunk)
+        self._f.seek(0)
+        self._f.write(_npy_header(self.dtype, self.rows))
+        self._f.seek(0, os.SEEK_END)
+        self._f.flush()
 
     def close(self) -> None:
-        """Flush and close the CSV file."""
-        if self._file is not None:
-            self._file.flush()
-            self._file.close()
-            self._file = None
+        self._f.close()
+
+
+class _CsvFile:
+    """A CSV file written as fmpy's write_csv writes it, chunk by chunk."""
+
+    def __init__(self, path: Path, names: Sequence[str]) -> None:
+        self.path = path
+        self._f = path.open("w", newline="")
+        self._f.write(_csv_header(names))
+        self._f.flush()
+
+    def append(self, chunk: np.ndarray) -> None:
+        self._f.write(_csv_text(chunk))
+        self._f.flush()
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def write_csv(path: str | Path, data: np.ndarray) -> Path:
+    """A whole structured array as CSV, the same text a recorder streams."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    f = _CsvFile(path, data.dtype.names)
+    try:
+        for start in range(0, len(data), READ_ROWS):
+            f.append(data[start:start + READ_ROWS])
+    finally:
+        f.close()
+    return path
+
+
+def npy_layout(path: str | Path) -> tuple[np.dtype, int, int]:
+    """(dtype, rows, data offset) of a 1-D .npy file, read from its header only."""
+    with Path(path).open("rb") as f:
+        version = np.lib.format.read_magic(f)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(f, _MAX_HEADER)
+        else:
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(f, _MAX_HEADER)
+        offset = f.tell()
+    if len(shape) != 1 or fortran:
+        raise ValueError(f"{path}: not a 1-D array of rows (shape {shape})")
+    return dtype, shape[0], offset
+
+
+def read_chunks(path: str | Path, rows: int = READ_ROWS) -> Iterator[np.ndarray]:
+    """The rows of a .npy file, `rows` at a time, read into fresh arrays (not mapped:
+    memory stays at one chunk however large the file)."""
+    dtype, total, offset = npy_layout(path)
+    with Path(path).open("rb") as f:
+        f.seek(offset)
+        for start in range(0, total, rows):
+            yield np.fromfile(f, dtype=dtype, count=min(rows, total - start))
+
+
+# --- the recorder ---------------------------------------------------------------------------
+
+class Recorder:
+    """Rows of one run (time first), streamed to CSV and .npy files as they come.
+
+    `columns` names the recorded values in the order of the master's record; `csv` and
+    `npy` are the files (either may be None). `observers` are called with each chunk
+    of rows (a structured array) after it is written, e.g. to compute metrics on the fly.
+    A result above `warn_bytes` (None: never) is announced through `say` before the run.
+    """
+
+    def __init__(self, columns: Sequence[str], csv: str | Path | None = None,
+                 npy: str | Path | None = None, *, memory_bytes: int = MEMORY_BYTES,
+                 chunk_rows: int = CHUNK_ROWS,
+                 observers: Sequence[Callable[[np.ndarray], None]] = (),
+                 warn_bytes: int | None = None, say: Callable[[str], None] = print) -> None:
+        if chunk_rows < 1:
+            raise ValueError(f"chunk_rows = {chunk_rows!r} must be >= 1")
+        self.columns = ["time", *columns]
+        self.csv = Path(csv) if csv is not None else None
+        self.npy = Path(npy) if npy is not None else None
+        self.memory_bytes = memory_bytes
+        self.chunk_rows = chunk_rows
+        self.observers = list(observers)
+        self.warn_bytes = warn_bytes
+        self._say = say
+        self.dtype: np.dtype | None = None
+        self.in_memory = True
+        self._rows = 0
+        self._data: np.ndarray | None = None
+        self._full: np.ndarray | None = None
+        self._files: list[_NpyFile | _CsvFile] = []
+        self._npy_file: _NpyFile | None = None
+        self._temporary = False
+        self._finish: Callable[[], None] | None = None
+
+    def open(self, kinds: Sequence[str], staging: Mapping[str, np.ndarray],
+             indices: Sequence[int], expected_rows: int) -> Callable[[float], None]:
+        """Start a run: column j is staging[kinds[j]][indices[j]] at each recorded point
+        (entry 0 of the Real staging array is the time). Returns record(t)."""
+        if self._finish is not None or self.dtype is not None:
+            raise RuntimeError("a recorder records one run")
+        self.dtype = row_dtype(self.columns[1:], kinds)
+        npy_bytes, csv_bytes = expected_sizes(self.dtype, expected_rows)
+        self.in_memory = expected_rows * self.dtype.itemsize <= self.memory_bytes
+        if not self.in_memory and self.npy is None:  # long runs come back as a file map
+            fd, name = tempfile.mkstemp(prefix="cosim_rows_", suffix=".npy")
+            os.close(fd)
+            self.npy, self._temporary = Path(name), True
+        if self.warn_bytes is not None:
+            self._warn(expected_rows, npy_bytes, csv_bytes)
+        for path in (self.csv, self.npy):
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+        if self.npy is not None:
+            self._npy_file = _NpyFile(self.npy, self.dtype)
+            self._files.append(self._npy_file)
+        if self.csv is not None:
+            self._files.append(_CsvFile(self.csv, self.columns))
+        if self.in_memory:
+            self._full = np.empty(expected_rows, self.dtype)
+
+        cap = max(1, min(self.chunk_rows, expected_rows))
+        parts = []  # (block, staging, index array, [(field, column in block)])
+        for kind in _DTYPE:
+            cols = [j for j, k in enumerate(kinds) if k == kind]
+            if kind == "Real":
+                st = staging["Real"]
+                idx = np.array([0, *(indices[j] for j in cols)], dtype=np.intp)
+                fields = ["time", *(self.columns[j + 1] for j in cols)]
+            elif cols:
+                st = staging[kind]
+                idx = np.array([indices[j] for j in cols], dtype=np.intp)
+                fields = [self.columns[j + 1] for j in cols]
+            else:
+                continue
+            block = np.empty((cap, len(idx)), dtype=st.dtype)
+            parts.append((block, st, idx, fields, kind))
+        (real_block, real_st, real_idx, _, _), others = parts[0], parts[1:]
+        other_copies = [(block, st, idx) for block, st, idx, _, _ in others]
+        i = 0
+        last_write = _time.perf_counter()
+
+        def write(n: int) -> None:
+            nonlocal last_write
+            if n:
+                chunk = np.empty(n, self.dtype)
+                for block, _, _, fields, kind in parts:
+                    for col, name in enumerate(fields):
+                        chunk[name] = block[:n, col] != 0 if kind == "Boolean" else block[:n, col]
+                for f in self._files:
+                    f.append(chunk)
+                if self._full is not None:
+                    self._full[self._rows:self._rows + n] = chunk
+                self._rows += n
+                for observer in self.observers:
+                    observer(chunk)
+            last_write = _time.perf_counter()
+
+        def record(t: float) -> None:
+            nonlocal i
+            real_st[0] = t
+            real_block[i] = real_st[real_idx]
+            for block, st, idx in other_copies:
+                block[i] = st[idx]
+            i += 1
+            if i == cap or (not i & 255 and _time.perf_counter() - last_write > FLUSH_SECONDS):
+                write(i)
+                i = 0
+
+        def finish() -> None:
+            nonlocal i
+            n, i = i, 0
+            write(n)
+
+        self._finish = finish
+        return record
+
+    def _warn(self, rows: int, npy_bytes: int, csv_bytes: int) -> None:
+        targets = []
+        if self.npy is not None:
+            targets.append((f"{_fmt_bytes(npy_bytes)} to {self.npy}", self.npy, npy_bytes))
+        if self.csv is not None:
+            targets.append((f"up to {_fmt_bytes(csv_bytes)} to {self.csv}", self.csv, csv_bytes))
+        total = sum(b for _, _, b in targets)
+        if not targets or total <= self.warn_bytes:
+            return
+        text = f"{rows} rows of {len(self.columns)} columns will write " + \
+            " and ".join(t for t, _, _ in targets)
+        where = targets[0][1].parent
+        where.mkdir(parents=True, exist_ok=True)
+        free = shutil.disk_usage(where).free
+        text += f" ({_fmt_bytes(free)} free there" + \
+            (", not enough)" if total > free else ")")
+        self._say(text)
+
+    def close(self) -> None:
+        """Write the rows still buffered, close the files, and make `data`."""
+        if self._finish is not None:
+            finish, self._finish = self._finish, None
+            try:
+                finish()
+            finally:
+                for f in self._files:
+                    f.close()
+                self._files = []
+        if self._data is None and self.dtype is not None:
+            if self.in_memory:
+                self._data = self._full[:self._rows]
+            elif self._rows == 0:
+                self._data = np.empty(0, self.dtype)
+            else:
+                self._data = np.load(self.npy, mmap_mode="r", max_header_size=_MAX_HEADER)
+            if self._temporary:
+                os.unlink(self.npy)  # the map keeps the pages; the name goes
+                self.npy = None
+
+    # --- results --------------------------------------------------------------------------
+
+    @property
+    def data(self) -> np.ndarray:
+        """All rows as a structured array: in memory for a short run, a read-only memory
+        map of the .npy file for a long one. Available once the run has ended."""
+        if self._data is None:
+            if self.dtype is None:
+                raise RuntimeError("nothing recorded: the recorder was not opened")
+            raise RuntimeError("the run has not ended: rows are available after close()")
+        return self._data
+
+    def __len__(self) -> int:
+        return self._rows
+
+    def column(self, name: str) -> list:
+        """All recorded values of one column, as Python numbers (`data[name]` is the
+        array; prefer it for long runs)."""
+        if name not in self.columns:
+            raise KeyError(f"no column '{name}' (recorded: {', '.join(self.columns)})")
+        return self.data[name].tolist()
+
+    def chunks(self, rows: int = READ_ROWS) -> Iterator[np.ndarray]:
+        """The rows `rows` at a time: slices of the data in memory, or reads of the file
+        (not through the map, so memory stays at one chunk)."""
+        if self.in_memory or self.npy is None:
+            data = self.data
+            for start in range(0, len(data), rows):
+                yield data[start:start + rows]
+        else:
+            yield from read_chunks(self.npy, rows)
+

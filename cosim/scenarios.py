@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from fmu_src import model
 
 from .connections import CONTROLLER, PLANT, fmu_name, load_name_map, loop_connections
 from .master import Master, RunResult, SlaveCache, loaded
-from .metrics import Metrics, of_recording
-from .recording import Recorder
+from .metrics import Metrics, Tracker
+from .recording import CHUNK_ROWS, MEMORY_BYTES, Recorder
 
 SCENARIOS = {"step": model.REFERENCE_STEP, "cubic": model.REFERENCE_CUBIC}
 PLANT_RECORD = ("E", "theta1", "omega1", "tau_a", "theta2", "current", "tendon_tension",
@@ -22,13 +24,14 @@ UNLIMITED_VOLTAGE = 1e9  # V, E_max for the paper's law "as written" (no limit)
 
 @dataclass
 class ScenarioRun:
-    """One scenario's run: its result, figures of merit and CSV path."""
+    """One scenario's run: its result, figures of merit and file paths."""
 
     scenario: str
     law: int
     result: RunResult
     metrics: Metrics | None
     csv: Path | None
+    npy: Path | None = None
 
 
 def start_values(scenario: str, law: int, e_max: float | None,
@@ -43,6 +46,27 @@ def start_values(scenario: str, law: int, e_max: float | None,
     return values
 
 
+def default_record(nm: dict[str, dict[str, str]], variables: dict[str, set[str]]) -> list[str]:
+    """The columns recorded by default: the contract's outputs (and the plant's E) that
+    the FMUs have, as role.contract_name."""
+    return [f"{role}.{n}" for role, names in ((PLANT, PLANT_RECORD), (CONTROLLER, CONTROLLER_RECORD))
+            for n in names if fmu_name(nm, role, n) in variables[role]]
+
+
+def parse_record(columns: Sequence[str]) -> list[tuple[str, str]]:
+    """(role, contract name) of each 'role.name' column; ValueError naming a bad one."""
+    out = []
+    for column in columns:
+        role, dot, name = column.partition(".")
+        if not dot or role not in (PLANT, CONTROLLER) or not name:
+            raise ValueError(f"record: {column!r} must be plant.NAME or controller.NAME")
+        out.append((role, name))
+    dup = sorted({c for c in columns if list(columns).count(c) > 1})
+    if dup:
+        raise ValueError(f"record: {', '.join(dup)} given more than once")
+    return out
+
+
 def run_scenario(
     plant_fmu: str | Path, controller_fmu: str | Path, scenario: str, law: int,
     step_size: float = 0.01, stop_time: float = 10.0, out_dir: str | Path | None = None,
@@ -51,10 +75,21 @@ def run_scenario(
     extra_start_values: dict[str, dict[str, float]] | None = None,
     echo: Callable[[str], None] | None = print,
     cache: SlaveCache | None = None,
+    record: Sequence[str] | None = None,
+    output_interval: int = 1,
+    warn_bytes: int | None = None,
+    memory_bytes: int = MEMORY_BYTES,
+    chunk_rows: int = CHUNK_ROWS,
 ) -> ScenarioRun:
-    """One closed-loop co-simulation; CSV in out_dir/<scenario>_law<law>.csv if given.
+    """One closed-loop co-simulation; rows in out_dir/<scenario>_law<law>.csv and .npy if
+    given.
 
-    With a cache, the FMUs of a run that ended well stay loaded for the next run.
+    `record` lists the columns as role.contract_name (default: `default_record`), taken
+    every `output_interval`-th step and at the last; a result above `warn_bytes` is
+    announced (print) before the run. Metrics are computed as the rows come, when
+    plant.theta1 and plant.E are recorded (theta1_d from controller.theta1_d if recorded,
+    else from the scenario's reference). With a cache, the FMUs of a run that ended
+    well stay loaded for the next run.
     """
     if scenario not in SCENARIOS:
         raise ValueError(f"scenario = {scenario!r} must be one of {sorted(SCENARIOS)}")
@@ -62,30 +97,31 @@ def run_scenario(
     opener = cache.loaded if cache is not None else loaded
     with opener({PLANT: plant_fmu, CONTROLLER: controller_fmu}, echo) as slaves:
         master = Master(slaves, loop_connections(nm), step_size, 0.0, stop_time, scheme)
-        record: dict[str, list[str]] = {}
-        columns: list[str] = []
-        for role, names in ((PLANT, PLANT_RECORD), (CONTROLLER, CONTROLLER_RECORD)):
-            record[role] = []
-            for n in names:
-                fn = fmu_name(nm, role, n)
-                if fn in slaves[role].vars:
-                    record[role].append(fn)
-                    columns.append(f"{role}.{n}")
+        columns = list(record) if record is not None else \
+            default_record(nm, {role: set(s.vars) for role, s in slaves.items()})
+        chosen = [(role, fmu_name(nm, role, name)) for role, name in parse_record(columns)]
         values = {
             role: {fmu_name(nm, role, k): v for k, v in vals.items()}
             for role, vals in start_values(scenario, law, e_max, extra_start_values).items()
         }
-        csv = Path(out_dir) / f"{scenario}_law{law}.csv" if out_dir is not None else None
-        result = master.run(record, Recorder(columns, csv), values)
+        observers = []
+        tracker = None
+        if "plant.theta1" in columns and "plant.E" in columns:
+            theta_d = "controller.theta1_d" if "controller.theta1_d" in columns else \
+                (lambda t: reference_column(scenario, t))
+            tracker = Tracker("plant.theta1", theta_d, "plant.E", step_of(scenario))
+            observers.append(tracker)
+        stem = Path(out_dir) / f"{scenario}_law{law}" if out_dir is not None else None
+        csv = stem.with_suffix(".csv") if stem is not None else None
+        npy = stem.with_suffix(".npy") if stem is not None else None
+        recorder = Recorder(columns, csv, npy, memory_bytes=memory_bytes, chunk_rows=chunk_rows,
+                            observers=observers, warn_bytes=warn_bytes)
+        result = master.run(chosen, recorder, values, output_interval)
         if cache is not None and result.status == "ok":
             cache.keep(slaves)
     rec = result.recorder
-    metrics = None
-    if rec.rows:
-        theta_d = (rec.column("controller.theta1_d") if "controller.theta1_d" in rec.columns
-                   else reference_column(scenario, rec.column("time")))
-        metrics = of_recording(rec.columns, rec.rows, theta_d, "plant.E", step_of(scenario))
-    return ScenarioRun(scenario, law, result, metrics, csv)
+    metrics = tracker.result(rec.chunks) if tracker is not None and len(rec) else None
+    return ScenarioRun(scenario, law, result, metrics, csv, npy)
 
 
 def step_of(scenario: str) -> tuple[float, float] | None:
@@ -96,8 +132,8 @@ def step_of(scenario: str) -> tuple[float, float] | None:
     return settings.step_time, settings.step_amplitude
 
 
-def reference_column(scenario: str, time: list[float]) -> list[float]:
+def reference_column(scenario: str, time: Iterable[float]) -> np.ndarray:
     """The scenario's default reference at the given times (controller without theta1_d)."""
     settings = model.ReferenceSettings(kind=SCENARIOS[scenario])
     none = model.Reference(0.0, 0.0, 0.0, 0.0)
-    return [model.reference(settings, t, none).theta for t in time]
+    return np.array([model.reference(settings, float(t), none).theta for t in time])

@@ -20,7 +20,7 @@ from fmu_src.model import REFERENCE_STEP, ReferenceSettings
 
 from .connections import CONTROLLER, LOOP, PLANT, Connection
 from .master import Master, RunResult, loaded
-from .metrics import Metrics, of_recording
+from .metrics import Metrics, Tracker
 from .recording import Recorder
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -117,17 +117,18 @@ def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float = 0.01,
             record = {name: [v.name for v in s.md.modelVariables if v.causality == "output"]
                       for name, s in slaves.items()}
             columns = [f"{n}.{v}" for n, vs in record.items() for v in vs]
+            tracker = None
+            if {"plant.theta1", "controller.theta1_d", "controller.E"} <= set(columns):
+                ctrl = values.get(CONTROLLER, {})
+                step = None
+                default = ReferenceSettings()
+                if int(ctrl.get("reference", default.kind)) == REFERENCE_STEP:
+                    step = (float(ctrl.get("step_time", default.step_time)),
+                            float(ctrl.get("step_amplitude", default.step_amplitude)))
+                tracker = Tracker("plant.theta1", "controller.theta1_d", "controller.E", step)
             csv = Path(out_dir) / f"{Path(ssp).stem}.csv" if out_dir is not None else None
-            result = master.run(record, Recorder(columns, csv), values)
+            recorder = Recorder(columns, csv, observers=[tracker] if tracker else [])
+            result = master.run(record, recorder, values)
     rec = result.recorder
-    metrics = None
-    if rec.rows and "plant.theta1" in rec.columns and "controller.theta1_d" in rec.columns:
-        ctrl = values.get(CONTROLLER, {})
-        step = None
-        default = ReferenceSettings()
-        if int(ctrl.get("reference", default.kind)) == REFERENCE_STEP:
-            step = (float(ctrl.get("step_time", default.step_time)),
-                    float(ctrl.get("step_amplitude", default.step_amplitude)))
-        metrics = of_recording(rec.columns, rec.rows, rec.column("controller.theta1_d"),
-                               "controller.E", step)
+    metrics = tracker.result(rec.chunks) if tracker is not None and len(rec) else None
     return result, metrics

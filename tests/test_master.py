@@ -8,6 +8,7 @@ must give the same rows bit for bit, in both schemes.
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from cosim.connections import CONTROLLER, PLANT, loop_connections
@@ -68,10 +69,11 @@ def test_master_rows_equal_a_plain_fmpy_loop(fmus, scheme):
     assert result.status == "ok", result.message
     with loaded(paths, echo=None) as slaves:
         plain = _plain_loop(slaves, scheme)
-    assert len(result.recorder.rows) == STEPS + 1
-    assert result.recorder.rows == plain
+    data = result.recorder.data
+    assert len(data) == STEPS + 1
+    assert data.tobytes() == np.array(plain, dtype=data.dtype).tobytes()  # bit for bit
     # the loop did move: a step response, not a row of constants
-    theta = result.recorder.column("plant.theta1")
+    theta = data["plant.theta1"]
     assert theta[-1] > theta[1] > 0.0
 
 
@@ -83,22 +85,21 @@ def test_exchange_reads_recorded_outputs_with_the_connections(fmus):
         master = Master(slaves, loop_connections({}), 0.01, 0.0, 0.1)
         calls: list[str] = []
         for s in slaves.values():
-            for kind in ("real_reader", "real_writer"):
-                original = getattr(s, kind)
+            for op in ("reader", "writer"):
+                original = getattr(s, op)
 
-                def wrapped(*args, _original=original, _kind=kind, _name=s.name):
-                    made = _original(*args)
-                    calls.append(f"{_kind}:{_name}:{len(args[0])}")
-                    return made
+                def wrapped(kind, vrs, values, _original=original, _op=op, _name=s.name):
+                    calls.append(f"{_op}:{kind}:{_name}:{len(vrs)}")
+                    return _original(kind, vrs, values)
 
-                setattr(s, kind, wrapped)
-        master._calls(RECORD)
+                setattr(s, op, wrapped)
+        master._calls(master.plan(RECORD))
     # one get per slave holding connections and recorded values, one set per connection group
     assert sorted(calls) == sorted([
-        "real_reader:plant:5",  # theta1 omega1 tau_a + tendon_tension theta1_limit
-        "real_reader:controller:3",  # E + s k1 (its theta1 is the value set)
-        "real_writer:controller:3",
-        "real_writer:plant:1",
+        "reader:Real:plant:5",  # theta1 omega1 tau_a + tendon_tension theta1_limit
+        "reader:Real:controller:3",  # E + s k1 (its theta1 is the value set)
+        "writer:Real:controller:3",
+        "writer:Real:plant:1",
     ])
 
 
@@ -113,7 +114,7 @@ def test_kept_slaves_give_the_runs_of_fresh_ones(fmus):
         run = run_scenario(fmus["plant"], fmus["controller"], "step", 2, stop_time=0.3,
                            echo=None, **kw)
         assert run.result.status == "ok", run.result.message
-        return run.result.recorder.rows
+        return run.result.recorder.data.tolist()
 
     fresh = rows()
     other = rows(extra_start_values={"controller": {"J": 3e-4, "k1": 20.0}})
