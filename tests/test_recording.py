@@ -116,6 +116,11 @@ def test_expected_sizes_bound_the_files(tmp_path):
     npy, csv = expected_sizes(rec.dtype, 60)
     assert npy == (tmp_path / "r.npy").stat().st_size
     assert (tmp_path / "r.csv").stat().st_size <= csv
+    # the CSV bound is the longest text of each type: reached by rows of such values
+    worst = np.empty(9, rec.dtype)
+    worst["time"] = worst["a.x"] = -2.2250738585072014e-308
+    worst["a.n"], worst["a.b"] = -2**31, False
+    assert write_csv(tmp_path / "worst.csv", worst).stat().st_size == expected_sizes(rec.dtype, 9)[1]
 
 
 def test_recording_memory_stays_flat_however_many_rows(tmp_path):
@@ -189,7 +194,7 @@ def _step_run(seed: int, moving_reference: bool):
     theta_d = np.where(t >= 0.5, amp, 0.0)
     if moving_reference:
         theta_d = theta_d + np.where(t >= 4.0, 0.05, 0.0)  # the final value moves late
-    theta = np.where(t >= 0.5, amp * (1 - np.exp(-(t - 0.5) * 3.0) * np.cos(9 * t)), 0.0)
+    theta = np.where(t >= 0.5, amp * (1 - np.exp(-(t - 0.5) * 3.0) * np.cos(9 * (t - 0.5))), 0.0)
     if moving_reference:
         theta = theta + np.where(t >= 4.0, 0.05 * (1 - np.exp(-(t - 4.0) * 5.0)), 0.0)
     theta = theta + rng.normal(0, 0.004, t.size)
