@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
 from cosim import cli
 from cosim.connections import CONTROLLER, PLANT, Connection, loop_connections
+from cosim.fmubuild import build_native
 from cosim.master import Master, VariableTypeError, loaded
 from cosim.recording import Recorder, _fmt_bytes, expected_sizes
 from cosim.scenarios import run_scenario
@@ -155,3 +158,20 @@ def test_cosim_run_record_chooses_the_columns(fmus, tmp_path, capsys):
         assert _run(fmus, tmp_path / "bad", "--record", bad) == 2
         assert message in capsys.readouterr().err
         assert not (tmp_path / "bad" / "step_law2.csv").exists()  # rejected before the run
+
+
+@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
+                    reason="no C compiler for the native plant")
+def test_native_plant_records_its_boolean_parameter(fmus, tmp_path):
+    """The native plant answers fmi2GetBoolean for `start_at_equilibrium` (fmi2GetReal
+    of its value reference was refused: "no Real with valueReference 27")."""
+    native = build_native(tmp_path)
+    run = run_scenario(native, fmus["controller"], "step", 2, stop_time=0.5, echo=None,
+                       record=["plant.theta1", "plant.E", "plant.start_at_equilibrium",
+                               "controller.law"])
+    assert run.result.status == "ok", run.result.message
+    data = run.result.recorder.data
+    assert data["plant.start_at_equilibrium"].all() and (data["controller.law"] == 2).all()
+    python = run_scenario(fmus["plant"], fmus["controller"], "step", 2, stop_time=0.5, echo=None,
+                          record=["plant.theta1", "plant.E"])
+    assert data["plant.theta1"].tobytes() == python.result.recorder.data["plant.theta1"].tobytes()
