@@ -151,6 +151,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _run_ssp(args: argparse.Namespace) -> int:
     from .ssp import run_ssp
 
+    if args.record is not None or args.output_interval != 1:
+        raise ValueError("--record and --output-interval apply to the scenarios, not to --ssp")
     out = Path(args.out)
     result, metrics = run_ssp(args.ssp, out, args.step_size, args.stop_time)
     name = f"{Path(args.ssp).name}: cosim gauss-seidel {args.step_size:g}s"
