@@ -349,6 +349,11 @@ class Slave:
 
         return read
 
+    def real_reader(self, vrs: list[int]) -> tuple[Callable[[], None], ctypes.Array]:
+        """A call that fills the returned buffer with fmi2GetReal of vrs."""
+        values = (fmi2Real * len(vrs))()
+        return self.reader("Real", vrs, values), values
+
     def writer(self, kind: str, vrs: list[int] | tuple[int, ...], values: ctypes.Array
                ) -> Callable[[], None]:
         """A call that does fmi2Set<kind> of vrs from the first len(vrs) entries of values."""

@@ -357,6 +357,11 @@ class Recorder:
             raise RuntimeError("the run has not ended: rows are available after close()")
         return self._data
 
+    @property
+    def rows(self) -> np.ndarray:
+        """The same as `data`."""
+        return self.data
+
     def __len__(self) -> int:
         return self._rows
 
