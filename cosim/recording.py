@@ -4,7 +4,8 @@ A run's rows are a numpy structured array: `time` (float64), then one field per 
 variable, float64 for Real, int32 for Integer and Enumeration, bool for Boolean. The
 master's FMI calls leave each communication point's values in staging arrays (one per
 type); the recorder copies the recorded entries into a bounded buffer of `chunk_rows`
-rows, and each full buffer (or, at least once a second, a partial one) goes to disk as
+rows, and each full buffer (or a partial one, when at a multiple of 256 rows the last
+write is more than FLUSH_SECONDS old) goes to disk as
 
 - `.npy`: the rows as they are in memory, after a header that is rewritten at every
   chunk, so the file is at every moment a valid array of all rows written so far
@@ -17,11 +18,11 @@ rows, and each full buffer (or, at least once a second, a partial one) goes to d
   fresh file and formats value by value, so it cannot append a run as it goes.
 
 A run that ends in a failure still closes the recorder, so every row recorded is on
-disk; a process that dies loses at most the rows since the last write (one chunk or one
-second). Results that fit in `memory_bytes` are also kept in memory (`data` is then an
-ordinary array); longer ones are handed back as a read-only memory map of the `.npy`
-file (a temporary one, unlinked once mapped, when no path was given), so memory stays
-flat however long the run.
+disk; a process that dies loses at most the rows since the last write. Results that fit
+in `memory_bytes` are also kept in memory (`data` is then an ordinary array); longer
+ones are handed back as a read-only memory map of the `.npy` file (a temporary one,
+unlinked once mapped, when no path was given), so memory stays flat however long the
+run.
 """
 
 from __future__ import annotations
