@@ -280,3 +280,20 @@ def test_plot_from_the_file_reads_it_in_chunks(tmp_path, monkeypatch):
     assert png.stat().st_size > 10_000
     assert sum(reads) == 30_000 and max(reads) <= 5000
     assert b"".join(c.tobytes() for c in read_chunks(path, 4096)) == data.tobytes()
+
+
+def test_a_partial_buffer_goes_to_disk_when_the_last_write_is_old(tmp_path, monkeypatch):
+    """A slow run does not keep its rows in memory until the buffer fills: every 256 rows
+    the buffer is written if the last write is older than FLUSH_SECONDS."""
+    path = tmp_path / "slow.npy"
+    monkeypatch.setattr(recording, "FLUSH_SECONDS", 0.0)
+    rec = Recorder(["a.x", "a.n", "a.b"], npy=path, chunk_rows=100_000)
+    on_disk = {}
+
+    def check(n):
+        if n in (255, 256, 700):
+            on_disk[n] = len(np.load(path))
+
+    _feed(rec, 1000, check)
+    assert on_disk == {255: 0, 256: 256, 700: 512}
+    assert rec.data.tobytes() == _expected(1000).tobytes()
