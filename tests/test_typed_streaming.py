@@ -175,3 +175,14 @@ def test_native_plant_records_its_boolean_parameter(fmus, tmp_path):
     python = run_scenario(fmus["plant"], fmus["controller"], "step", 2, stop_time=0.5, echo=None,
                           record=["plant.theta1", "plant.E"])
     assert data["plant.theta1"].tobytes() == python.result.recorder.data["plant.theta1"].tobytes()
+
+
+def test_a_failed_streamed_run_leaves_every_row_in_both_files(fmus, tmp_path):
+    run = run_scenario(fmus["plant"], fmus["controller"], "step", 1, out_dir=tmp_path, e_max=1e9,
+                       echo=None, memory_bytes=0, chunk_rows=4)
+    assert run.result.status == "failed" and "plant diverged" in run.result.message
+    rows = run.result.steps + 1  # every communication point reached, the failing one too
+    assert rows % 4 and len(run.result.recorder) == rows  # a partial chunk at the failure
+    on_disk = np.load(run.npy)
+    assert len(on_disk) == rows and on_disk.tobytes() == run.result.recorder.data.tobytes()
+    assert len(run.csv.read_text().splitlines()) == rows + 1
