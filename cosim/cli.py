@@ -125,9 +125,12 @@ def cmd_run(args: argparse.Namespace) -> int:
             plant, controller, scenario, args.law, args.step_size, args.stop_time, out,
             args.name_map, e_max, args.scheme, record=record,
             output_interval=args.output_interval, warn_bytes=WARN_BYTES,
+            interface=args.interface,
         )
         res = run.result
         name = f"{scenario}: cosim {args.scheme} {args.step_size:g}s, law {args.law}"
+        if args.interface == "me":
+            name += ", ME where offered"
         rows.append((name, res.status, run.metrics, res.wall_time))
         rec = res.recorder
         if len(rec):
@@ -260,6 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--e-max", type=float, help="controller voltage limit E_max [V]")
     run.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], default="gauss-seidel",
                      help="coupling: by declared dependencies (default) or all at once")
+    run.add_argument("--interface", choices=["cs", "me"], default="cs",
+                     help="an FMU that offers both: run it as co-simulation (default) or as "
+                     "Model Exchange, integrated by the master with CVode (an FMU that offers "
+                     "one of them is run as that one)")
     run.add_argument("--no-reference", dest="reference", action="store_false",
                      help="skip the monolithic scipy reference runs")
     run.add_argument("--ssp", type=Path, help="run the system of an SSP package instead")

@@ -23,6 +23,7 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
+    FMU2Model,
     FMU2Slave,
     fmi2Boolean,
     fmi2CallbackAllocateMemoryTYPE,
@@ -38,6 +39,7 @@ from fmpy.fmi2 import (
 )
 
 from .connections import Connection, evaluation_order
+from .model_exchange import ModelExchangeStepper
 from .recording import Recorder
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
@@ -239,15 +241,27 @@ class LogEntry:
     message: str
 
 
+def interface_of(md, prefer: str, filename: str = "") -> str:
+    """'cs' or 'me': the interface a Slave uses for an FMU with modelDescription md."""
+    if prefer not in ("cs", "me"):
+        raise ValueError(f"interface = {prefer!r} must be 'cs' or 'me'")
+    offered = [k for k, spec in (("cs", md.coSimulation), ("me", md.modelExchange)) if spec]
+    if not offered:
+        raise ValueError(f"{filename}: the FMU offers neither co-simulation nor Model Exchange")
+    return prefer if prefer in offered else offered[0]
+
+
 class Slave:
     """One FMU instance driven through fmpy, with value references looked up by name."""
 
-    def __init__(self, filename: str, instance_name: str, echo: Callable[[str], None] | None = print):
+    def __init__(self, filename: str, instance_name: str, echo: Callable[[str], None] | None = print,
+                 prefer: str = "cs"):
+        """prefer: the interface to use when the FMU offers both, "cs" (co-simulation, its
+        own integrator) or "me" (Model Exchange, integrated by the master)."""
         self.filename = str(filename)
         self.name = instance_name
         self.md = read_model_description(self.filename)
-        if self.md.coSimulation is None:
-            raise ValueError(f"{filename}: the FMU has no co-simulation interface")
+        self.interface = interface_of(self.md, prefer, self.filename)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.log: list[LogEntry] = []
         self._echo = echo
@@ -267,13 +281,17 @@ class Slave:
         except (ImportError, OSError, AttributeError):
             pass
         try:
-            self.fmu = FMU2Slave(
+            kind = FMU2Slave if self.interface == "cs" else FMU2Model
+            spec = self.md.coSimulation if self.interface == "cs" else self.md.modelExchange
+            self.fmu = kind(
                 guid=self.md.guid,
                 unzipDirectory=self._dir,
-                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                modelIdentifier=spec.modelIdentifier,
                 instanceName=instance_name,
             )
             self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+            self._me = (ModelExchangeStepper(self.fmu, self.md, instance_name)
+                        if self.interface == "me" else None)
         except BaseException:
             shutil.rmtree(self._dir, ignore_errors=True)
             raise
@@ -371,8 +389,18 @@ class Slave:
 
         return write
 
+    def after_initialization(self, t0: float) -> None:
+        """What follows fmi2ExitInitializationMode: for Model Exchange, the event iteration,
+        continuous-time mode and the master's integrator."""
+        if self._me is not None:
+            with self.calling():
+                self._me.enter_continuous_time(t0)
+
     def stepper(self) -> Callable[[float, float], None]:
-        """A call that does fmi2DoStep(t, h) with noSetFMUStatePriorToCurrentPoint true."""
+        """A call that does fmi2DoStep(t, h) with noSetFMUStatePriorToCurrentPoint true (a
+        Model Exchange FMU: the master integrates it from t to t + h, its inputs held)."""
+        if self._me is not None:
+            return self._me.stepper()
         f = self._function("fmi2DoStep")
         c = self.fmu.component
 
@@ -440,10 +468,11 @@ class Slave:
 
 
 @contextmanager
-def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print
+def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print, prefer: str = "cs"
            ) -> Iterator[dict[str, Slave]]:
-    """Slaves for {instance name: FMU path}, freed on every path out, errors included."""
-    with SlaveCache().loaded(fmus, echo) as slaves:  # a cache that keeps nothing
+    """Slaves for {instance name: FMU path}, freed on every path out, errors included;
+    prefer: the interface of an FMU that offers both ("cs" or "me")."""
+    with SlaveCache().loaded(fmus, echo, prefer) as slaves:  # a cache that keeps nothing
         yield slaves
 
 
@@ -457,21 +486,21 @@ class SlaveCache:
         self._kept: dict[tuple, dict[str, Slave]] = {}
 
     @staticmethod
-    def _key(fmus: dict[str, str]) -> tuple:
-        return tuple(sorted((name, str(path)) for name, path in fmus.items()))
+    def _key(fmus: dict[str, str], prefer: str = "cs") -> tuple:
+        return (*sorted((name, str(path)) for name, path in fmus.items()), prefer)
 
     @contextmanager
-    def loaded(self, fmus: dict[str, str], echo: Callable[[str], None] | None = print
-               ) -> Iterator[dict[str, Slave]]:
+    def loaded(self, fmus: dict[str, str], echo: Callable[[str], None] | None = print,
+               prefer: str = "cs") -> Iterator[dict[str, Slave]]:
         """Like `loaded`, from the kept slaves when there are some; `keep` inside the
         block holds them for the next run instead of freeing them."""
-        key = self._key(fmus)
+        key = self._key(fmus, prefer)
         slaves = self._kept.pop(key, None)
         try:
             if slaves is None:
                 slaves = {}
                 for name, path in fmus.items():
-                    slaves[name] = Slave(str(path), name, echo)
+                    slaves[name] = Slave(str(path), name, echo, prefer)
             else:
                 for s in slaves.values():
                     s.reset(echo)
@@ -485,9 +514,10 @@ class SlaveCache:
                 if kept.get(name) is not s:
                     s.close()
 
-    def keep(self, slaves: dict[str, Slave]) -> None:
+    def keep(self, slaves: dict[str, Slave], prefer: str = "cs") -> None:
         """Hold these slaves (after a run that ended well) for the next run."""
-        self._kept[self._key({name: s.filename for name, s in slaves.items()})] = dict(slaves)
+        key = self._key({name: s.filename for name, s in slaves.items()}, prefer)
+        self._kept[key] = dict(slaves)
 
     def close(self) -> None:
         """Free every kept slave."""
@@ -594,6 +624,7 @@ class Master:
             with s.calling():
                 s.fmu.exitInitializationMode()
             s.initialized = True
+            s.after_initialization(self.t0)
 
     def recorded_rows(self, output_interval: int = 1) -> int:
         """Rows a full run records: every output_interval-th point and the last one."""

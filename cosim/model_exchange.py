@@ -24,11 +24,11 @@ class ModelExchangeStepper:
     """fmi2DoStep for a Model Exchange FMU: CVode over [t, t + h] with the inputs held."""
 
     def __init__(self, fmu, model_description, name: str,
-                 relative_tolerance: float = RELATIVE_TOLERANCE) -> None:
+                 relative_tolerance: float | None = None) -> None:
         self.fmu = fmu
         self.md = model_description
         self.name = name
-        self.rtol = relative_tolerance
+        self.rtol = RELATIVE_TOLERANCE if relative_tolerance is None else relative_tolerance
         self.solver = None
         if model_description.numberOfEventIndicators:
             raise ValueError(f"{name}: the Model Exchange FMU has event indicators, which the "

@@ -80,6 +80,7 @@ def run_scenario(
     warn_bytes: int | None = None,
     memory_bytes: int = MEMORY_BYTES,
     chunk_rows: int = CHUNK_ROWS,
+    interface: str = "cs",
 ) -> ScenarioRun:
     """One closed-loop co-simulation; rows in out_dir/<scenario>_law<law>.csv and .npy if
     given.
@@ -89,13 +90,14 @@ def run_scenario(
     announced (print) before the run. Metrics are computed as the rows come, when
     plant.theta1 and plant.E are recorded (theta1_d from controller.theta1_d if recorded,
     else from the scenario's reference). With a cache, the FMUs of a run that ended
-    well stay loaded for the next run.
+    well stay loaded for the next run. `interface` ("cs" or "me"): what an FMU that offers
+    both co-simulation and Model Exchange is run as (the master integrates it for "me").
     """
     if scenario not in SCENARIOS:
         raise ValueError(f"scenario = {scenario!r} must be one of {sorted(SCENARIOS)}")
     nm = name_map if isinstance(name_map, dict) else load_name_map(name_map)
     opener = cache.loaded if cache is not None else loaded
-    with opener({PLANT: plant_fmu, CONTROLLER: controller_fmu}, echo) as slaves:
+    with opener({PLANT: plant_fmu, CONTROLLER: controller_fmu}, echo, interface) as slaves:
         master = Master(slaves, loop_connections(nm), step_size, 0.0, stop_time, scheme)
         columns = list(record) if record is not None else \
             default_record(nm, {role: set(s.vars) for role, s in slaves.items()})
@@ -118,7 +120,7 @@ def run_scenario(
                             observers=observers, warn_bytes=warn_bytes)
         result = master.run(chosen, recorder, values, output_interval)
         if cache is not None and result.status == "ok":
-            cache.keep(slaves)
+            cache.keep(slaves, interface)
     rec = result.recorder
     metrics = tracker.result(rec.chunks) if tracker is not None and len(rec) else None
     return ScenarioRun(scenario, law, result, metrics, csv, npy)

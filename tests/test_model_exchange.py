@@ -165,3 +165,94 @@ def test_a_model_exchange_fmu_written_apart_gives_its_known_answer(lag, tmp_path
     finally:
         f.terminate()
         f.freeInstance()
+
+
+@pytest.fixture(scope="module")
+def native_controller(fmus):
+    from cosim.fmubuild import NATIVE_CONTROLLER_NAME
+
+    return build_native(fmus["dir"], name=NATIVE_CONTROLLER_NAME)
+
+
+def test_master_runs_the_plant_as_model_exchange_within_1e_7_rad(native, native_controller):
+    """The same plant through two integrators: fmi2DoStep's ETDRK4 and the master's CVode
+    (relative tolerance 1e-10; measured: 1e-7 leaves 2.3e-6 rad, 1e-8 1.5e-8 rad, 1e-10
+    1.1e-9 rad, which is what the co-simulation plant itself is off the exact solution)."""
+    from cosim.scenarios import run_scenario
+
+    cs = run_scenario(native, native_controller, "cubic", 2, echo=None)
+    me = run_scenario(native, native_controller, "cubic", 2, echo=None, interface="me")
+    a = cs.result.recorder.column("plant.theta1")
+    b = me.result.recorder.column("plant.theta1")
+    assert me.result.status == "ok" and len(a) == len(b) == 1001
+    assert max(abs(x - y) for x, y in zip(a, b)) < 1e-7
+    assert me.metrics.max_error_deg == pytest.approx(cs.metrics.max_error_deg, abs=1e-5)
+    step = run_scenario(native, native_controller, "step", 2, echo=None, interface="me")
+    assert step.metrics.settling_time == pytest.approx(1.19, abs=0.005)  # the paper's figure
+    assert step.metrics.peak_voltage == pytest.approx(12.09, abs=0.005)
+
+
+def test_cosim_run_takes_the_interface_from_the_fmu_or_the_option(native, native_controller,
+                                                                 tmp_path, capsys):
+    from cosim import cli
+
+    base = ["run", "--no-reference", "--scenario", "step", "--plant", str(native),
+            "--controller", str(native_controller), "--out", str(tmp_path)]
+    assert cli.main(base + ["--interface", "me"]) == 0
+    out = capsys.readouterr().out
+    assert "ME where offered" in out and " ok " in out
+    assert "1.19" in out
+
+
+PROPORTIONAL = '''"""A proportional controller u = K*(r - y), for the Model Exchange loop test."""
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class PController(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.y = 0.0
+        self.K = 2.0
+        self.r = 0.5
+        self.register_variable(Real("y", causality=Fmi2Causality.input))
+        self.register_variable(Real("u", causality=Fmi2Causality.output,
+                                    getter=lambda: self.K * (self.r - self.y)))
+        self.register_variable(Real("K", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.fixed))
+        self.register_variable(Real("r", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.fixed))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def test_a_loop_with_a_model_exchange_fmu_written_apart_has_its_known_answer(lag, tmp_path):
+    """FirstOrderLag (Model Exchange, from tests/host) under a proportional controller
+    (co-simulation), coupled by the master: with u_k = K*(r - y_k) held over each step,
+    y_{k+1} = a*y_k + (1 - a)*u_k, a = exp(-h/T): a geometric sequence."""
+    from pythonfmu import FmuBuilder
+
+    from cosim.connections import Connection
+    from cosim.master import Master, loaded
+    from cosim.recording import Recorder
+
+    script = tmp_path / "pcontroller.py"
+    script.write_text(PROPORTIONAL)
+    ctrl = Path(FmuBuilder.build_FMU(script, dest=tmp_path))
+    conns = [Connection("lag", "y", "p", "y"), Connection("p", "u", "lag", "u")]
+    with loaded({"lag": str(lag), "p": str(ctrl)}, echo=None) as slaves:
+        assert slaves["lag"].interface == "me" and slaves["p"].interface == "cs"
+        master = Master(slaves, conns, 0.01, 0.0, 2.0)
+        result = master.run({"lag": ["y"], "p": ["u"]}, Recorder(["lag.y", "p.u"]))
+    assert result.status == "ok", result.message
+    T, h, K, r, y = 0.5, 0.01, 2.0, 0.5, 1.0
+    a = math.exp(-h / T)
+    expected = []
+    for _ in range(201):
+        expected.append(y)
+        y = a * y + (1.0 - a) * K * (r - y)
+    got = result.recorder.column("lag.y")
+    assert len(got) == 201
+    assert max(abs(g - e) for g, e in zip(got, expected)) < 1e-8  # CVode at rtol 1e-10
+    assert got[-1] == pytest.approx(K * r / (1 + K), abs=1e-3)  # the loop's steady state
