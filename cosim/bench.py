@@ -190,6 +190,8 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
         lines.append(f"e = {med['e']:.1f} us per step   (target <= 10)")
         if "e0" in med:
             lines.append(f"e/e0 = {med['e'] / med['e0']:.2f}   (target <= 1.5)")
+            lines.append(f"master with six FMI calls that do no work (e0): {med['e0']:.1f} us per "
+                         f"step, {med['e0'] / 6:.2f} us per call")
         lines.append(master_costs(native, native_controller))
     if profile:
         lines += ["", profile_report(plant, controller, med["a"])]
