@@ -118,7 +118,8 @@ def trivial_native_pair(out_dir: Path) -> tuple[Path, Path] | None:
 
 
 def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int = 5,
-              profile: bool = False, native_controller: Path | None = None) -> str:
+              profile: bool = False, native_controller: Path | None = None,
+              extra_start_values: dict[str, dict] | None = None) -> str:
     """Run all cases and return the report.
 
     The repeats go round the cases (a, b, c, d, a, b, ...), so a change of the machine's
@@ -129,9 +130,12 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
         monolithic.Setup(reference=model.ReferenceSettings(kind=model.REFERENCE_CUBIC)),
         0.01, STEPS * 0.01, rtol=1e-12, atol=1e-14).theta1
 
+    mine = {plant, native}  # the trivial floor FMUs have none of the contract's parameters
+
     def cosim(p: Path, c: Path):
         def go():
-            run = run_scenario(p, c, "cubic", 2, echo=None)
+            run = run_scenario(p, c, "cubic", 2, echo=None,
+                               extra_start_values=extra_start_values if p in mine else None)
             return np.array(run.result.recorder.column("plant.theta1")), run.result.wall_time
         return go
 

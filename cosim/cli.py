@@ -17,6 +17,7 @@ from fmu_src import model
 from fmu_src.interface import DEFAULT_LAW
 
 from . import reference as monolithic
+from .interrupt import EXIT_INTERRUPTED, INTERRUPTED, deferred_sigint
 from .metrics import Metrics, compute
 from .plots import plot_run
 from .recording import WARN_BYTES, write_csv
@@ -72,47 +73,96 @@ def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path) ->
 
 
 def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: float,
-                     out: Path) -> list[tuple[str, str, Metrics | None, float]]:
-    settings = model.ReferenceSettings(kind=SCENARIOS[scenario])
+                     out: Path, sets: dict[str, dict] | None = None,
+                     cache_dir: Path | None = None
+                     ) -> tuple[list[tuple[str, str, Metrics | None, float]], list[tuple[str, object]]]:
+    """The two monolithic references of a scenario (ZOH at h with this run's law and limit;
+    continuous with law 1 and the FMU's default limit), with this run's --set values, from
+    the cache when computed before. Rows for the table, and (label, trajectory) to plot."""
+    from .scenarios import start_values
+
     step = step_of(scenario)
-    rows = []
+    rows, trajectories = [], []
     runs = (
-        (f"monolithic ZOH {h:g}s, law {law}", law, lambda s: monolithic.sampled(s, h, stop)),
-        ("monolithic continuous, law 1", model.LAW_PAPER,
-         lambda s: monolithic.continuous(s, stop, h)),
+        (f"monolithic ZOH {h:g}s, law {law}", law, e_max, "sampled",
+         {"step": h, "stop_time": stop}),
+        ("monolithic continuous, law 1", model.LAW_PAPER, model.ControllerGains().E_max,
+         "continuous", {"stop_time": stop, "output_step": h}),
     )
-    for name, run_law, fn in runs:
-        # the sampled run uses this run's limit; the continuous one the FMU default
-        limit = e_max if name.startswith("monolithic ZOH") else model.ControllerGains().E_max
-        gains = model.ControllerGains(E_max=limit, Ts=h)
-        setup = monolithic.Setup(gains=gains, reference=settings, law=run_law)
+    for name, run_law, limit, kind, kwargs in runs:
+        values = start_values(scenario, run_law, limit, sets)
+        values["controller"]["Ts"] = h
+        setup = monolithic.setup_for(values)
         wall = time.perf_counter()
-        tr = fn(setup)
+        tr = monolithic.cached(kind, setup, str(cache_dir) if cache_dir else None, **kwargs)
         wall = time.perf_counter() - wall
         m = compute(tr.time, tr.theta1, tr.theta1_d, tr.E, step)
         rows.append((f"{scenario}: {name}", tr.status, m, wall))
+        trajectories.append((name, tr))
         slug = name.split(",")[0].replace(" ", "_").replace(".", "p")
-        fields = ("time", "theta1", "omega1", "tau_a", "theta1_d", "E")
-        data = np.empty(len(tr.time), [(f, np.float64) for f in fields])
-        for f in fields:
-            data[f] = getattr(tr, f)
-        write_csv(out / f"{scenario}_{slug}_law{run_law}.csv", data)
-    return rows
+        columns = (("time", "time", "s"), ("plant.theta1", "theta1", "rad"),
+                   ("plant.omega1", "omega1", "rad/s"), ("plant.tau_a", "tau_a", "N.m"),
+                   ("controller.theta1_d", "theta1_d", "rad"), ("controller.E", "E", "V"))
+        data = np.empty(len(tr.time), [(c, np.float64) for c, _, _ in columns])
+        for c, attr, _ in columns:
+            data[c] = getattr(tr, attr)
+        write_csv(out / f"{scenario}_{slug}_law{run_law}.csv", data, {c: u for c, _, u in columns})
+        if INTERRUPTED.is_set():
+            break
+    return rows, trajectories
+
+
+def _sets(args: argparse.Namespace, plant: Path, controller: Path,
+          name_map: dict | None = None) -> dict[str, dict]:
+    """The --set values, checked against the FMUs; the controller's Ts follows --step-size
+    unless --set gives it."""
+    from fmpy import read_model_description
+
+    from .overrides import check_sets
+
+    sets = check_sets(args.set, {"plant": plant, "controller": controller}, name_map)
+    step = getattr(args, "step_size", None)
+    if step is not None and "Ts" not in sets["controller"]:
+        names = {v.name for v in read_model_description(str(controller)).modelVariables}
+        ts = (name_map or {}).get("controller", {}).get("Ts", "Ts")
+        if ts in names:
+            sets["controller"]["Ts"] = step
+    return sets
+
+
+def _check_e_max(e_max: float | None) -> None:
+    if e_max is not None and not (e_max > 0 and math.isfinite(e_max)):
+        raise ValueError(f"--e-max = {e_max!r} must be > 0")
+
+
+def _e_max_for(law: int, e_max: float | None, say=print) -> float | None:
+    """The paper's law 1 runs as written, with no voltage limit, unless --e-max gives one;
+    the same rule for run and export-ssp."""
+    if e_max is None and law == model.LAW_PAPER:
+        say(f"law 1 is the paper's eq. (31) as written: no voltage limit (E_max = "
+            f"{UNLIMITED_VOLTAGE:g} V); pass --e-max to limit it")
+        return UNLIMITED_VOLTAGE
+    return e_max
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    """`cosim run`: co-simulate the scenarios, print the table, write CSV and PNG."""
+    """`cosim run`: co-simulate the scenarios, print the table, write CSV and figures."""
     if args.ssp is not None:
         return _run_ssp(args)
+    from .connections import load_name_map
+
+    args.scenario = args.scenario or "all"
+    args.law = args.law or int(DEFAULT_LAW)
+    args.step_size = args.step_size if args.step_size is not None else 0.01
+    args.stop_time = args.stop_time if args.stop_time is not None else 10.0
+    _check_e_max(args.e_max)
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    name_map = load_name_map(args.name_map)
+    sets = _sets(args, plant, controller, name_map)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     scenarios = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
-    e_max = args.e_max
-    if e_max is None and args.law == model.LAW_PAPER:
-        e_max = UNLIMITED_VOLTAGE
-        print(f"law 1 is the paper's eq. (31) as written: no voltage limit (E_max = {e_max:g} V);"
-              " pass --e-max to limit it")
+    e_max = _e_max_for(args.law, args.e_max)
     rows = []
     failed = []
     record = None
@@ -120,12 +170,18 @@ def cmd_run(args: argparse.Namespace) -> int:
         record = [c.strip() for c in args.record.split(",") if c.strip()]
         if not record:
             raise ValueError(f"--record {args.record!r} names no variable")
+
+    def progress(t: float, wall: float) -> None:
+        print(f"  t = {t:.6g} s of {args.stop_time:g} s ({100 * t / args.stop_time:.0f} %), "
+              f"{wall:.0f} s of wall time", flush=True)
+
+    interrupted = False
     for scenario in scenarios:
         run = run_scenario(
             plant, controller, scenario, args.law, args.step_size, args.stop_time, out,
-            args.name_map, e_max, args.scheme, record=record,
+            name_map, e_max, args.scheme, extra_start_values=sets, record=record,
             output_interval=args.output_interval, warn_bytes=WARN_BYTES,
-            interface=args.interface,
+            interface=args.interface, progress=progress,
         )
         res = run.result
         name = f"{scenario}: cosim {args.scheme} {args.step_size:g}s, law {args.law}"
@@ -133,35 +189,63 @@ def cmd_run(args: argparse.Namespace) -> int:
             name += ", ME where offered"
         rows.append((name, res.status, run.metrics, res.wall_time))
         rec = res.recorder
+        references: list = []
+        if args.reference and res.status != "interrupted" and not INTERRUPTED.is_set():
+            ref_rows, references = _monolithic_rows(
+                scenario, args.law,
+                e_max if e_max is not None else model.ControllerGains().E_max,
+                args.step_size, args.stop_time, out, sets, args.build_dir / "reference-cache")
+            rows.extend(ref_rows)
         if len(rec):
-            png = plot_run(run.npy, f"{name} ({res.status})", out / f"{scenario}_law{args.law}.png")
-            print(f"wrote {run.csv}, {run.npy} ({len(rec)} rows) and {png}")
+            limit = sets["controller"].get("E_max", e_max if e_max is not None
+                                           else model.ControllerGains().E_max)
+            figure = plot_run(run.npy, f"{name} ({res.status})",
+                              out / f"{scenario}_law{args.law}.{args.format}",
+                              references=references, e_max=limit)
+            print(f"wrote {run.csv}, {run.npy} ({len(rec)} rows) and {figure}")
         if run.metrics is None and len(rec):
             print(f"{scenario}: no metrics (they need plant.theta1 and plant.E recorded)")
+        if res.status == "interrupted" or INTERRUPTED.is_set():
+            interrupted = True
+            print(f"{scenario}: {res.message or 'interrupted'}", file=sys.stderr)
+            break
         if res.status != "ok":
             failed.append((name, res.message))
-        if args.reference:
-            rows.extend(_monolithic_rows(
-                scenario, args.law, e_max if e_max is not None else model.ControllerGains().E_max,
-                args.step_size, args.stop_time, out))
     print()
     print(format_table(rows))
     for name, message in failed:
         print(f"\nFAILED {name}:\n{message}\nPartial results were kept on disk.", file=sys.stderr)
+    if interrupted:
+        print("\ninterrupted (Ctrl-C): the rows reached are kept on disk", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 1 if failed else 0
 
 
 def _run_ssp(args: argparse.Namespace) -> int:
-    from .ssp import run_ssp
+    from .ssp import package_experiment, run_ssp
 
-    if args.record is not None or args.output_interval != 1:
-        raise ValueError("--record and --output-interval apply to the scenarios, not to --ssp")
+    given = [f"--{n.replace('_', '-')}" for n in ("scenario", "law", "plant", "controller",
+                                                    "name_map", "e_max", "step_size", "stop_time",
+                                                    "set", "record")
+             if getattr(args, n) is not None]
+    if args.output_interval != 1:
+        given.append("--output-interval")
+    if args.interface != "cs":
+        given.append("--interface")
+    if given:
+        raise ValueError(f"--ssp runs the package's own system, parameters and experiment: "
+                         f"{', '.join(given)} cannot be given with it (export the package again "
+                         "with cosim export-ssp to change them)")
     out = Path(args.out)
-    result, metrics = run_ssp(args.ssp, out, args.step_size, args.stop_time)
-    name = f"{Path(args.ssp).name}: cosim gauss-seidel {args.step_size:g}s"
+    start, stop, step = package_experiment(args.ssp)
+    result, metrics = run_ssp(args.ssp, out)
+    name = f"{Path(args.ssp).name}: cosim gauss-seidel {step:g}s to {stop:g}s"
     print(f"wrote {out / (Path(args.ssp).stem + '.csv')} ({len(result.recorder)} rows)")
     print()
     print(format_table([(name, result.status, metrics, result.wall_time)]))
+    if result.status == "interrupted":
+        print(f"\n{result.message}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if result.status != "ok":
         print(f"\nFAILED {name}:\n{result.message}\nPartial results were kept on disk.",
               file=sys.stderr)
@@ -171,11 +255,18 @@ def _run_ssp(args: argparse.Namespace) -> int:
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
     """`cosim export-ssp`: write the loop as an SSP 1.0 package."""
+    from .overrides import merge
     from .scenarios import start_values
     from .ssp import export_ssp
 
+    _check_e_max(args.e_max)
+    for name in ("step_size", "stop_time"):
+        value = getattr(args, name)
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"--{name.replace('_', '-')} = {value!r} must be > 0")
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
-    values = start_values(args.scenario, args.law, args.e_max)
+    sets = _sets(args, plant, controller)
+    values = merge(start_values(args.scenario, args.law, _e_max_for(args.law, args.e_max)), sets)
     path = export_ssp(plant, controller, args.out, values, args.step_size, args.stop_time)
     print(f"wrote {path}")
     return 0
@@ -195,7 +286,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """`cosim bench`: print the per-step cost report."""
     from .bench import run_bench
 
+    if args.repeats < 1:
+        raise ValueError(f"--repeats = {args.repeats!r} must be >= 1")
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    sets = _sets(args, plant, controller)
     native, native_controller = args.native, args.native_controller
     if shutil.which("cc") or shutil.which("gcc"):
         from .fmubuild import NATIVE_CONTROLLER_NAME, build_native
@@ -204,7 +298,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             native = build_native(args.build_dir)
         if native_controller is None:
             native_controller = build_native(args.build_dir, name=NATIVE_CONTROLLER_NAME)
-    print(run_bench(plant, controller, native, args.repeats, args.profile, native_controller))
+    print(run_bench(plant, controller, native, args.repeats, args.profile, native_controller,
+                    extra_start_values=sets))
     return 0
 
 
@@ -240,27 +335,57 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 
 
 def _fmu_arguments(p: argparse.ArgumentParser) -> None:
-    """--plant, --controller and --build-dir, shared by the subcommands that load FMUs."""
+    """--plant, --controller, --build-dir and --set, shared by the subcommands that load FMUs."""
     p.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
     p.add_argument("--controller", type=Path,
                    help="controller FMU (default: build/BacksteppingController.fmu)")
     p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD,
-                   help="where default FMUs are built if missing or out of date")
+                   help="where default FMUs are built if missing or out of date, and the "
+                   "monolithic references are cached")
+    p.add_argument("--set", action="append", metavar="ROLE.NAME=VALUE",
+                   help="a start value, e.g. plant.m1=0.06 or controller.lambda=5 (repeatable; "
+                   "checked against the FMU's modelDescription before anything runs)")
+
+
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """--help shows each option's default (not when it has none)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default is None or action.default is False:
+            return action.help or ""
+        return super()._get_help_string(action)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The `cosim` argument parser."""
-    parser = argparse.ArgumentParser(prog="cosim", description=__doc__)
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        own = version("fingerfmu")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        own = "unknown (not installed)"
+    parser = argparse.ArgumentParser(prog="cosim", description=__doc__, formatter_class=_Help)
+    parser.add_argument("--version", action="version", version=f"cosim (fingerfmu) {own}")
     sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="co-simulate the paper's scenarios")
-    run.add_argument("--scenario", choices=[*SCENARIOS, "all"], default="all")
+
+    def add(name: str, **kw) -> argparse.ArgumentParser:
+        return sub.add_parser(name, formatter_class=_Help, **kw)
+
+    run = add("run", help="co-simulate the paper's scenarios")
+    run.add_argument("--scenario", choices=[*SCENARIOS, "all"],
+                     help="which scenario (default: all)")
     _fmu_arguments(run)
-    run.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
-    run.add_argument("--step-size", type=float, default=0.01, help="communication step [s]")
-    run.add_argument("--stop-time", type=float, default=10.0, help="stop time [s]")
+    run.add_argument("--law", type=int, choices=LAWS,
+                     help=LAW_HELP.replace("(default", "(default law"))
+    run.add_argument("--step-size", type=float,
+                     help="communication step [s]; the controller's Ts follows it unless --set "
+                     "controller.Ts=... (default: 0.01)")
+    run.add_argument("--stop-time", type=float, help="stop time [s] (default: 10)")
     run.add_argument("--out", type=Path, default=Path("results"), help="output directory")
     run.add_argument("--name-map", type=Path, help="JSON name map for FMUs named otherwise")
-    run.add_argument("--e-max", type=float, help="controller voltage limit E_max [V]")
+    run.add_argument("--e-max", type=float,
+                     help="controller voltage limit E_max [V] (default: the FMU's, 24 V; law 1: "
+                     "none)")
     run.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], default="gauss-seidel",
                      help="coupling: by declared dependencies (default) or all at once")
     run.add_argument("--interface", choices=["cs", "me"], default="cs",
@@ -275,21 +400,24 @@ def build_parser() -> argparse.ArgumentParser:
                      "plant.theta1,plant.E,controller.law (default: the contract's outputs)")
     run.add_argument("--output-interval", type=int, default=1, metavar="N",
                      help="record every N-th communication step (and the last)")
+    run.add_argument("--format", choices=["png", "pdf", "svg"], default="png",
+                     help="format of the figures")
     run.set_defaults(func=cmd_run)
-    ssp = sub.add_parser("export-ssp", help="write the loop as an SSP 1.0 package")
+    ssp = add("export-ssp", help="write the loop as an SSP 1.0 package")
     _fmu_arguments(ssp)
     ssp.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
     ssp.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
-    ssp.add_argument("--e-max", type=float)
-    ssp.add_argument("--step-size", type=float, default=0.01)
-    ssp.add_argument("--stop-time", type=float, default=10.0)
+    ssp.add_argument("--e-max", type=float,
+                     help="controller voltage limit E_max [V] (law 1: none unless given)")
+    ssp.add_argument("--step-size", type=float, default=0.01, help="fixed communication step [s]")
+    ssp.add_argument("--stop-time", type=float, default=10.0, help="stop time [s]")
     ssp.add_argument("--out", type=Path, default=Path("results/FingerLoop.ssp"))
     ssp.set_defaults(func=cmd_export_ssp)
-    xc = sub.add_parser("cross-check", help="FMI cross-check artefacts for both FMUs")
+    xc = add("cross-check", help="FMI cross-check artefacts for both FMUs")
     _fmu_arguments(xc)
     xc.add_argument("--out", type=Path, default=Path("build/cross-check"))
     xc.set_defaults(func=cmd_cross_check)
-    bench = sub.add_parser("bench", help="cost per communication step, with ratios")
+    bench = add("bench", help="cost per communication step, with ratios")
     _fmu_arguments(bench)
     bench.add_argument("--native", type=Path,
                        help="native plant FMU for cases (b), (e) (default: build it with cc)")
@@ -299,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--profile", action="store_true",
                        help="also profile one run of (a) and print where a step goes")
     bench.set_defaults(func=cmd_bench)
-    sweep = sub.add_parser("sweep", help="many runs with varied parameters, on Dask")
+    sweep = add("sweep", help="many runs with varied parameters, on Dask")
     sweep.add_argument("--study", choices=["mismatch", "gains"], default="mismatch")
     sweep.add_argument("--runs", type=int, default=20, help="mismatch: number of runs")
     sweep.add_argument("--spread", type=float, default=0.2, help="mismatch: +- relative spread")
@@ -315,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
     _fmu_arguments(sweep)
     sweep.add_argument("--out", type=Path, default=Path("results"))
     sweep.set_defaults(func=cmd_sweep)
-    doctor = sub.add_parser("doctor", help="what a non-Python host needs; do the FMUs load")
+    doctor = add("doctor", help="what a non-Python host needs; do the FMUs load")
     doctor.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
     doctor.set_defaults(func=cmd_doctor)
     return parser
@@ -324,13 +452,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `cosim` console command; returns the exit status."""
     args = build_parser().parse_args(argv)
+    with deferred_sigint():
+        return _main(args)
+
+
+def _main(args: argparse.Namespace) -> int:
     if args.command == "run" and args.output_interval < 1:
         print(f"cosim: --output-interval = {args.output_interval!r} must be >= 1", file=sys.stderr)
         return 2
     if args.command in ("run", "sweep"):
         for name in ("step_size", "stop_time") if args.command == "run" else ("stop_time",):
             value = getattr(args, name)
-            if not (value > 0 and math.isfinite(value)):
+            if value is not None and not (value > 0 and math.isfinite(value)):
                 print(f"cosim: --{name.replace('_', '-')} = {value!r} must be > 0",
                       file=sys.stderr)
                 return 2

@@ -39,10 +39,13 @@ from fmpy.fmi2 import (
 )
 
 from .connections import Connection, evaluation_order
+from .interrupt import INTERRUPTED
 from .model_exchange import ModelExchangeStepper
 from .recording import Recorder
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+PROGRESS_STEPS = 2000  # communication steps between two looks at the clock
+PROGRESS_EVERY = 5.0  # s of wall time between two progress reports
 
 
 # --- the call plan: which FMI calls a communication point makes, by type ---------------
@@ -633,12 +636,15 @@ class Master:
     def run(self, record: Mapping[str, Sequence[str]] | Sequence[tuple[str, str]],
             recorder: Recorder,
             start_values: dict[str, dict[str, float | int | bool]] | None = None,
-            output_interval: int = 1) -> RunResult:
+            output_interval: int = 1,
+            progress: Callable[[float, float], None] | None = None) -> RunResult:
         """Initialize, step to stop_time and record every output_interval-th
-        communication point (and the last); stop at the first non-OK status.
+        communication point (and the last); stop at the first non-OK status, or at the
+        next point after an interrupt (cosim.interrupt: status "interrupted", rows kept).
 
         `record` is {slave: [variable, ...]} or [(slave, variable), ...], in the order of
-        the recorder's columns. Names and types are checked before any FMI call."""
+        the recorder's columns. Names and types are checked before any FMI call.
+        `progress(t, wall)` is called every PROGRESS_EVERY seconds of wall time."""
         if not (isinstance(output_interval, int) and output_interval >= 1):
             raise ValueError(f"output_interval = {output_interval!r} must be an integer >= 1")
         pairs = [(s, v) for s, vs in record.items() for v in vs] if isinstance(record, Mapping) \
@@ -672,6 +678,9 @@ class Master:
         t = self.t0
         n = self.n_steps
         phase = "initialization"
+        interrupted = INTERRUPTED.is_set
+        next_look = PROGRESS_STEPS
+        last_report = wall
         try:
             self.initialize(start_values or {})
             phase = "stepping"
@@ -682,6 +691,17 @@ class Master:
                     observe(t)
                 if k == n:
                     break
+                if interrupted():
+                    result.status = "interrupted"
+                    result.message = (f"interrupted at t = {t:.6g} s of {self.tf:.6g} s: the rows "
+                                      "up to there are kept")
+                    break
+                if k == next_look:  # a look at the clock now and then, not every step
+                    next_look += PROGRESS_STEPS
+                    now = _time.perf_counter()
+                    if progress is not None and now - last_report >= PROGRESS_EVERY:
+                        last_report = now
+                        progress(t, now - wall)
                 for step in steppers:
                     step(t, self.h)
             result.steps = k

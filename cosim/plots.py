@@ -23,6 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 MAX_POINTS = 4000  # points per curve at most
+REFERENCE_COLORS = ("tab:green", "tab:red", "tab:purple", "tab:brown")  # one per reference run
 
 
 def decimate(chunks: Iterable[np.ndarray], rows: int, columns: Sequence[str],
@@ -78,9 +79,15 @@ PANELS = (
 
 
 def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
-             max_points: int = MAX_POINTS) -> Path:
-    """Four stacked panels over time from rows (a structured array) or a .npy file;
-    columns the run did not record are left out."""
+             max_points: int = MAX_POINTS, references: Sequence[tuple[str, object]] = (),
+             e_max: float | None = None, dpi: int = 150) -> Path:
+    """Four stacked panels over time from rows (a structured array) or a .npy file, in the
+    format of path's suffix (png, pdf, svg); columns the run did not record are left out.
+
+    references: (label, trajectory with time, theta1 and E) drawn over the co-simulation
+    (the monolithic runs). The held voltage is drawn as steps; when the voltage limit
+    e_max acts, E_demand and +-e_max are drawn too and the title says for how long.
+    """
     if isinstance(source, (str, Path)):
         dtype, rows, _ = npy_layout(source)
     else:
@@ -92,7 +99,16 @@ def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
     else:
         chunks = (source[i:i + per_read] for i in range(0, rows, per_read))
     wanted = [c for _, panel, _ in PANELS for c, _, _ in panel if c in dtype.names]
+    if "controller.E_demand" in dtype.names:
+        wanted.append("controller.E_demand")
     curves = decimate(chunks, rows, wanted, max_points)
+    limited = 0.0
+    if e_max is not None and "controller.E_demand" in curves:
+        t, demand = curves["controller.E_demand"]
+        over = np.abs(demand) > e_max
+        if over.any():
+            dt = np.diff(t, append=t[-1])
+            limited = float(np.sum(dt[over]))
     fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
     for ax, (label, panel, degrees) in zip(axes, PANELS):
         drawn = False
@@ -100,17 +116,37 @@ def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
             if column not in curves:
                 continue
             t, y = curves[column]
-            ax.plot(t, np.degrees(y) if degrees else y, style, label=legend)
-            drawn = drawn or legend is not None
+            held = column == "plant.E"
+            ax.plot(t, np.degrees(y) if degrees else y, style,
+                    label=("E (held per step)" if held else legend),
+                    drawstyle="steps-post" if held else "default")
+            drawn = drawn or legend is not None or held
+        if label.startswith("voltage") and limited > 0.0:
+            t, demand = curves["controller.E_demand"]
+            ax.plot(t, demand, ":", drawstyle="steps-post", label="E_demand (before the limit)")
+            for sign in (1, -1):
+                ax.axhline(sign * e_max, color="grey", lw=0.8, ls="--",
+                           label="+-E_max" if sign > 0 else None)
+            drawn = True
+        for (name, tr), color in zip(references, REFERENCE_COLORS):
+            if label.startswith("proximal"):
+                ax.plot(tr.time, np.degrees(tr.theta1), lw=0.8, alpha=0.8, color=color, label=name)
+                drawn = True
+            elif label.startswith("voltage"):
+                ax.plot(tr.time, tr.E, lw=0.8, alpha=0.8, color=color, label=name,
+                        drawstyle="steps-post" if "ZOH" in name else "default")
+                drawn = True
         if drawn:
-            ax.legend(loc="best")
+            ax.legend(loc="best", fontsize=8)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    axes[0].set_title(title)
+    if limited > 0.0:
+        title += f"; voltage limited at +-{e_max:g} V for {limited:.2f} s"
+    axes[0].set_title(title, fontsize=10)
     axes[-1].set_xlabel("time [s]")
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path

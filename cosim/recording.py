@@ -102,8 +102,10 @@ def _npy_header(dtype: np.dtype, rows: int) -> bytes:
     raise AssertionError  # not reached: version 2.0 holds any header
 
 
-def _csv_header(names: Sequence[str]) -> str:
-    return ",".join(f'"{n}"' for n in names) + "\n"
+def _csv_header(names: Sequence[str], units: Mapping[str, str] | None = None) -> str:
+    """The quoted header; a column with a unit is named 'NAME [UNIT]' (time in s)."""
+    units = units or {}
+    return ",".join(f'"{n} [{units[n]}]"' if units.get(n) else f'"{n}"' for n in names) + "\n"
 
 
 def _csv_text(chunk: np.ndarray) -> str:
@@ -138,10 +140,11 @@ class _NpyFile:
 class _CsvFile:
     """A CSV file written as fmpy's write_csv writes it, chunk by chunk."""
 
-    def __init__(self, path: Path, names: Sequence[str]) -> None:
+    def __init__(self, path: Path, names: Sequence[str],
+                 units: Mapping[str, str] | None = None) -> None:
         self.path = path
         self._f = path.open("w", newline="")
-        self._f.write(_csv_header(names))
+        self._f.write(_csv_header(names, units))
         self._f.flush()
 
     def append(self, chunk: np.ndarray) -> None:
@@ -152,11 +155,12 @@ class _CsvFile:
         self._f.close()
 
 
-def write_csv(path: str | Path, data: np.ndarray) -> Path:
-    """A whole structured array as CSV, the same text a recorder streams."""
+def write_csv(path: str | Path, data: np.ndarray, units: Mapping[str, str] | None = None) -> Path:
+    """A whole structured array as CSV, the same text a recorder streams (units: column ->
+    unit, written into the header)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    f = _CsvFile(path, data.dtype.names)
+    f = _CsvFile(path, data.dtype.names, units)
     try:
         for start in range(0, len(data), READ_ROWS):
             f.append(data[start:start + READ_ROWS])
@@ -204,10 +208,13 @@ class Recorder:
                  npy: str | Path | None = None, *, memory_bytes: int = MEMORY_BYTES,
                  chunk_rows: int = CHUNK_ROWS,
                  observers: Sequence[Callable[[np.ndarray], None]] = (),
-                 warn_bytes: int | None = None, say: Callable[[str], None] = print) -> None:
+                 warn_bytes: int | None = None, say: Callable[[str], None] = print,
+                 units: Mapping[str, str] | None = None) -> None:
+        """units: column -> unit for the CSV header ('plant.theta1 [rad]')."""
         if chunk_rows < 1:
             raise ValueError(f"chunk_rows = {chunk_rows!r} must be >= 1")
         self.columns = ["time", *columns]
+        self.units = dict(units or {})
         self.csv = Path(csv) if csv is not None else None
         self.npy = Path(npy) if npy is not None else None
         self.memory_bytes = memory_bytes
@@ -247,7 +254,7 @@ class Recorder:
             self._npy_file = _NpyFile(self.npy, self.dtype)
             self._files.append(self._npy_file)
         if self.csv is not None:
-            self._files.append(_CsvFile(self.csv, self.columns))
+            self._files.append(_CsvFile(self.csv, self.columns, self.units))
         if self.in_memory:
             self._full = np.empty(expected_rows, self.dtype)
 

@@ -118,3 +118,52 @@ def continuous(setup: Setup, stop_time: float, output_step: float = 0.01,
     status = "ok" if sol.success else "failed"
     return Trajectory(sol.t, sol.y[0], sol.y[1], sol.y[2], th_d, E, status, sol.message
                       if not sol.success else "")
+
+
+def setup_for(values: dict[str, dict[str, float | int | bool]]) -> Setup:
+    """The Setup of a loop whose FMUs get these contract start values ({"plant": {...},
+    "controller": {...}}), so that the reference runs what the co-simulation runs."""
+    from dataclasses import fields, replace
+
+    plant_v, ctrl_v = values.get("plant", {}), values.get("controller", {})
+    names = {f.name for f in fields(model.FingerParameters)}
+    plant = replace(model.FingerParameters(), **{k: v for k, v in plant_v.items() if k in names})
+    ctrl_plant = replace(model.FingerParameters(),
+                         **{k: v for k, v in ctrl_v.items() if k in names})
+    gains = model.ControllerGains(**{
+        f.name: ctrl_v.get(model.fmi_name(f), getattr(model.ControllerGains(), f.name))
+        for f in fields(model.ControllerGains)})
+    reference = model.ReferenceSettings(**{
+        f.name: ctrl_v.get(model.fmi_name(f), getattr(model.ReferenceSettings(), f.name))
+        for f in fields(model.ReferenceSettings)})
+    return Setup(plant, ctrl_plant, gains, reference,
+                 int(ctrl_v.get("law", model.LAW_SAMPLED)),
+                 float(plant_v.get("theta1_start", 0.0)), float(plant_v.get("omega1_start", 0.0)),
+                 bool(plant_v.get("start_at_equilibrium", True)))
+
+
+def cached(kind: str, setup: Setup, cache_dir: str | None, **kwargs) -> Trajectory:
+    """sampled(setup, **kwargs) or continuous(...), from cache_dir when this exact run (the
+    setup, the arguments and the model's and this module's sources) was computed before."""
+    import hashlib
+    from pathlib import Path
+
+    fn = {"sampled": sampled, "continuous": continuous}[kind]
+    if cache_dir is None:
+        return fn(setup, **kwargs)
+    h = hashlib.sha256()
+    for module in (model, __import__(__name__, fromlist=["x"])):
+        h.update(Path(module.__file__).read_bytes())
+    h.update(repr((kind, setup, sorted(kwargs.items()))).encode())
+    path = Path(cache_dir) / f"{kind}_{h.hexdigest()[:20]}.npz"
+    if path.is_file():
+        with np.load(path) as z:
+            return Trajectory(z["time"], z["theta1"], z["omega1"], z["tau_a"], z["theta1_d"],
+                              z["E"], str(z["status"]), str(z["message"]))
+    tr = fn(setup, **kwargs)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, time=tr.time, theta1=tr.theta1, omega1=tr.omega1, tau_a=tr.tau_a,
+             theta1_d=tr.theta1_d, E=tr.E, status=tr.status, message=tr.message)
+    tmp.replace(path)
+    return tr

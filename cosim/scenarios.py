@@ -81,6 +81,7 @@ def run_scenario(
     memory_bytes: int = MEMORY_BYTES,
     chunk_rows: int = CHUNK_ROWS,
     interface: str = "cs",
+    progress: Callable[[float, float], None] | None = None,
 ) -> ScenarioRun:
     """One closed-loop co-simulation; rows in out_dir/<scenario>_law<law>.csv and .npy if
     given.
@@ -116,9 +117,14 @@ def run_scenario(
         stem = Path(out_dir) / f"{scenario}_law{law}" if out_dir is not None else None
         csv = stem.with_suffix(".csv") if stem is not None else None
         npy = stem.with_suffix(".npy") if stem is not None else None
+        units = {"time": "s"}
+        for column, (role, fname) in zip(columns, chosen):
+            unit = getattr(slaves[role].vars.get(fname), "unit", None)
+            if unit:
+                units[column] = unit
         recorder = Recorder(columns, csv, npy, memory_bytes=memory_bytes, chunk_rows=chunk_rows,
-                            observers=observers, warn_bytes=warn_bytes)
-        result = master.run(chosen, recorder, values, output_interval)
+                            observers=observers, warn_bytes=warn_bytes, units=units)
+        result = master.run(chosen, recorder, values, output_interval, progress)
         if cache is not None and result.status == "ok":
             cache.keep(slaves, interface)
     rec = result.recorder

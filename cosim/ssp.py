@@ -8,6 +8,7 @@ Open Simulation Platform annotation that libcosim reads.
 
 from __future__ import annotations
 
+import math
 import tempfile
 import zipfile
 from pathlib import Path
@@ -41,6 +42,9 @@ def export_ssp(plant: Path, controller: Path, out: Path, overrides: dict | None 
                step_size: float = 0.01, stop_time: float = 10.0) -> Path:
     """Write the loop as an SSP file; overrides[role][name] replaces a parameter value."""
     overrides = overrides or {}
+    for name, value in (("step_size", step_size), ("stop_time", stop_time)):
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"{name} = {value!r} must be > 0")
     root = Element("ssd:SystemStructureDescription", {
         "xmlns:ssd": SSD, "xmlns:ssc": SSC, "xmlns:ssv": SSV, "xmlns:osp": OSP, "version": "1.0",
         "name": "FingerLoop"})
@@ -93,14 +97,35 @@ def export_ssp(plant: Path, controller: Path, out: Path, overrides: dict | None 
     return out
 
 
-def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float = 0.01,
+def package_experiment(ssp: Path) -> tuple[float, float, float]:
+    """(start, stop, step) [s] of an SSP package: its DefaultExperiment, and the fixed step
+    of its OSP FixedStepAlgorithm annotation (0.01 s when it has none)."""
+    from xml.etree import ElementTree
+
+    with zipfile.ZipFile(ssp) as z:
+        root = ElementTree.fromstring(z.read("SystemStructure.ssd"))
+    exp = root.find(f"{{{SSD}}}DefaultExperiment")
+    start = float(exp.get("startTime", "0.0")) if exp is not None else 0.0
+    stop = float(exp.get("stopTime", "10.0")) if exp is not None else 10.0
+    algo = root.find(f".//{{{OSP}}}FixedStepAlgorithm")
+    step = float(algo.get("baseStepSize")) if algo is not None else 0.01
+    for name, value in (("stopTime", stop), ("baseStepSize", step)):
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"{ssp}: {name} = {value!r} must be > 0")
+    return start, stop, step
+
+
+def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float | None = None,
             stop_time: float | None = None, echo=print) -> tuple[RunResult, Metrics | None]:
-    """Run a system from an SSP package with our master (dependency-ordered)."""
+    """Run a system from an SSP package with our master (dependency-ordered), by the
+    package's DefaultExperiment unless step_size or stop_time are given."""
     from fmpy.ssp.ssd import read_ssd
 
     ssd = read_ssd(str(ssp))
     system = ssd.system
-    stop = stop_time if stop_time is not None else 10.0
+    _, stop, step = package_experiment(ssp)
+    stop = stop_time if stop_time is not None else stop
+    step_size = step_size if step_size is not None else step
     with tempfile.TemporaryDirectory(prefix="cosim_ssp_") as tmp:
         with zipfile.ZipFile(ssp) as z:
             z.extractall(tmp)
