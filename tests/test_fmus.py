@@ -159,10 +159,11 @@ def test_cosim_matches_monolithic_zoh_reference(cubic_run):
 def test_recorded_csv_holds_connected_and_monitoring_variables(step_run):
     with open(step_run.csv) as f:
         rows = list(csv.reader(f))
-    head = rows[0]
-    for name in ("time", "plant.theta1", "plant.omega1", "plant.tau_a", "plant.E",
-                 "controller.E", "controller.theta1_d", "controller.e", "controller.s",
-                 "controller.eta", "controller.x3d", "plant.tendon_tension"):
+    head = rows[0]  # each name with the unit its FMU declares
+    for name in ("time [s]", "plant.theta1 [rad]", "plant.omega1 [rad/s]", "plant.tau_a [N.m]",
+                 "plant.E [V]", "controller.E [V]", "controller.theta1_d [rad]",
+                 "controller.e [rad]", "controller.s [rad/s]", "controller.eta [N.m]",
+                 "controller.x3d [N.m]", "plant.tendon_tension [N]"):
         assert name in head
     assert len(rows) == 1002
     t = [float(r[0]) for r in rows[1:]]
