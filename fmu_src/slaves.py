@@ -6,9 +6,7 @@ registration, parameter checks, the communication-step bookkeeping and logging.
 
 from __future__ import annotations
 
-import ctypes
 import math
-from typing import NoReturn
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
@@ -25,6 +23,7 @@ from .interface import (
     PLANT_VARIABLES,
     Var,
 )
+from .pythonfmu_fixes import HostLog, raise_in_fmu
 
 _NO_REFERENCE = model.Reference(0.0, 0.0, 0.0, 0.0)  # stands in when the reference is internal
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
@@ -34,20 +33,6 @@ _CAST = {"Real": float, "Integer": int, "Boolean": bool}
 def _attr(name: str) -> str:
     """Python attribute holding FMI variable `name` ('lambda' is a keyword)."""
     return "lam" if name == "lambda" else name
-
-
-def raise_in_fmu(slave: Fmi2Slave, exc: Exception) -> NoReturn:
-    """Raise exc out of a pythonfmu callback without corrupting the interpreter.
-
-    pythonfmu 0.7.0 turns an exception into fmi2Fatal and then releases its references
-    to the slave class, the instance and its log queue twice (once when it handles the
-    exception, once when the instance is freed). Taking one more reference to each
-    before raising keeps the counts balanced, so a host can free the failed instance and
-    go on creating new ones.
-    """
-    for obj in (slave, type(slave), slave.log_queue):
-        ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
-    raise exc
 
 
 def time_matches(current: float, expected: float, step: float) -> bool:
@@ -62,6 +47,8 @@ class _ContractSlave(Fmi2Slave):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
+        # the host's logger, for the messages queued before a method raises (raise_in_fmu)
+        self.host_log = HostLog(kwargs.get("logger"), self.instance_name)
         self.default_experiment = DefaultExperiment(*DEFAULT_EXPERIMENT)
         self.time = 0.0  # s, the slave's current communication point
         self._dirty = True  # an input, parameter or the time changed since outputs were made
