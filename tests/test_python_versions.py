@@ -14,6 +14,10 @@ import math
 import subprocess
 import sys
 
+import pytest
+from fmpy.fmi1 import FMICallException
+
+from cosim.master import Slave
 from cosim.scenarios import run_scenario
 
 FAILURES = 100
@@ -130,3 +134,43 @@ def test_bad_parameter_message_reaches_the_log_on_every_failed_initialization(fm
         here.result.recorder.column("plant.theta1")[-1],
     ]
     assert here.result.status == "ok"
+
+
+def _status_of(call, *args) -> int:
+    """The FMI status of call(*args)."""
+    try:
+        call(*args)
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
+@pytest.mark.parametrize(("logging_on", "categories"), [
+    (True, []), (True, ["logStatusError"]), (True, ["logStatusWarning", "logAll"]), (False, []),
+])
+def test_messages_before_a_raise_are_filtered_as_pythonfmu_filters_its_own(fmus, logging_on,
+                                                                          categories):
+    """fmi2SetDebugLogging decides which messages reach the host. A message logged before
+    a raise (handed over by the FMU itself) is kept or dropped exactly as pythonfmu keeps or
+    drops one it flushes after a method returns (here a discarded step's error)."""
+    seen = {}
+    for case in ("raise", "return"):
+        s = Slave(str(fmus["plant"]), "plant", None)
+        try:
+            s.fmu.setDebugLogging(logging_on, categories)
+            s.fmu.setupExperiment(startTime=0.0)
+            if case == "raise":
+                s.set_start_values({"m1": math.nan})
+                s.fmu.enterInitializationMode()
+                assert _status_of(s.fmu.exitInitializationMode) == 4
+            else:
+                s.fmu.enterInitializationMode()
+                s.fmu.exitInitializationMode()
+                s.fmu.setReal([s.vr("E")], [math.nan])
+                assert _status_of(s.fmu.doStep, 0.0, 0.01) == 2
+            seen[case] = [(e.status, e.category) for e in s.log if e.category == "logStatusError"]
+        finally:
+            s.close()
+    assert seen["raise"] == seen["return"]
+    assert seen["raise"] == ([("ERROR", "logStatusError")]
+                             if logging_on and categories in ([], ["logStatusError"]) else [])
