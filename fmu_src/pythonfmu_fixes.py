@@ -8,11 +8,12 @@ the instance and the queue (cleanPyObject), all with the exception still set:
 - The host is called with a Python exception pending. On Python 3.13, a host written in
   Python (fmpy, this project's master) then fails inside its logger callback
   ("SystemError: <method 'decode' of 'bytes' objects> returned a result with an exception
-  set"), ctypes drops that, and the slave's message never reaches the log. On 3.10 to 3.12
-  the wrapper's first attribute lookup on a queued message happens to discard the pending
-  exception (CPython's type-attribute lookup clears what it takes for an error of its own
-  and 3.13 no longer does), so the messages arrive, the exception is lost and the wrapper's
-  fatal message reads "unknown error".
+  set"), ctypes drops that, and the slave's message never reaches the log (once the
+  callback's bytecode is specialized the check is skipped and later messages get through).
+  On 3.10 to 3.12 the wrapper's first attribute lookup on a queued message happens to
+  discard the pending exception (PyObject_GetAttr by a name that is not interned clears an
+  exception already set there; on 3.13 it leaves it set), so the messages arrive, the
+  exception is lost and the wrapper's fatal message reads "unknown error".
 - The three references are released twice: once there and once when the instance is freed.
 
 `raise_in_fmu` therefore first hands every queued message to the host itself, through the
