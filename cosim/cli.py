@@ -12,11 +12,15 @@ import time
 from pathlib import Path
 
 from fmu_src import model
+from fmu_src.interface import DEFAULT_LAW
 
 from . import reference as monolithic
 from .metrics import Metrics, compute
 from .plots import plot_run
 from .scenarios import SCENARIOS, UNLIMITED_VOLTAGE, run_scenario, step_of
+
+LAWS = [int(code) for code in model.Law]
+LAW_HELP = f"control law: {model.describe_codes(model.Law)} (default {int(DEFAULT_LAW)})"
 
 DEFAULT_BUILD = Path("build")
 
@@ -177,12 +181,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
-    native = args.native
-    if native is None and (shutil.which("cc") or shutil.which("gcc")):
-        from .fmubuild import build_native
+    native, native_controller = args.native, args.native_controller
+    if shutil.which("cc") or shutil.which("gcc"):
+        from .fmubuild import NATIVE_CONTROLLER_NAME, build_native
 
-        native = build_native(args.build_dir)
-    print(run_bench(plant, controller, native, args.repeats, args.profile))
+        if native is None:
+            native = build_native(args.build_dir)
+        if native_controller is None:
+            native_controller = build_native(args.build_dir, name=NATIVE_CONTROLLER_NAME)
+    print(run_bench(plant, controller, native, args.repeats, args.profile, native_controller))
     return 0
 
 
@@ -233,8 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="co-simulate the paper's scenarios")
     run.add_argument("--scenario", choices=[*SCENARIOS, "all"], default="all")
     _fmu_arguments(run)
-    run.add_argument("--law", type=int, choices=[1, 2], default=2,
-                     help="1 = paper's eq. (31), 2 = sampled-data law (default)")
+    run.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
     run.add_argument("--step-size", type=float, default=0.01, help="communication step [s]")
     run.add_argument("--stop-time", type=float, default=10.0, help="stop time [s]")
     run.add_argument("--out", type=Path, default=Path("results"), help="output directory")
@@ -249,7 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     ssp = sub.add_parser("export-ssp", help="write the loop as an SSP 1.0 package")
     _fmu_arguments(ssp)
     ssp.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
-    ssp.add_argument("--law", type=int, choices=[1, 2], default=2)
+    ssp.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
     ssp.add_argument("--e-max", type=float)
     ssp.add_argument("--step-size", type=float, default=0.01)
     ssp.add_argument("--stop-time", type=float, default=10.0)
@@ -262,7 +268,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="cost per communication step, with ratios")
     _fmu_arguments(bench)
     bench.add_argument("--native", type=Path,
-                       help="native plant FMU for case (b) (default: build it with cc)")
+                       help="native plant FMU for cases (b), (e) (default: build it with cc)")
+    bench.add_argument("--native-controller", type=Path,
+                       help="native controller FMU for case (e) (default: build it with cc)")
     bench.add_argument("--repeats", type=int, default=5, help="runs per case")
     bench.add_argument("--profile", action="store_true",
                        help="also profile one run of (a) and print where a step goes")
@@ -275,7 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--lambdas", default="2,3.4,5", help="gains: comma-separated lambda values")
     sweep.add_argument("--k1s", default="14,28,56", help="gains: comma-separated k1 values")
     sweep.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
-    sweep.add_argument("--law", type=int, choices=[1, 2], default=2)
+    sweep.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
     sweep.add_argument("--stop-time", type=float, default=10.0)
     sweep.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                        help="local Dask workers (default: one per core)")

@@ -9,13 +9,14 @@ because all pythonfmu FMUs in one process share one interpreter and import by na
 
 from __future__ import annotations
 
-import datetime
 import hashlib
+import math
 import shutil
 import subprocess
 import tempfile
 import uuid
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
@@ -68,6 +69,11 @@ def source_digest() -> str:
     return h.hexdigest()[:10]
 
 
+def stable_guid(*parts: str) -> str:
+    """A GUID that follows from what the FMU is built from (same sources, same GUID)."""
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "fingerfmu:" + ":".join(parts))) + "}"
+
+
 def _fmt(value: float | int | bool) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -78,23 +84,36 @@ def _fmt(value: float | int | bool) -> str:
 
 def model_description(
     model_name: str, variables: tuple[Var, ...], description: str, guid: str,
-    generation_tool: str, source_files: tuple[str, ...] = (),
+    generation_tool: str, source_files: tuple[str, ...] = (), model_exchange: bool = False,
 ) -> bytes:
-    """modelDescription.xml for one FMU of the contract (FMI 2.0 co-simulation).
+    """modelDescription.xml for one FMU of the contract (FMI 2.0 co-simulation, and Model
+    Exchange beside it when model_exchange: the variables then include the derivatives).
 
     source_files: C sources shipped in sources/ (a native FMU that needs no tool).
     """
-    stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    # no generationDateAndTime: two builds of the same sources give the same file
     root = Element("fmiModelDescription", {
         "fmiVersion": "2.0",
         "modelName": model_name,
         "guid": guid,
         "description": description,
         "generationTool": generation_tool,
-        "generationDateAndTime": stamp.replace("+00:00", "Z"),
         "variableNamingConvention": "flat",
         "numberOfEventIndicators": "0",
     })
+    if model_exchange:
+        me = SubElement(root, "ModelExchange", {
+            "modelIdentifier": model_name,
+            "needsExecutionTool": "false",
+            "completedIntegratorStepNotNeeded": "false",  # it warns of a slack tendon there
+            "canBeInstantiatedOnlyOncePerProcess": "false",
+            "canNotUseMemoryManagementFunctions": "true",
+            "canGetAndSetFMUstate": "false",
+            "canSerializeFMUstate": "false",
+        })
+        files = SubElement(me, "SourceFiles")
+        for name in source_files:
+            SubElement(files, "File", {"name": name})
     cs = SubElement(root, "CoSimulation", {
         "modelIdentifier": model_name,
         "needsExecutionTool": "false" if source_files else "true",
@@ -131,7 +150,7 @@ def model_description(
         attrs = {
             "name": v.name,
             "valueReference": str(vr),
-            "description": v.description,
+            "description": v.full_description,
             "causality": v.causality,
             "variability": v.fmi_variability,
         }
@@ -143,6 +162,14 @@ def model_description(
             tattrs["unit"] = v.unit
             if v.display_unit is not None:
                 tattrs["displayUnit"] = v.display_unit
+        if v.derivative_of is not None:
+            tattrs["derivative"] = str(index[v.derivative_of])
+        if model_exchange and v.name in interface.STATE_NOMINALS:
+            tattrs["nominal"] = _fmt(interface.STATE_NOMINALS[v.name])
+        if v.min is not None:
+            tattrs["min"] = _fmt(v.min)
+        if v.max is not None:
+            tattrs["max"] = _fmt(v.max)
         if v.start is not None:
             tattrs["start"] = _fmt(v.start)
         SubElement(sv, v.type, tattrs)
@@ -154,11 +181,24 @@ def model_description(
             deps = sorted(index[d] for d in v.depends)
             SubElement(o, "Unknown", {"index": str(index[v.name]),
                                       "dependencies": " ".join(map(str, deps))})
+        ders = [v for v in variables if v.derivative_of is not None]
+        if ders:
+            dl = SubElement(ms, "Derivatives")
+            for v in ders:
+                deps = sorted(index[d] for d in v.depends)
+                SubElement(dl, "Unknown", {"index": str(index[v.name]),
+                                           "dependencies": " ".join(map(str, deps))})
         iu = SubElement(ms, "InitialUnknowns")
-        for v in outs:
-            deps = sorted({index[d] for d in v.depends + v.init_depends})
+        states = {v.derivative_of for v in ders}
+        for v in sorted(outs + ders, key=lambda v: index[v.name]):
+            # at initialization, a state is known from parameters only: not from an input
+            deps = {index[d] for d in v.init_depends}
+            if v.name not in states:
+                deps |= {index[d] for d in v.depends if d not in states}
+            if v.derivative_of is not None:
+                deps |= {index[d] for d in v.depends if d not in states}
             SubElement(iu, "Unknown", {"index": str(index[v.name]),
-                                       "dependencies": " ".join(map(str, deps))})
+                                       "dependencies": " ".join(map(str, sorted(deps)))})
     return parseString(tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
 
 
@@ -194,7 +234,7 @@ def build_fmu(model_name: str, out_dir: Path) -> Path:
     if fmu != target:
         fmu.replace(target)
     xml = model_description(
-        model_name, variables, description, "{" + str(uuid.uuid4()) + "}",
+        model_name, variables, description, stable_guid(model_name, source_digest()),
         f"fingerfmu build_fmu.py (pythonfmu {pythonfmu_version})",
     )
     _replace_in_zip(target, "modelDescription.xml", xml)
@@ -218,83 +258,219 @@ def build_all(out_dir: Path) -> list[Path]:
 
 # --- the native plant: the same interface, a C implementation, no Python -----------------
 
-NATIVE_NAME = "FingerPlantNative"
 NATIVE_DIR = SOURCE_DIR / "native"
-NATIVE_DESCRIPTION = interface.PLANT_DESCRIPTION + " (native C implementation, no Python)"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
 
-def native_header(guid: str) -> str:
-    """finger_plant_vars.h: value references, names, types and start values of the plant,
-    written from fmu_src.interface (the C code has no list of its own)."""
-    variables = interface.PLANT_VARIABLES
-    n = len(variables)
+@dataclass(frozen=True)
+class NativeSpec:
+    """What a native FMU is built from: its variables, the generic glue, the model and
+    integrator, its own equations (model file) behind model.h, and their headers."""
 
-    def cstr(v: Var) -> str:
-        return '"' + v.name + '"'
+    variables: tuple[Var, ...]
+    description: str
+    sources: tuple[str, ...]
+    headers: tuple[str, ...]
+    data_header: str  # the model file's header, which defines its ModelData
+    model_exchange: bool = False  # offers Model Exchange beside co-simulation
 
-    def real_start(v: Var) -> str:
-        return repr(float(v.start)) if v.type == "Real" and v.start is not None else "NAN"
 
+_COMMON_HEADERS = ("model.h", "finger_model.h", "finger_parameters.h")
+NATIVE_FMUS: dict[str, NativeSpec] = {
+    "FingerPlantNative": NativeSpec(
+        interface.PLANT_VARIABLES + interface.PLANT_DERIVATIVES,
+        interface.PLANT_DESCRIPTION + " (native C implementation, no Python; co-simulation and "
+        "Model Exchange)",
+        ("fmi2_glue.c", "finger_model.c", "finger_plant.c"),
+        (*_COMMON_HEADERS, "finger_plant.h"), "finger_plant.h", model_exchange=True),
+    "BacksteppingControllerNative": NativeSpec(
+        interface.CONTROLLER_VARIABLES,
+        interface.CONTROLLER_DESCRIPTION + " (native C implementation, no Python)",
+        ("fmi2_glue.c", "finger_model.c", "backstepping.c", "backstepping_controller.c"),
+        (*_COMMON_HEADERS, "backstepping.h", "backstepping_controller.h"),
+        "backstepping_controller.h"),
+}
+# The FMI call floor of a native pair for the benchmark: the glue with no equations
+TRIVIAL_NATIVE: dict[str, NativeSpec] = {
+    "TrivialPlantNative": NativeSpec(interface.PLANT_VARIABLES, "no equations (benchmark floor)",
+                                     ("fmi2_glue.c", "trivial_model.c"),
+                                     ("model.h", "trivial_model.h"), "trivial_model.h"),
+    "TrivialControllerNative": NativeSpec(interface.CONTROLLER_VARIABLES,
+                                          "no equations (benchmark floor)",
+                                          ("fmi2_glue.c", "trivial_model.c"),
+                                          ("model.h", "trivial_model.h"), "trivial_model.h"),
+}
+NATIVE_NAME = "FingerPlantNative"
+NATIVE_CONTROLLER_NAME = "BacksteppingControllerNative"
+NATIVE_SOURCES = NATIVE_FMUS[NATIVE_NAME].sources
+NATIVE_HEADERS = NATIVE_FMUS[NATIVE_NAME].headers
+WIN64_CC = "x86_64-w64-mingw32-gcc"
+# Warnings the sources are kept free of, under gcc, clang and x86_64-w64-mingw32-gcc
+C_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic")
+
+
+def _c_double(x: float) -> str:
+    if math.isnan(x):
+        return "NAN"
+    if math.isinf(x):
+        return "INFINITY" if x > 0 else "(-INFINITY)"
+    return repr(float(x))
+
+
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _c_ident(name: str) -> str:
+    """A C identifier for a variable name: der(theta1) -> der_theta1."""
+    return name.replace("(", "_").replace(")", "").replace(".", "_")
+
+
+def config_header(variables: tuple[Var, ...], guid: str, data_header: str,
+                  model_exchange: bool = False) -> str:
+    """config.h of a native FMU: the variable table (names, types, causality, variability,
+    start, bounds, units, codes), the GUID, the log categories and the integrator's limits,
+    all written from fmu_src (the C code has no list of its own)."""
+    from fmu_src import model
+
+    flag = {"min": "VAR_HAS_MIN", "max": "VAR_HAS_MAX", "strict": "VAR_MIN_STRICT",
+            "inf": "VAR_ALLOW_INF", "checked": "VAR_CHECKED", "codes": "VAR_CODES"}
+
+    def row(v: Var) -> str:
+        flags = []
+        if v.bound is not None or v.codes is not None:
+            flags.append(flag["checked"])
+        if v.codes is not None:
+            flags += [flag["codes"], flag["min"], flag["max"]]
+        elif v.bound is not None:
+            if v.bound.lower is not None:
+                flags.append(flag["min"])
+            if v.bound.upper is not None:
+                flags.append(flag["max"])
+            if v.bound.lower_strict:
+                flags.append(flag["strict"])
+            if v.bound.allow_inf:
+                flags.append(flag["inf"])
+        start = float(v.start) if v.start is not None else math.nan
+        lo, hi = v.min, v.max
+        codes = model.describe_codes(v.codes) if v.codes is not None else ""
+        return ("    {" + ", ".join([
+            _c_string(v.name), f"'{v.type[0]}'", f"'{v.causality[0]}'", f"'{v.fmi_variability[0]}'",
+            _c_double(start), _c_double(lo if lo is not None else math.nan),
+            _c_double(hi if hi is not None else math.nan), " | ".join(flags) or "0",
+            _c_string(v.unit or ""), _c_string(codes)]) + "}")
+
+    cats = list(LOG_CATEGORIES)
     lines = [
         "/* Written by cosim/fmubuild.py from fmu_src/interface.py: do not edit. */",
-        "#ifndef FINGER_PLANT_VARS_H",
-        "#define FINGER_PLANT_VARS_H",
+        "#ifndef CONFIG_H",
+        "#define CONFIG_H",
         "#include <math.h>",
         f'#define MODEL_GUID "{guid}"',
-        f"#define N_VARS {n}",
+        f'#define MODEL_DATA_HEADER "{data_header}"',
+        f"#define N_VARS {len(variables)}",
+        f"#define MAX_SUBSTEP {model.MAX_SUBSTEP!r}",
+        f"#define MAX_SUBSTEPS {model.MAX_SUBSTEPS}",
+        f"#define N_LOG_CATEGORIES {len(cats)}",
+        "#define LOG_CATEGORY_NAMES {" + ", ".join(_c_string(c) for c in cats) + "}",
+        f"#define LOG_CATEGORY_LIST {_c_string(', '.join(cats))}",
     ]
-    lines += [f"#define VR_{v.name} {i}" for i, v in enumerate(variables)]
-    lines.append("static const char *const VAR_NAME[N_VARS] = {"
-                 + ", ".join(cstr(v) for v in variables) + "};")
-    lines.append("static const char VAR_TYPE[N_VARS] = {"
-                 + ", ".join(f"'{v.type[0]}'" for v in variables) + "};")
-    lines.append("static const char VAR_CAUSALITY[N_VARS] = {"
-                 + ", ".join(f"'{v.causality[0]}'" for v in variables) + "};")
-    lines.append("static const double REAL_START[N_VARS] = {"
-                 + ", ".join(real_start(v) for v in variables) + "};")
-    lines.append("static const int BOOL_START[N_VARS] = {"
-                 + ", ".join("1" if v.type == "Boolean" and v.start else "0" for v in variables)
-                 + "};")
-    params = interface.PLANT_PARAMETER_NAMES
-    lines.append(f"#define N_PLANT_PARAMS {len(params)}")
-    lines.append("static const int PLANT_PARAM_VR[N_PLANT_PARAMS] = {"
-                 + ", ".join(f"VR_{p}" for p in params) + "};")
+    assert cats[-1] == "logAll"
+    lines += [f"#define VR_{_c_ident(v.name)} {i}" for i, v in enumerate(variables)]
+    ders = [v for v in variables if v.derivative_of is not None]
+    lines.append(f"#define HAS_MODEL_EXCHANGE {1 if model_exchange else 0}")
+    lines.append(f"#define N_STATES {len(ders)}")
+    if ders:
+        lines.append("#define STATE_VRS {" + ", ".join(f"VR_{d.derivative_of}" for d in ders) + "}")
+        lines.append("#define DERIVATIVE_VRS {" + ", ".join(f"VR_{_c_ident(d.name)}" for d in ders)
+                     + "}")
+        lines.append("#define STATE_NOMINALS {" + ", ".join(
+            repr(interface.STATE_NOMINALS[d.derivative_of]) for d in ders) + "}")
+    lines.append("/* the variable table, by value reference (VarInfo of model.h) */")
+    lines.append("#define VAR_TABLE { \\")
+    lines += [row(v) + ", \\" for v in variables]
+    lines.append("}")
     lines.append("#endif")
     return "\n".join(lines) + "\n"
 
 
-def build_native(out_dir: Path, cc: str | None = None) -> Path:
-    """Compile the C plant with the system C compiler against fmpy's FMI headers and pack
-    FingerPlantNative.fmu (linux64 binary and its sources) into out_dir."""
+def native_digest(spec: NativeSpec) -> str:
+    """Hash of what a native FMU is built from: its C sources, the contract, this builder."""
+    h = hashlib.sha256()
+    for name in spec.sources + spec.headers:
+        h.update((NATIVE_DIR / name).read_bytes())
+    for name in ("interface.py", "model.py"):
+        h.update((SOURCE_DIR / name).read_bytes())
+    h.update(Path(__file__).read_bytes())
+    h.update(repr(spec.variables).encode())
+    return h.hexdigest()[:16]
+
+
+def compile_native(src: Path, out: Path, cc: str, target: str = "linux64",
+                   sources: tuple[str, ...] = NATIVE_SOURCES) -> None:
+    """Compile the sources in src into the shared library out (warnings are errors). The
+    win64 DLL links libgcc statically, so that it needs only system DLLs."""
+    extra = ["-shared"] + (["-fPIC"] if target == "linux64" else ["-static-libgcc"])
+    libs = ["-lm"] if target == "linux64" else []
+    proc = subprocess.run([cc, *extra, *C_FLAGS, "-Werror", f"-I{src}", "-o", str(out),
+                           *[str(src / n) for n in sources], *libs], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{cc} failed to compile the native FMU:\n{proc.stderr}")
+
+
+def stage_native_sources(dest: Path, variables: tuple[Var, ...], guid: str, data_header: str,
+                         spec: NativeSpec | None = None, model_exchange: bool = False) -> None:
+    """Copy the C sources, the FMI headers and the generated config.h into dest."""
     import fmpy
 
+    spec = spec or NATIVE_FMUS[NATIVE_NAME]
+    headers = Path(fmpy.__file__).parent / "c-code"
+    for name in spec.sources + spec.headers:
+        shutil.copy2(NATIVE_DIR / name, dest / name)
+    (dest / "config.h").write_text(config_header(variables, guid, data_header, model_exchange))
+    for h in FMI_HEADERS:
+        shutil.copy2(headers / h, dest / h)
+
+
+def build_native(out_dir: Path, cc: str | None = None, name: str = NATIVE_NAME,
+                 win64: bool | None = None, spec: NativeSpec | None = None) -> Path:
+    """Compile a native FMU (the plant by default) with the system C compiler against
+    fmpy's FMI headers and pack it with its sources into out_dir: a linux64 binary, and a
+    win64 DLL cross-compiled with mingw-w64 when it is installed (win64=None) or asked.
+    spec: what to build it from, when name is not one of NATIVE_FMUS."""
+    spec = spec or NATIVE_FMUS[name]
     cc = cc or shutil.which("cc") or shutil.which("gcc")
     if cc is None:
-        raise FileNotFoundError("no C compiler (cc or gcc) on PATH for the native plant")
-    headers = Path(fmpy.__file__).parent / "c-code"
+        raise FileNotFoundError(f"no C compiler (cc or gcc) on PATH for {name}")
+    if win64 is None:
+        win64 = shutil.which(WIN64_CC) is not None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    guid = "{" + str(uuid.uuid4()) + "}"
+    guid = stable_guid(name, native_digest(spec))
     with tempfile.TemporaryDirectory(prefix="fingernative_") as tmp:
         tmp = Path(tmp)
         src = tmp / "sources"
         src.mkdir()
-        shutil.copy2(NATIVE_DIR / "finger_plant.c", src / "finger_plant.c")
-        (src / "finger_plant_vars.h").write_text(native_header(guid))
-        for h in FMI_HEADERS:
-            shutil.copy2(headers / h, src / h)
-        lib = tmp / f"{NATIVE_NAME}.so"
-        subprocess.run(
-            [cc, "-shared", "-fPIC", "-O2", "-std=c99", "-ffp-contract=off", "-Wall",
-             "-Werror", f"-I{src}", "-o", str(lib), str(src / "finger_plant.c"), "-lm"],
-            check=True, capture_output=True, text=True)
-        xml = model_description(NATIVE_NAME, interface.PLANT_VARIABLES, NATIVE_DESCRIPTION,
-                                guid, "fingerfmu build_fmu.py (native C)", ("finger_plant.c",))
-        target = out_dir / f"{NATIVE_NAME}.fmu"
+        stage_native_sources(src, spec.variables, guid, spec.data_header, spec,
+                             spec.model_exchange)
+        libs = {f"binaries/linux64/{name}.so": tmp / f"{name}.so"}
+        compile_native(src, libs[f"binaries/linux64/{name}.so"], cc, "linux64", spec.sources)
+        if win64:
+            dll = libs[f"binaries/win64/{name}.dll"] = tmp / f"{name}.dll"
+            compile_native(src, dll, WIN64_CC, "win64", spec.sources)
+        xml = model_description(name, spec.variables, spec.description, guid,
+                                "fingerfmu build_fmu.py (native C)", spec.sources,
+                                spec.model_exchange)
+        target = out_dir / f"{name}.fmu"
         with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)
-            z.write(lib, f"binaries/linux64/{NATIVE_NAME}.so")
+            for arcname, lib in libs.items():
+                z.write(lib, arcname)
             for f in sorted(src.iterdir()):
                 z.write(f, f"sources/{f.name}")
     return target
+
+
+def build_natives(out_dir: Path, cc: str | None = None) -> list[Path]:
+    """Build every native FMU into out_dir."""
+    return [build_native(out_dir, cc, name) for name in NATIVE_FMUS]

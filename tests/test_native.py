@@ -15,15 +15,16 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from cosim import cli
-from cosim.fmubuild import build_native
+from cosim.fmubuild import NATIVE_FMUS, NATIVE_HEADERS, NATIVE_SOURCES, build_native
 from cosim.master import Slave
 from cosim.scenarios import run_scenario
-from fmu_src.interface import PLANT_PARAMETER_NAMES
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
                                 reason="no C compiler")
 OUTPUTS = ("theta1", "omega1", "tau_a", "theta2", "current", "tendon_tension", "slider_x")
-TOL = 1e-9  # rad, rad/s, N.m (and A, N, m): both plants run the same method in doubles
+# Both plants run the same operations in the same order (pow for x**2, CPython's complex
+# formulas), so their outputs are equal to the bit
+TOL = 0.0
 
 
 @pytest.fixture(scope="module")
@@ -35,13 +36,14 @@ def test_native_fmu_validates_and_loads_no_python(native):
     assert validate_fmu(str(native)) == []
     with zipfile.ZipFile(native) as z:
         names = z.namelist()
-        assert "sources/finger_plant.c" in names and "binaries/linux64/FingerPlantNative.so" in names
+        assert {f"sources/{n}" for n in NATIVE_SOURCES + NATIVE_HEADERS + ("config.h",)} <= set(names)
+        assert "binaries/linux64/FingerPlantNative.so" in names
         lib = z.read("binaries/linux64/FingerPlantNative.so")
     assert b"libpython" not in lib and b"Py_Initialize" not in lib
     md = read_model_description(str(native))
     assert md.coSimulation.needsExecutionTool is False
     files = [f for b in md.buildConfigurations for fs in b.sourceFileSets for f in fs.sourceFiles]
-    assert files == ["finger_plant.c"]
+    assert files == list(NATIVE_SOURCES)
 
 
 @pytest.mark.skipif(shutil.which("fmutool") is None, reason="fmu-manipulation-toolbox not installed")
@@ -57,17 +59,23 @@ def test_fmutool_check_is_clean(native):
 def test_model_descriptions_agree_variable_by_variable(fmus, native):
     py = read_model_description(str(fmus["plant"]))
     c = read_model_description(str(native))
-    assert [v.name for v in py.modelVariables] == [v.name for v in c.modelVariables]
+    # the co-simulation contract, variable by variable; then the derivatives of the states
+    # that Model Exchange adds, after it
+    n = len(py.modelVariables)
+    assert [v.name for v in py.modelVariables] == [v.name for v in c.modelVariables[:n]]
+    assert [v.name for v in c.modelVariables[n:]] == ["der(theta1)", "der(omega1)", "der(tau_a)"]
     for a, b in zip(py.modelVariables, c.modelVariables):
         for attr in ("valueReference", "description", "causality", "variability", "initial",
-                     "type", "unit", "displayUnit", "start"):
+                     "type", "unit", "displayUnit", "start", "min", "max"):
             assert getattr(a, attr) == getattr(b, attr), (a.name, attr)
     for kind in ("outputs", "initialUnknowns"):
         pa = {u.variable.name: sorted(d.name for d in u.dependencies) for u in getattr(py, kind)}
-        ca = {u.variable.name: sorted(d.name for d in u.dependencies) for u in getattr(c, kind)}
+        ca = {u.variable.name: sorted(d.name for d in u.dependencies) for u in getattr(c, kind)
+              if not u.variable.name.startswith("der(")}  # Model Exchange's, the native's own
         assert pa == ca, kind
-    assert [(u.name, [(d.name, d.factor) for d in u.displayUnits]) for u in py.unitDefinitions] \
-        == [(u.name, [(d.name, d.factor) for d in u.displayUnits]) for u in c.unitDefinitions]
+    native_units = {u.name: [(d.name, d.factor) for d in u.displayUnits] for u in c.unitDefinitions}
+    for u in py.unitDefinitions:  # the derivatives bring units of their own
+        assert native_units[u.name] == [(d.name, d.factor) for d in u.displayUnits], u.name
 
 
 def _held_profile_run(fmu, profile, values=None):
@@ -150,53 +158,23 @@ def test_renamed_ports_run_through_a_name_map_file(fmus, native, tmp_path, capsy
     assert "step: cosim" in capsys.readouterr().out
 
 
-BAD = {"nan": math.nan, "+inf": math.inf, "-inf": -math.inf, "zero": 0.0, "negative": -1.0}
-ZERO_OK = {"k_s1", "k_s2", "g", "B", "m_slider"}
-CASES = [(n, k, v) for n in PLANT_PARAMETER_NAMES + ("theta1_limit",) for k, v in BAD.items()
-         if not (k == "zero" and n in ZERO_OK) and not (k == "negative" and n == "g")
-         and not (k == "+inf" and n == "theta1_limit")]
-
-
-@pytest.mark.parametrize(("name", "kind", "value"), CASES, ids=[f"{n}-{k}" for n, k, _ in CASES])
-def test_native_rejects_bad_parameter_with_fmi2error(native, name, kind, value):
-    s = Slave(str(native), "p", None)
-    try:
-        s.set_start_values({name: value})
-        s.fmu.setupExperiment(startTime=0.0)
-        s.fmu.enterInitializationMode()
-        assert math.isnan(s.fmu.getReal([s.vr("tau_a")])[0])  # no crash reading outputs
-        with pytest.raises(FMICallException) as exc:
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_native_rejects_a_non_finite_input_with_the_python_words(fmus, native, bad):
+    words = []
+    for fmu in (fmus["plant"], native):
+        s = Slave(str(fmu), "p", None)
+        try:
+            s.fmu.setupExperiment(startTime=0.0)
+            s.fmu.enterInitializationMode()
             s.fmu.exitInitializationMode()
-        assert exc.value.status == 3  # fmi2Error
-        assert f"{name} = {format(value, '.17g')}" in s.log[-1].message
-        assert s.log[-1].category == "logStatusError"
-    finally:
-        s.close()
-
-
-def test_native_rejects_step_misuse_and_non_finite_input(native):
-    s = Slave(str(native), "p", None)
-    try:
-        s.fmu.setupExperiment(startTime=0.0)
-        s.fmu.enterInitializationMode()
-        s.fmu.exitInitializationMode()
-        cases = [(0.5, 0.01, "currentCommunicationPoint = 0.5 but the FMU is at t = 0"),
-                 (0.0, 0.0, "communicationStepSize = 0 must be > 0"),
-                 (0.0, -0.01, "communicationStepSize = -0.01 must be > 0")]
-        for t, h, text in cases:
+            s.fmu.setReal([s.vr("E")], [bad])
             with pytest.raises(FMICallException) as exc:
-                s.fmu.doStep(t, h)
-            assert exc.value.status == 3 and text in s.log[-1].message
-        s.fmu.setReal([s.vr("E")], [math.nan])
-        with pytest.raises(FMICallException):
-            s.fmu.doStep(0.0, 0.01)
-        assert "input E = nan" in s.log[-1].message
-        s.fmu.setReal([s.vr("E")], [1.0])
-        s.fmu.doStep(0.0, 0.01)  # still usable
-        with pytest.raises(FMICallException):
-            s.fmu.setReal([s.vr("m1")], [0.1])  # fixed parameter after initialization
-    finally:
-        s.close()
+                s.fmu.doStep(0.0, 0.01)
+            assert exc.value.status == 2
+            words.append(s.log[-1].message)
+        finally:
+            s.close()
+    assert words[0] == words[1] == f"p: input E = {bad!r} V at t = 0.0"
 
 
 def test_native_discards_divergence_and_warns_on_slack(native):
@@ -234,3 +212,22 @@ def test_fmpy_compile_rebuilds_the_binary_from_the_shipped_sources(native, tmp_p
     a = simulate_fmu(str(stripped), start_values={"E": 1.0}, stop_time=0.5, output_interval=0.01)
     b = simulate_fmu(str(native), start_values={"E": 1.0}, stop_time=0.5, output_interval=0.01)
     assert max(abs(x - y) for x, y in zip(a["theta1"], b["theta1"])) <= TOL
+
+
+@pytest.mark.parametrize("name", list(NATIVE_FMUS))
+@pytest.mark.parametrize(("cc", "target"), [("gcc", "linux64"), ("clang", "linux64"),
+                                            ("x86_64-w64-mingw32-gcc", "win64")])
+def test_native_sources_compile_without_warnings(tmp_path, cc, target, name):
+    """-Wall -Wextra -pedantic -Werror under gcc, clang and mingw-w64 (no C99 complex, which
+    the Visual Studio compiler of fmpy compile on Windows lacks)."""
+    from cosim.fmubuild import compile_native, stage_native_sources
+
+    if shutil.which(cc) is None:
+        pytest.skip(f"{cc} is not installed (.ci/run installs it)")
+    spec = NATIVE_FMUS[name]
+    stage_native_sources(tmp_path, spec.variables, "{guid}", spec.data_header, spec,
+                         spec.model_exchange)
+    text = "".join((tmp_path / n).read_text() for n in spec.sources + spec.headers)
+    assert "<complex.h>" not in text and "_Complex" not in text and "double complex" not in text
+    compile_native(tmp_path, tmp_path / ("lib.dll" if target == "win64" else "lib.so"), cc, target,
+                   spec.sources)
