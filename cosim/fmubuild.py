@@ -175,19 +175,19 @@ def model_description(
         SubElement(sv, v.type, tattrs)
     ms = SubElement(root, "ModelStructure")
     outs = [v for v in variables if v.causality == "output"]
-    if outs:
-        o = SubElement(ms, "Outputs")
-        for v in outs:
+    def unknowns(tag: str, which: list[Var]) -> None:
+        """Outputs or Derivatives: each with what it depends on at an instant."""
+        element = SubElement(ms, tag)
+        for v in which:
             deps = sorted(index[d] for d in v.depends)
-            SubElement(o, "Unknown", {"index": str(index[v.name]),
-                                      "dependencies": " ".join(map(str, deps))})
+            SubElement(element, "Unknown", {"index": str(index[v.name]),
+                                            "dependencies": " ".join(map(str, deps))})
+
+    if outs:
+        unknowns("Outputs", outs)
         ders = [v for v in variables if v.derivative_of is not None]
         if ders:
-            dl = SubElement(ms, "Derivatives")
-            for v in ders:
-                deps = sorted(index[d] for d in v.depends)
-                SubElement(dl, "Unknown", {"index": str(index[v.name]),
-                                           "dependencies": " ".join(map(str, deps))})
+            unknowns("Derivatives", ders)
         iu = SubElement(ms, "InitialUnknowns")
         states = {v.derivative_of for v in ders}
         for v in sorted(outs + ders, key=lambda v: index[v.name]):
