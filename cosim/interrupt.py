@@ -23,7 +23,10 @@ def deferred_sigint() -> Iterator[threading.Event]:
     """Within the block (main thread only), SIGINT sets INTERRUPTED instead of raising."""
     INTERRUPTED.clear()
     if threading.current_thread() is not threading.main_thread():
-        yield INTERRUPTED
+        try:
+            yield INTERRUPTED
+        finally:
+            INTERRUPTED.clear()
         return
     previous = signal.getsignal(signal.SIGINT)
 
@@ -37,3 +40,4 @@ def deferred_sigint() -> Iterator[threading.Event]:
         yield INTERRUPTED
     finally:
         signal.signal(signal.SIGINT, previous)
+        INTERRUPTED.clear()  # honoured within the block; runs after it start afresh

@@ -11,7 +11,6 @@ import subprocess
 import sys
 import time
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -222,4 +221,4 @@ def test_ctrl_c_handler_does_not_raise_inside_the_loop():
         with pytest.raises(KeyboardInterrupt):
             signal.raise_signal(signal.SIGINT)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    Path(os.devnull).exists()
+    assert not INTERRUPTED.is_set()  # honoured within the block only: later runs start afresh
