@@ -156,7 +156,8 @@ def _plant_parameters(prefix: str = "") -> list[Var]:
 _GEOMETRY = ("m1", "m2", "l1", "l2", "r1", "r2", "ra", "k_s1", "k_s2", "g")
 _START = ("theta1_start", "omega1_start", "start_at_equilibrium")
 _INIT_TAU = ("theta1_start", "start_at_equilibrium") + _GEOMETRY
-_INIT_ALL = _START + PLANT_PARAMETER_NAMES
+_ELECTRICAL = ("L", "Ra", "Kt", "Kb")  # enter the torque's rate only, not the tension
+_INIT_TENSION = _START + tuple(n for n in PLANT_PARAMETER_NAMES if n not in _ELECTRICAL)
 
 THETA1_LIMIT_BOUND = Bound(lower=0.0, lower_strict=True, allow_inf=True)
 
@@ -174,7 +175,7 @@ PLANT_VARIABLES: tuple[Var, ...] = (
         init_depends=_INIT_TAU + ("Kt",)),
     Var("tendon_tension", "Real", "output",
         "tendon tension f1 + f2; negative means the tendon would go slack", None, "N",
-        init_depends=_INIT_ALL),
+        init_depends=_INIT_TENSION),
     Var("slider_x", "Real", "output", "slider displacement r1*theta1", None, "m",
         init_depends=("theta1_start", "r1")),
     *_plant_parameters(),
@@ -217,6 +218,12 @@ _CTRL_ALL_PARAMS = (
 )
 _REF_PARAMS = ("reference", "step_amplitude", "step_time", "cubic_a2", "cubic_a3")
 _E_DEPENDS = _SENSORS + _REF_INPUTS
+# The demand before the limit: everything but the limit
+_DEMAND_PARAMS = tuple(n for n in _CTRL_ALL_PARAMS if n != "E_max")
+# eq. (23): the mechanical model, lambda, k1 and the reference; not the motor's electrics,
+# the law, Ts, k2 or the limit
+_X3D_PARAMS = ("lambda", "k1", *(n for n in PLANT_PARAMETER_NAMES if n not in _ELECTRICAL),
+               *_REF_PARAMS)
 
 CONTROLLER_VARIABLES: tuple[Var, ...] = (
     Var("theta1", "Real", "input", "measured proximal joint angle", 0.0, "rad", bound=FINITE),
@@ -233,7 +240,7 @@ CONTROLLER_VARIABLES: tuple[Var, ...] = (
     Var("E", "Real", "output", "motor voltage command, limited to +-E_max", None, "V",
         depends=_E_DEPENDS, init_depends=_CTRL_ALL_PARAMS),
     Var("E_demand", "Real", "output", "voltage the law asks for before the +-E_max limit",
-        None, "V", depends=_E_DEPENDS, init_depends=_CTRL_ALL_PARAMS),
+        None, "V", depends=_E_DEPENDS, init_depends=_DEMAND_PARAMS),
     Var("theta1_d", "Real", "output", "reference angle in use", None, "rad",
         depends=("theta1_ref",), init_depends=_REF_PARAMS),
     Var("e", "Real", "output", "tracking error theta1 - theta1_d", None, "rad",
@@ -242,9 +249,9 @@ CONTROLLER_VARIABLES: tuple[Var, ...] = (
         depends=("theta1", "omega1", "theta1_ref", "dtheta1_ref"),
         init_depends=("lambda",) + _REF_PARAMS),
     Var("eta", "Real", "output", "error in virtual control tau_a - x3d", None, "N.m",
-        depends=_SENSORS + _REF_INPUTS[:3], init_depends=_CTRL_ALL_PARAMS),
+        depends=_SENSORS + _REF_INPUTS[:3], init_depends=_X3D_PARAMS),
     Var("x3d", "Real", "output", "virtual control, the desired motor torque (eq. 23)", None,
-        "N.m", depends=_SENSORS[:2] + _REF_INPUTS[:3], init_depends=_CTRL_ALL_PARAMS),
+        "N.m", depends=_SENSORS[:2] + _REF_INPUTS[:3], init_depends=_X3D_PARAMS),
     Var("lambda", "Real", "parameter", "error surface slope", _DEFAULT_GAINS.lam, "1/s",
         bound=bound_of(ControllerGains, "lambda")),
     Var("k1", "Real", "parameter", "decay rate of s", _DEFAULT_GAINS.k1, "1/s",
