@@ -1,10 +1,81 @@
-"""Shared fixtures: FMUs built once per test session into a temporary directory."""
+"""Shared fixtures: FMUs built once per test session into a temporary directory.
+
+Also marks the long checks `slow` (deselect them with `pytest -m "not slow"`), here in
+one place so that the test files stay as they are:
+- every test that compiles C: each test module compiles the native FMUs it uses (linux64
+  and win64) in a module fixture. So a test is slow when it is in test_native.py or
+  test_native_controller.py, when it uses a fixture named native, native_controller or
+  natives (in test_fmi_states.py every test does, for the pythonfmu cases too), or when
+  a parameter `kind`, `which` or `fmu_kind` names a native FMU ("native...": the modules
+  that load the native FMUs with request.getfixturevalue, only for those cases);
+- the tests named in SLOW below, with the reason.
+A name in SLOW that no longer matches a collected test is an error, so the list cannot
+go stale silently.
+"""
 
 from __future__ import annotations
 
 import pytest
 
 from cosim.fmubuild import build_all
+
+NATIVE_MODULES = {"test_native.py", "test_native_controller.py"}
+NATIVE_FIXTURES = {"native", "native_controller", "natives"}
+KIND_PARAMETERS = ("kind", "which", "fmu_kind")
+
+# file::test function -> why it is slow
+SLOW = {
+    # C compiles, subprocess hosts
+    "test_fmus.py::test_builds_are_reproducible": "builds every FMU twice, C compiles",
+    "test_faults.py::test_c_host_loads_and_unloads_repeatedly_and_exits_cleanly":
+        "compiles a C host, runs it in 5 processes, cosim doctor in a subprocess",
+    "test_native.py::test_native_sources_compile_without_warnings": "C compiles",
+    "test_fmus.py::test_fmu_manipulation_toolbox_check_is_clean": "fmutool in a subprocess",
+    "test_fmus.py::test_cli_builds_missing_fmus": "a pythonfmu build",
+    # many FMU instances in one process
+    "test_faults.py::test_1000_lifecycles_keep_memory_flat": "1000 FMU lifecycles",
+    "test_faults.py::test_outputs_read_in_initialization_with_bad_parameters_never_crash":
+        "80 FMU lifecycles per case",
+    # Dask clusters
+    "test_sweep.py::test_tiny_sweep_rows_match_single_runs": "a local Dask cluster",
+    "test_sweep.py::test_sweep_runs_on_a_scheduler_given_by_address": "a Dask scheduler and worker",
+    # 1000-step DOP853 references
+    "test_fmus.py::test_plant_fmu_matches_tight_reference_integration": "1000 DOP853 steps, rtol 1e-12",
+    "test_fmus.py::test_cosim_matches_monolithic_zoh_reference": "1000 DOP853 steps",
+    "test_model.py::test_integrator_within_1e8_rad_of_tight_dop853_over_10s": "1000 DOP853 steps",
+}
+
+
+def _function_id(item: pytest.Item) -> str:
+    return f"{item.path.name}::{getattr(item, 'originalname', item.name)}"
+
+
+def _is_native(item: pytest.Item) -> bool:
+    """A test of a native FMU, or one whose fixtures compile one."""
+    if item.path.name in NATIVE_MODULES:
+        return True
+    if NATIVE_FIXTURES & set(getattr(item, "fixturenames", ())):
+        return True
+    params = getattr(getattr(item, "callspec", None), "params", {})
+    return any(isinstance(params.get(k), str) and params[k].startswith("native")
+               for k in KIND_PARAMETERS)
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m and -k deselect
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    seen = set()
+    collected_files = {item.path.name for item in items}
+    for item in items:
+        fid = _function_id(item)
+        if fid in SLOW:
+            seen.add(fid)
+            item.add_marker(pytest.mark.slow)
+        elif _is_native(item):
+            item.add_marker(pytest.mark.slow)
+    whole_files = not any("::" in arg for arg in config.args)  # no single tests named
+    stale = [f for f in SLOW if f not in seen and f.split("::")[0] in collected_files]
+    if whole_files and stale:
+        raise pytest.UsageError(f"tests/conftest.py SLOW names tests that do not exist: {stale}")
 
 
 @pytest.fixture(scope="session")

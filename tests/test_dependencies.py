@@ -161,22 +161,19 @@ def declared(slave: Slave, kind: str) -> dict[str, set[str]]:
 
 
 @pytest.fixture(scope="module")
-def native_dir(fmus):
+def native_fmus(fmus):
+    """The two native FMUs, compiled once for this module."""
     if shutil.which("cc") is None and shutil.which("gcc") is None:
         pytest.skip("no C compiler")
-    return fmus["dir"]
+    return {"native": build_native(fmus["dir"]),
+            "native_controller": build_native(fmus["dir"], name=NATIVE_CONTROLLER_NAME)}
 
 
 def _fmu(request, kind: str):
-    fmus = request.getfixturevalue("fmus")
-    if kind == "plant":
-        return fmus["plant"], PLANT_POINTS
-    if kind == "controller":
-        return fmus["controller"], CONTROLLER_POINTS
-    d = request.getfixturevalue("native_dir")
-    if kind == "native":
-        return build_native(d), PLANT_POINTS
-    return build_native(d, name=NATIVE_CONTROLLER_NAME), CONTROLLER_POINTS
+    points = CONTROLLER_POINTS if kind.endswith("controller") else PLANT_POINTS
+    if kind.startswith("native"):
+        return request.getfixturevalue("native_fmus")[kind], points
+    return request.getfixturevalue("fmus")[kind], points
 
 
 KINDS = ("plant", "controller", "native", "native_controller")
