@@ -11,13 +11,42 @@ one place so that the test files stay as they are:
 - the tests named in SLOW below, with the reason.
 A name in SLOW that no longer matches a collected test is an error, so the list cannot
 go stale silently.
+
+Native builds are shared within a session: several test modules build the same native
+FMU into the same directory (the `fmus` fixture's) in their module fixtures, and a second
+build there from the same sources (same digest, same compiler and targets) would write the
+same file again, since builds are reproducible. So `build_native` returns the FMU built
+earlier in this session for the same arguments and digest when its file is still there.
+A build into another directory (test_builds_are_reproducible) still compiles.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
+from cosim import fmubuild
 from cosim.fmubuild import build_all
+
+_BUILD_NATIVE = fmubuild.build_native
+_NATIVE_BUILDS: dict[tuple, Path] = {}
+
+
+def _build_native_once(out_dir: Path, cc: str | None = None, name: str = fmubuild.NATIVE_NAME,
+                       win64: bool | None = None, spec: fmubuild.NativeSpec | None = None) -> Path:
+    """fmubuild.build_native, but a build already made in this session into the same
+    directory from the same sources with the same arguments is not made again."""
+    digest = fmubuild.native_digest(spec or fmubuild.NATIVE_FMUS[name])
+    key = (Path(out_dir).resolve(), cc, name, win64, spec, digest)
+    built = _NATIVE_BUILDS.get(key)
+    if built is None or not built.exists():
+        built = _NATIVE_BUILDS[key] = _BUILD_NATIVE(out_dir, cc, name, win64, spec)
+    return built
+
+
+# before the test modules import it (they import the name from cosim.fmubuild)
+fmubuild.build_native = _build_native_once
 
 NATIVE_MODULES = {"test_native.py", "test_native_controller.py"}
 NATIVE_FIXTURES = {"native", "native_controller", "natives"}
