@@ -157,6 +157,7 @@ _GEOMETRY = ("m1", "m2", "l1", "l2", "r1", "r2", "ra", "k_s1", "k_s2", "g")
 _START = ("theta1_start", "omega1_start", "start_at_equilibrium")
 _INIT_TAU = ("theta1_start", "start_at_equilibrium") + _GEOMETRY
 _ELECTRICAL = ("L", "Ra", "Kt", "Kb")  # enter the torque's rate only, not the tension
+# the tension and the acceleration: the start and the mechanics, not the electrics
 _INIT_TENSION = _START + tuple(n for n in PLANT_PARAMETER_NAMES if n not in _ELECTRICAL)
 
 THETA1_LIMIT_BOUND = Bound(lower=0.0, lower_strict=True, allow_inf=True)
@@ -202,9 +203,10 @@ PLANT_DERIVATIVES: tuple[Var, ...] = (
     Var("der(theta1)", "Real", "local", "time derivative of theta1", None, "rad/s",
         derivative_of="theta1", depends=("omega1",), init_depends=("omega1_start",)),
     Var("der(omega1)", "Real", "local", "time derivative of omega1", None, "rad/s2",
-        derivative_of="omega1", depends=("theta1", "omega1", "tau_a"), init_depends=_INIT_ALL),
+        derivative_of="omega1", depends=("theta1", "omega1", "tau_a"), init_depends=_INIT_TENSION),
     Var("der(tau_a)", "Real", "local", "time derivative of tau_a (eq. 17)", None, "N.m/s",
-        derivative_of="tau_a", depends=("omega1", "tau_a", "E"), init_depends=_INIT_ALL),
+        derivative_of="tau_a", depends=("omega1", "tau_a", "E"),
+        init_depends=("omega1_start",) + _INIT_TAU + _ELECTRICAL),
 )
 
 _DEFAULT_GAINS = ControllerGains()

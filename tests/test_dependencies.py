@@ -8,7 +8,9 @@ its own modelDescription.xml:
 - Outputs (step mode, after initialization and after a step): perturbing an input
   changes exactly the outputs that list it;
 - InitialUnknowns (initialization mode): perturbing an input or a parameter with
-  initial="exact" changes exactly the initial unknowns that list it.
+  initial="exact" changes exactly the initial unknowns that list it (the outputs, and the
+  state derivatives of an FMU that also offers Model Exchange, read through its
+  co-simulation interface).
 
 "Exactly" is checked both ways:
 - not declared -> not changed, bit for bit, at every operating point: an output that
@@ -97,6 +99,7 @@ class Probe:
         self.slave = Slave(path, f"dep_{tag}", echo=None)
         self.fmu = self.slave.fmu
         self.vars = self.slave.vars
+        # what is read: the outputs, or the unknowns of the list being checked (set_watched)
         self.outputs = [v for v in self.slave.md.modelVariables if v.causality == "output"]
         self.values = {v.name: v.start for v in self.slave.md.modelVariables
                        if v.causality in ("input", "parameter")}
@@ -191,6 +194,9 @@ def _check(path, points, kind: str) -> None:
         try:
             if decl is None:
                 decl = declared(probe.slave, "outputs" if kind == "outputs" else "initial")
+            # every unknown of the list: outputs, and for an FMU that also offers Model
+            # Exchange the state derivatives among the initial unknowns
+            probe.outputs = [probe.vars[name] for name in decl]
             if kind == "initial":
                 names = [v.name for v in probe.slave.md.modelVariables
                          if v.causality == "input"
