@@ -2,12 +2,12 @@
 
 Also marks the long checks `slow` (deselect them with `pytest -m "not slow"`), here in
 one place so that the test files stay as they are:
-- every test that compiles C: each test module compiles the native FMUs it uses (linux64
-  and win64) in a module fixture. So a test is slow when it is in test_native.py or
-  test_native_controller.py, when it uses a fixture named native, native_controller or
-  natives (in test_fmi_states.py every test does, for the pythonfmu cases too), or when
-  a parameter `kind`, `which` or `fmu_kind` names a native FMU ("native...": the modules
-  that load the native FMUs with request.getfixturevalue, only for those cases);
+- every test that compiles C: each test module compiles the native FMUs it uses in a
+  module fixture. So a test is slow when it is in test_native.py or
+  test_native_controller.py, when it uses a fixture named in NATIVE_FIXTURES (in
+  test_fmi_states.py every test does, for the pythonfmu cases too), or when a parameter
+  `kind`, `which` or `fmu_kind` names a native FMU ("native...": the modules that load
+  the native FMUs with request.getfixturevalue, only for those cases);
 - the tests named in SLOW below, with the reason.
 A name in SLOW that no longer matches a collected test is an error, so the list cannot
 go stale silently.
@@ -49,7 +49,7 @@ def _build_native_once(out_dir: Path, cc: str | None = None, name: str = fmubuil
 fmubuild.build_native = _build_native_once
 
 NATIVE_MODULES = {"test_native.py", "test_native_controller.py"}
-NATIVE_FIXTURES = {"native", "native_controller", "natives"}
+NATIVE_FIXTURES = {"native", "native_controller", "natives", "native_fmus"}
 KIND_PARAMETERS = ("kind", "which", "fmu_kind")
 
 # file::test function -> why it is slow

@@ -230,3 +230,58 @@ def test_outputs_depend_on_exactly_the_declared_inputs(request, fmu_kind):
 def test_initial_unknowns_depend_on_exactly_the_declared_variables(request, fmu_kind):
     path, points = _fmu(request, fmu_kind)
     _check(path, points, "initial")
+
+
+ME_POINTS = (((0.4, 0.7, 0.02), 1.5), ((-0.3, -5.0, -0.1), -2.0), ((1.2, 0.0, 0.0), 0.0))
+
+
+def test_model_exchange_derivatives_depend_on_exactly_the_declared_knowns(native_fmus, tmp_path):
+    """The native plant's Derivatives (Model Exchange, continuous-time mode): perturbing a
+    continuous state (fmi2SetContinuousStates) or the input changes exactly the derivatives
+    that list it, by the same rules as above."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Model, fmi2Real
+
+    path = native_fmus["native"]
+    md = read_model_description(str(path))
+    assert md.modelExchange is not None and md.derivatives
+    states = [u.variable.derivative.name for u in md.derivatives]
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    decl = {u.variable.name: {d.name for d in u.dependencies} for u in md.derivatives}
+    f = FMU2Model(guid=md.guid, unzipDirectory=extract(str(path), str(tmp_path / "me")),
+                  modelIdentifier=md.modelExchange.modelIdentifier, instanceName="dep_me")
+    f.instantiate()
+    der_vrs = [vr[name] for name in decl]
+
+    def derivatives(x, E) -> dict[str, float]:
+        f.setReal([vr["E"]], [E])
+        f.setContinuousStates((fmi2Real * len(x))(*x), len(x))
+        return dict(zip(decl, f.getReal(der_vrs)))
+
+    witnessed, undeclared = set(), []
+    try:
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        f.newDiscreteStates()
+        f.enterContinuousTimeMode()
+        for x, E in ME_POINTS:
+            base = derivatives(x, E)
+            knowns = {s: (list(x), E) for s in states}
+            for i, s in enumerate(states):
+                knowns[s][0][i] = x[i] + DELTA * max(abs(x[i]), 1.0)
+            knowns["E"] = (list(x), E + DELTA * max(abs(E), 1.0))
+            for known, (xp, Ep) in knowns.items():
+                after = derivatives(xp, Ep)
+                assert _same(derivatives(x, E), base)  # undone: back to the baseline
+                for d in decl:
+                    if after[d] != base[d] and known not in decl[d]:
+                        undeclared.append(f"{d} changes with {known} at x = {x}, E = {E}")
+                    if changed(base[d], after[d]):
+                        witnessed.add((d, known))
+    finally:
+        f.terminate()
+        f.freeInstance()
+    assert not undeclared, "not declared: " + "; ".join(undeclared)
+    never = [f"{d} <- {k}" for d, ks in decl.items() for k in sorted(ks) if (d, k) not in witnessed]
+    assert not never, "declared but never seen: " + ", ".join(never)
