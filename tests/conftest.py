@@ -49,7 +49,8 @@ def _build_native_once(out_dir: Path, cc: str | None = None, name: str = fmubuil
 fmubuild.build_native = _build_native_once
 
 NATIVE_MODULES = {"test_native.py", "test_native_controller.py"}
-NATIVE_FIXTURES = {"native", "native_controller", "natives", "native_fmus"}
+# fixtures that compile C (lag: the Model Exchange FMU written apart, tests/host)
+NATIVE_FIXTURES = {"native", "native_controller", "natives", "native_fmus", "lag"}
 KIND_PARAMETERS = ("kind", "which", "fmu_kind")
 
 # file::test function -> why it is slow
@@ -59,12 +60,20 @@ SLOW = {
     "test_faults.py::test_c_host_loads_and_unloads_repeatedly_and_exits_cleanly":
         "compiles a C host, runs it in 5 processes, cosim doctor in a subprocess",
     "test_native.py::test_native_sources_compile_without_warnings": "C compiles",
+    "test_typed_streaming.py::test_native_plant_records_its_boolean_parameter":
+        "compiles the native plant into its own directory",
     "test_fmus.py::test_fmu_manipulation_toolbox_check_is_clean": "fmutool in a subprocess",
     "test_fmus.py::test_cli_builds_missing_fmus": "a pythonfmu build",
     # many FMU instances in one process
     "test_faults.py::test_1000_lifecycles_keep_memory_flat": "1000 FMU lifecycles",
     "test_faults.py::test_outputs_read_in_initialization_with_bad_parameters_never_crash":
         "80 FMU lifecycles per case",
+    "test_master.py::test_kept_slaves_give_the_runs_of_fresh_ones": "205 runs through a cache",
+    "test_recording.py::test_recording_memory_stays_flat_however_many_rows":
+        "200 000 rows under tracemalloc",
+    # cosim run, several times, writing CSV, .npy and figures
+    "test_typed_streaming.py::test_cosim_run_output_interval_records_every_nth_step": "3 cosim runs",
+    "test_typed_streaming.py::test_cosim_run_announces_a_large_result_before_the_run": "2 cosim runs",
     # Dask clusters
     "test_sweep.py::test_tiny_sweep_rows_match_single_runs": "a local Dask cluster",
     "test_sweep.py::test_sweep_runs_on_a_scheduler_given_by_address": "a Dask scheduler and worker",
@@ -72,6 +81,12 @@ SLOW = {
     "test_fmus.py::test_plant_fmu_matches_tight_reference_integration": "1000 DOP853 steps, rtol 1e-12",
     "test_fmus.py::test_cosim_matches_monolithic_zoh_reference": "1000 DOP853 steps",
     "test_model.py::test_integrator_within_1e8_rad_of_tight_dop853_over_10s": "1000 DOP853 steps",
+    # cosim run with its monolithic references (1000 DOP853 steps and a Radau run each)
+    "test_cli_user.py::test_set_reaches_the_fmus_and_the_reference": "cosim run with references",
+    "test_cli_user.py::test_step_size_sets_the_controllers_ts": "cosim run with references",
+    "test_cli_user.py::test_figures_explain_the_limit_in_any_format": "cosim run with references",
+    "test_cli_user.py::test_reference_and_cosim_csvs_share_names_and_units":
+        "cosim run with references",
 }
 
 

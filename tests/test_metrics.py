@@ -72,7 +72,7 @@ def step_reference(time: list[float], amp: float, t_step: float) -> list[float]:
 @pytest.mark.parametrize("amp, t_step", [(math.radians(60.0), 0.0), (-0.4, 0.253), (2.0, 1.0)])
 @pytest.mark.parametrize("dt", [DT, 1e-4])
 def test_first_order_step_settles_at_ln50_over_a(a, amp, t_step, dt):
-    time = grid(10.0, dt)
+    time = grid(min(10.0, t_step + 3.0 * math.log(50.0) / a), dt)  # well past the settling
     theta = first_order(time, a, amp, t_step)
     m = metrics.compute(time, theta, step_reference(time, amp, t_step), theta, (t_step, amp))
     exact = math.log(50.0) / a
