@@ -21,7 +21,7 @@ import numpy as np
 
 from fmu_src import model
 
-from . import reference as monolithic
+from . import monolithic
 from .scenarios import run_scenario
 
 STEPS = 1000  # 10 s at 0.01 s

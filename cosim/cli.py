@@ -16,7 +16,7 @@ import numpy as np
 from fmu_src import model
 from fmu_src.interface import DEFAULT_LAW
 
-from . import reference as monolithic
+from . import monolithic
 from .interrupt import EXIT_INTERRUPTED, INTERRUPTED, deferred_sigint
 from .metrics import Metrics, compute
 from .plots import plot_run

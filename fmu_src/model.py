@@ -211,12 +211,41 @@ class Reference(NamedTuple):
     dddtheta: float  # rad/s^3
 
 
+# The model's results are named tuples; on the stepping path they are made by tuple.__new__
+# directly (a C call), not by the generated __new__ (a Python call, which would cost more
+# than some of the short functions that make them).
+_new = tuple.__new__
+
+
 # --- the finger: two-link Euler-Lagrange terms --------------------------------------------
+
+
+class LinkInertia(NamedTuple):
+    """The symmetric 2x2 inertia matrix of the two links [kg.m^2]."""
+
+    M11: float
+    M12: float
+    M22: float
+
+
+class JointTorques(NamedTuple):
+    """A torque at each joint [N.m]."""
+
+    joint1: float
+    joint2: float
+
+
+class LinkTerms(NamedTuple):
+    """The unreduced two-link terms: M(theta), C(theta, dtheta)*dtheta and G(theta)."""
+
+    M: LinkInertia
+    Cw: JointTorques
+    G: JointTorques
 
 
 def link_terms(
     p: FingerParameters, th1: float, th2: float, w1: float, w2: float
-) -> tuple[tuple[float, float, float], tuple[float, float], tuple[float, float]]:
+) -> LinkTerms:
     """Full two-link M (3 entries), C*dtheta (2) and G (2) for the DESIGN conventions.
 
     Not used on the stepping path (ReducedModel holds the reduced closed form); kept as
@@ -237,10 +266,27 @@ def link_terms(
     # Gravity torques, gravity along -y, angles from the x axis
     G1 = (p.m1 * c1 + p.m2 * p.l1) * p.g * math.cos(th1) + p.m2 * c2 * p.g * math.cos(th1 + th2)
     G2 = p.m2 * c2 * p.g * math.cos(th1 + th2)  # N.m
-    return (M11, M12, M22), (Cw1, Cw2), (G1, G2)
+    return LinkTerms(LinkInertia(M11, M12, M22), JointTorques(Cw1, Cw2), JointTorques(G1, G2))
 
 
 # --- the reduced plant (DESIGN §1, general form) ------------------------------------------
+
+
+class InertiaAndBias(NamedTuple):
+    """The reduced equation M'' th'' + Phi = tau_a at one (theta1, omega1)."""
+
+    M: float  # kg.m^2, M''
+    Phi: float  # N.m, C''w + G'' + K''
+
+
+class Terms(NamedTuple):
+    """M'', Phi and their partial derivatives at one (theta1, omega1), analytic."""
+
+    M: float  # kg.m^2, M''
+    dM: float  # kg.m^2/rad, dM''/dtheta1
+    Phi: float  # N.m
+    dPhi_dth: float  # N.m/rad
+    dPhi_dw: float  # N.m.s/rad
 
 
 class ReducedModel:
@@ -285,8 +331,12 @@ class ReducedModel:
         self.b = p.Kt * p.Kb * (p.r1 / p.ra) / p.L  # N.m/rad, back-EMF term of tau'
         self.c = p.Kt / p.L  # N.m/(V.s)
 
-    def inertia_and_bias(self, th: float, w: float) -> tuple[float, float]:
+    def inertia_and_bias(self, th: float, w: float) -> InertiaAndBias:
         """(M'', Phi) at (theta1, omega1): the reduced equation M'' th'' + Phi = tau_a."""
+        return _new(InertiaAndBias, self._inertia_and_bias(th, w))
+
+    def _inertia_and_bias(self, th: float, w: float) -> tuple[float, float]:
+        """inertia_and_bias as a plain tuple (M'', Phi), for the stepping path."""
         n = self.n
         rho = self.rho
         Mp = self.A0 + self.A1 * math.cos(rho * th)  # kg.m^2, M'
@@ -297,9 +347,9 @@ class ReducedModel:
         Phi = n * (Cw + Gp + Kp) + self.Bm * w  # N.m, C''w + G'' + K''
         return M, Phi
 
-    def terms(self, th: float, w: float) -> tuple[float, float, float, float, float]:
+    def terms(self, th: float, w: float) -> Terms:
         """(M'', dM''/dth, Phi, dPhi/dth, dPhi/dw) at (theta1, omega1), analytic."""
-        M, Phi = self.inertia_and_bias(th, w)
+        M, Phi = self._inertia_and_bias(th, w)
         n = self.n
         rho = self.rho
         dMp = -rho * self.A1 * math.sin(rho * th)  # kg.m^2/rad, dM'/dth
@@ -308,11 +358,11 @@ class ReducedModel:
                - (1.0 + rho) * self.gb * math.sin((1.0 + rho) * th))  # N.m/rad, dG'/dth
         dPhi_dth = n * (0.5 * ddMp * w * w + dGp + self.ks)  # N.m/rad
         dPhi_dw = n * dMp * w + self.Bm  # N.m.s/rad
-        return M, n * dMp, Phi, dPhi_dth, dPhi_dw
+        return _new(Terms, (M, n * dMp, Phi, dPhi_dth, dPhi_dw))
 
     def acceleration(self, th: float, w: float, tau: float) -> float:
         """theta1'' [rad/s^2] from M'' th'' + Phi = tau_a."""
-        M, Phi = self.inertia_and_bias(th, w)
+        M, Phi = self._inertia_and_bias(th, w)
         return (tau - Phi) / M
 
     def torque_rate(self, w: float, tau: float, E: float) -> float:
@@ -336,7 +386,7 @@ class ReducedModel:
 
     def equilibrium_torque(self, th: float) -> float:
         """tau_a [N.m] that holds the finger at rest at theta1: G'' + K''."""
-        return self.terms(th, 0.0)[2]
+        return self.terms(th, 0.0).Phi
 
     def current(self, tau: float) -> float:
         """Armature current [A] for motor torque tau_a (eq. 16)."""
@@ -353,7 +403,7 @@ class ReducedModel:
         c1 = p.l1 / 2.0  # m
         c2 = p.l2 / 2.0  # m
         th2 = self.rho * th  # rad
-        M = self.inertia_and_bias(th, 0.0)[0]  # kg.m^2, M''
+        M = self.inertia_and_bias(th, 0.0).M  # kg.m^2, M''
         kinetic = 0.5 * M / self.n * w * w  # J
         spring = 0.5 * p.k_s1 * th * th + 0.5 * p.k_s2 * th2 * th2  # J
         gravity = p.g * (p.m1 * c1 * math.sin(th)
@@ -386,8 +436,23 @@ _SERIES_RADIUS = 0.1  # below |z|, phi functions by Taylor series (no cancellati
 _SERIES_TERMS = 10  # 0.1^10/10! < 1e-16
 
 
+# The twelve ETDRK4 functions (Cox and Matthews 2002) of one step h, in this order: of the
+# (omega1, tau_a) block J itself, e^(hJ), e^(hJ/2), Q = (h/2) phi1(hJ/2) and the stage
+# weights A = h (phi1 - 3 phi2 + 4 phi3)(hJ), B = 2h (phi2 - 2 phi3)(hJ),
+# C = h (4 phi3 - phi2)(hJ); then their divided differences g(J) = (f(J) - f(0)) J^-1, whose
+# first row is the theta1 row of the 3x3 function (theta1' = omega1 is in the linear part
+# too; the second row is not used).
+ETD_FUNCTIONS = ("E", "H", "Q", "A", "B", "C", "gE", "gH", "gQ", "gA", "gB", "gC")
+
+# The twelve functions of the block J, each by its four entries: E11 E12 E21 E22 for
+# e^(hJ), ..., gC11 gC12 gC21 gC22. One flat named tuple: it is made twice per step.
+EtdWeights = NamedTuple("EtdWeights", [(f"{name}{entry}", float) for name in ETD_FUNCTIONS
+                                       for entry in ("11", "12", "21", "22")])
+
+
 def _phi(z: float | complex, exp) -> tuple:
-    """e^z and phi1..phi4 of z, phi_k(z) = sum_j z^j/(j+k)!, phi_k = (phi_{k-1} - 1/(k-1)!)/z.
+    """(e^z, phi1, phi2, phi3, phi4) of z, phi_k(z) = sum_j z^j/(j+k)!,
+    phi_k = (phi_{k-1} - 1/(k-1)!)/z (a plain tuple: it is made eight times per step).
 
     exp is math.exp for real z (the usual case: real eigenvalues) or cmath.exp.
     """
@@ -413,11 +478,9 @@ def _phi(z: float | complex, exp) -> tuple:
 
 
 def _etd_weights(z: float | complex, h: float, exp) -> tuple:
-    """ETDRK4 weights of one eigenvalue lambda = z/h of the (omega1, tau_a) block.
-
-    First the six functions of the block itself, e^z, e^(z/2), Q, F1, F2, F3; then
-    their divided differences (f(lambda) - f(0))/lambda, which give the theta1 row of
-    the 3x3 functions because theta1' = omega1 is in the linear part too.
+    """The twelve ETDRK4 functions of one eigenvalue lambda = z/h of the (omega1, tau_a)
+    block, in the order of ETD_FUNCTIONS (a plain tuple: it is made four times per step):
+    first those of lambda itself, then their divided differences (f(lambda) - f(0))/lambda.
     """
     ez, p1, p2, p3, p4 = _phi(z, exp)
     ehz, q1, q2, _, _ = _phi(0.5 * z, exp)
@@ -437,8 +500,8 @@ def _etd_weights(z: float | complex, h: float, exp) -> tuple:
     )
 
 
-def _matrix_functions(J11: float, J12: float, J21: float, J22: float, h: float) -> list:
-    """The ETDRK4 functions of the 2x2 block J, each as (m11, m12, m21, m22).
+def _matrix_functions(J11: float, J12: float, J21: float, J22: float, h: float) -> EtdWeights:
+    """The ETDRK4 functions of the 2x2 block J, by entries.
 
     Sylvester's formula f(J) = alpha*J + beta*I with alpha, beta from the eigenvalues
     l1, l2; a (near) double eigenvalue is split symmetrically, which costs O(delta^2).
@@ -462,20 +525,37 @@ def _matrix_functions(J11: float, J12: float, J21: float, J22: float, h: float) 
         for f1, f2 in pairs:
             alpha = (f1 - f2) / d
             beta = (f2 * l1 - f1 * l2) / d
-            out.append((alpha * J11 + beta, alpha * J12, alpha * J21, alpha * J22 + beta))
-        return out
+            out += (alpha * J11 + beta, alpha * J12, alpha * J21, alpha * J22 + beta)
+        return _new(EtdWeights, out)
     for f1, f2 in pairs:
         alpha = (f1 - f2) / d
         beta = (f2 * l1 - f1 * l2) / d
-        out.append(
-            (
-                (alpha * J11 + beta).real,
-                (alpha * J12).real,
-                (alpha * J21).real,
-                (alpha * J22 + beta).real,
-            )
+        out += (
+            (alpha * J11 + beta).real,
+            (alpha * J12).real,
+            (alpha * J21).real,
+            (alpha * J22 + beta).real,
         )
-    return out
+    return _new(EtdWeights, out)
+
+
+class LinearPart(NamedTuple):
+    """The linear part of a step from one state, with the model terms it was made from."""
+
+    nsub: int  # substeps
+    hs: float  # s, substep length
+    J11: float  # 1/s
+    J12: float  # 1/(kg.m^2)
+    functions: EtdWeights  # of the substep
+    M: float  # kg.m^2, M'' at the start
+    Phi: float  # N.m, Phi at the start
+
+
+class VoltageGain(NamedTuple):
+    """What one volt more changes after one substep, of the linear part alone."""
+
+    theta1: float  # rad/V
+    omega1: float  # rad/(s.V)
 
 
 class HeldVoltageIntegrator:
@@ -486,8 +566,7 @@ class HeldVoltageIntegrator:
     tau_a at the interval's start: it holds the stiff electrical mode (Ra/L = 4000 1/s
     against a 10 ms step) and its coupling into the finger, and is integrated exactly;
     the rest (gravity, springs, Coriolis, the change of M'' along the step) goes through
-    the fourth-order stages. Tests hold a 10 s run under a varying held voltage to
-    1e-8 rad of a tight-tolerance implicit integration.
+    the fourth-order stages. Its accuracy, as tested: README, "What the scenarios show".
     """
 
     def __init__(self, model: ReducedModel, max_substep: float = MAX_SUBSTEP) -> None:
@@ -495,13 +574,13 @@ class HeldVoltageIntegrator:
         self.max_substep = max_substep  # s
         # The linear part of the last step's start (law 2 predicts several voltages from one)
         self._last_start: tuple | None = None
-        self._last_linear: tuple = ()
+        self._last_linear: LinearPart | None = None
 
     def substeps(self, h: float) -> int:
         """Number of inner steps for an interval of h seconds."""
         return max(1, math.ceil(h / self.max_substep - 1e-9))
 
-    def _linear_part(self, x: tuple, h: float) -> tuple:
+    def _linear_part(self, x: tuple, h: float) -> LinearPart:
         """Substeps, substep length, J11, J12, the matrix functions, M'' and Phi for a step
         from x (kept for repeated steps from the same theta1, omega1 and h)."""
         if (x[0], x[1], h) == self._last_start:
@@ -517,19 +596,20 @@ class HeldVoltageIntegrator:
         J22 = -m.a  # 1/s
         functions = _matrix_functions(J11, J12, J21, J22, hs)
         self._last_start = (x[0], x[1], h)
-        self._last_linear = (nsub, hs, J11, J12, functions, M, Phi)
+        self._last_linear = _new(LinearPart, (nsub, hs, J11, J12, functions, M, Phi))
         return self._last_linear
 
-    def voltage_gain(self, x: tuple, h: float) -> tuple[float, float]:
+    def voltage_gain(self, x: tuple, h: float) -> VoltageGain:
         """(d theta1, d omega1)/dE [rad/V, rad/(s.V)] after one substep of h from x, of the
         linear part alone (leaves out how gravity and springs change with theta1 in the
-        step, a fraction of a percent here). Only for h within one substep."""
-        nsub, _, _, _, f, _, _ = self._linear_part(x, h)
-        if nsub != 1:
+        step; how much that is: README, law 2). Only for h within one substep."""
+        linear = self._linear_part(x, h)
+        if linear.nsub != 1:
             raise ValueError(f"voltage_gain: h = {h!r} s is more than one substep")
         c = self.model.c
-        return (c * (f[9][1] + 2.0 * f[10][1] + f[11][1]),
-                c * (f[3][1] + 2.0 * f[4][1] + f[5][1]))
+        f = linear.functions
+        # the tau_a column (entry 12) of the weights of the constant forcing Nt = c*E
+        return VoltageGain(c * (f.gA12 + 2.0 * f.gB12 + f.gC12), c * (f.A12 + 2.0 * f.B12 + f.C12))
 
     def step(self, x: tuple, E: float, h: float) -> tuple:
         """State (theta1, omega1, tau_a) after h seconds from x with voltage E held."""
@@ -537,18 +617,18 @@ class HeldVoltageIntegrator:
         th, w, tau = x
         nsub, hs, J11, J12, functions, M0, Phi0 = self._linear_part(x, h)
         (
-            (E11, E12, E21, E22),
-            (H11, H12, H21, H22),
-            (Q11, Q12, Q21, Q22),
-            (A11, A12, A21, A22),
-            (B11, B12, B21, B22),
-            (C11, C12, C21, C22),
-            (gE1, gE2, _, _),
-            (gH1, gH2, _, _),
-            (gQ1, gQ2, _, _),
-            (gA1, gA2, _, _),
-            (gB1, gB2, _, _),
-            (gC1, gC2, _, _),
+            E11, E12, E21, E22,
+            H11, H12, H21, H22,
+            Q11, Q12, Q21, Q22,
+            A11, A12, A21, A22,
+            B11, B12, B21, B22,
+            C11, C12, C21, C22,
+            gE1, gE2, _, _,
+            gH1, gH2, _, _,
+            gQ1, gQ2, _, _,
+            gA1, gA2, _, _,
+            gB1, gB2, _, _,
+            gC1, gC2, _, _,
         ) = functions
         Nt = m.c * E  # N.m/s, remainder of the torque equation, which is linear otherwise
         acc = m.acceleration
@@ -688,11 +768,10 @@ class SampledLaw:
     Coriolis terms over one step: a first prediction from a quasi-static guess, a second
     one where the slope of the linear part puts the solution, and a secant step through
     the two. What that secant step misses is second order in both distances to the
-    solution (at most 1.5e-10 rad/s on the 60 deg step, 2.3e-13 rad/s on the cubic, where
-    the third prediction is never needed). When the linear part's slope was off by more
-    than 0.3 % (states far from the quasi-static torque, fast motion over a long Ts that
-    moves M''(theta1) within the step), a third prediction and a second secant step
-    follow: over 2000 random states within 24 V the miss stays below 2.4e-7 rad/s.
+    solution. When the linear part's slope was off by more than 0.3 % (states far from
+    the quasi-static torque, fast motion over a long Ts that moves M''(theta1) within the
+    step), a third prediction and a second secant step follow. The misses measured on the
+    scenarios and on random states: README, law 2.
     """
 
     def __init__(self, model: ReducedModel, gains: ControllerGains) -> None:

@@ -160,7 +160,7 @@ def test_reference_and_cosim_csvs_share_names_and_units(fmus, tmp_path):
 
 
 def test_references_are_cached_by_all_they_depend_on(fmus, tmp_path, capsys):
-    from cosim import reference as monolithic
+    from cosim import monolithic
     from fmu_src import model
 
     setup = monolithic.Setup(reference=model.ReferenceSettings(kind=model.REFERENCE_STEP))

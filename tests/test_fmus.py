@@ -15,8 +15,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
-from cosim import cli
-from cosim import reference as monolithic
+from cosim import cli, monolithic
 from cosim.connections import AlgebraicLoopError, Connection, evaluation_order
 from cosim.master import Slave
 from cosim.scenarios import run_scenario

@@ -109,13 +109,14 @@ def check_matrix_functions(J: tuple, h: float, rtol: float) -> float:
     J11, J12, J21, J22 = J
     L3 = np.array([[0.0, 1.0, 0.0], [0.0, J11, J12], [0.0, J21, J22]])
     got = _matrix_functions(J11, J12, J21, J22, h)
-    assert len(got) == 12
+    assert got._fields == tuple(f"{n}{e}" for n in (*WEIGHT_NAMES, *(f"g{n}" for n in WEIGHT_NAMES))
+                                for e in ("11", "12", "21", "22"))
     worst = 0.0
-    for i, (name, (ref, scale)) in enumerate(zip(WEIGHT_NAMES, etdrk4_weights(L3, h))):
-        m11, m12, m21, m22 = got[i]
+    for name, (ref, scale) in zip(WEIGHT_NAMES, etdrk4_weights(L3, h)):
+        m11, m12, m21, m22 = (getattr(got, f"{name}{e}") for e in ("11", "12", "21", "22"))
         # the theta1 row: the model's divided differences g(J) give row 0 of f(L3) beyond
         # f(0); step() uses only the first row (g11, g12) of g(J), the second is not used
-        g11, g12, _, _ = got[6 + i]
+        g11, g12 = getattr(got, f"g{name}11"), getattr(got, f"g{name}12")
         pairs = {"(omega1, omega1)": (m11, 1, 1), "(omega1, tau_a)": (m12, 1, 2),
                  "(tau_a, omega1)": (m21, 2, 1), "(tau_a, tau_a)": (m22, 2, 2),
                  "(theta1, omega1)": (g11, 0, 1), "(theta1, tau_a)": (g12, 0, 2)}

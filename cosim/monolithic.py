@@ -1,4 +1,5 @@
-"""Monolithic reference of the closed loop: the model module integrated with scipy.
+"""The closed loop as one model (monolithic), integrated with scipy: fmu_src.model's
+equations, no FMUs, no master.
 
 Two settings, so co-simulation results can be compared with both:
 - continuous: the controller inside the integrator (the paper's own setting), the
@@ -122,7 +123,7 @@ def continuous(setup: Setup, stop_time: float, output_step: float = 0.01,
 
 def setup_for(values: dict[str, dict[str, float | int | bool]]) -> Setup:
     """The Setup of a loop whose FMUs get these contract start values ({"plant": {...},
-    "controller": {...}}), so that the reference runs what the co-simulation runs."""
+    "controller": {...}}), so that the monolithic run runs what the co-simulation runs."""
     from dataclasses import fields, replace
 
     plant_v, ctrl_v = values.get("plant", {}), values.get("controller", {})
