@@ -13,6 +13,7 @@ State of the reduced plant: x1 = theta1 [rad], x2 = omega1 [rad/s], x3 = tau_a [
 from __future__ import annotations
 
 import cmath
+import itertools
 import math
 from dataclasses import dataclass, field, fields
 from enum import IntEnum
@@ -211,10 +212,12 @@ class Reference(NamedTuple):
     dddtheta: float  # rad/s^3
 
 
-# The model's results are named tuples; on the stepping path they are made by tuple.__new__
+# The model's results are named tuples. On the stepping path they are made by tuple.__new__
 # directly (a C call), not by the generated __new__ (a Python call, which would cost more
-# than some of the short functions that make them).
+# than some of the short functions that make them), and the functions called most there
+# (_inertia_and_bias, _terms) give plain tuples, which unpack faster.
 _new = tuple.__new__
+_chain = itertools.chain.from_iterable
 
 
 # --- the finger: two-link Euler-Lagrange terms --------------------------------------------
@@ -349,6 +352,11 @@ class ReducedModel:
 
     def terms(self, th: float, w: float) -> Terms:
         """(M'', dM''/dth, Phi, dPhi/dth, dPhi/dw) at (theta1, omega1), analytic."""
+        return _new(Terms, self._terms(th, w))
+
+    def _terms(self, th: float, w: float) -> tuple[float, float, float, float, float]:
+        """terms as a plain tuple, in the order of Terms, for the stepping path (a plain
+        tuple unpacks faster than a named one)."""
         M, Phi = self._inertia_and_bias(th, w)
         n = self.n
         rho = self.rho
@@ -358,7 +366,7 @@ class ReducedModel:
                - (1.0 + rho) * self.gb * math.sin((1.0 + rho) * th))  # N.m/rad, dG'/dth
         dPhi_dth = n * (0.5 * ddMp * w * w + dGp + self.ks)  # N.m/rad
         dPhi_dw = n * dMp * w + self.Bm  # N.m.s/rad
-        return _new(Terms, (M, n * dMp, Phi, dPhi_dth, dPhi_dw))
+        return M, n * dMp, Phi, dPhi_dth, dPhi_dw
 
     def acceleration(self, th: float, w: float, tau: float) -> float:
         """theta1'' [rad/s^2] from M'' th'' + Phi = tau_a."""
@@ -525,18 +533,20 @@ def _matrix_functions(J11: float, J12: float, J21: float, J22: float, h: float) 
         for f1, f2 in pairs:
             alpha = (f1 - f2) / d
             beta = (f2 * l1 - f1 * l2) / d
-            out += (alpha * J11 + beta, alpha * J12, alpha * J21, alpha * J22 + beta)
-        return _new(EtdWeights, out)
+            out.append((alpha * J11 + beta, alpha * J12, alpha * J21, alpha * J22 + beta))
+        return _new(EtdWeights, _chain(out))
     for f1, f2 in pairs:
         alpha = (f1 - f2) / d
         beta = (f2 * l1 - f1 * l2) / d
-        out += (
-            (alpha * J11 + beta).real,
-            (alpha * J12).real,
-            (alpha * J21).real,
-            (alpha * J22 + beta).real,
+        out.append(
+            (
+                (alpha * J11 + beta).real,
+                (alpha * J12).real,
+                (alpha * J21).real,
+                (alpha * J22 + beta).real,
+            )
         )
-    return _new(EtdWeights, out)
+    return _new(EtdWeights, _chain(out))
 
 
 class LinearPart(NamedTuple):
@@ -588,7 +598,7 @@ class HeldVoltageIntegrator:
         m = self.model
         nsub = self.substeps(h)
         hs = h / nsub  # s
-        M, _, Phi, _, dPhi_dw = m.terms(x[0], x[1])
+        M, _, Phi, _, dPhi_dw = m._terms(x[0], x[1])
         # Linear part: (w, tau)' = [[J11, J12], [J21, J22]] (w, tau) + (Nw, Nt), th' = w
         J11 = -dPhi_dw / M  # 1/s
         J12 = 1.0 / M  # 1/(kg.m^2)
@@ -609,7 +619,7 @@ class HeldVoltageIntegrator:
         c = self.model.c
         f = linear.functions
         # the tau_a column (entry 12) of the weights of the constant forcing Nt = c*E
-        return VoltageGain(c * (f.gA12 + 2.0 * f.gB12 + f.gC12), c * (f.A12 + 2.0 * f.B12 + f.C12))
+        return _new(VoltageGain, (c * (f.gA12 + 2.0 * f.gB12 + f.gC12), c * (f.A12 + 2.0 * f.B12 + f.C12)))
 
     def step(self, x: tuple, E: float, h: float) -> tuple:
         """State (theta1, omega1, tau_a) after h seconds from x with voltage E held."""
@@ -728,7 +738,7 @@ def backstepping_terms(
     th, w, tau = x
     lam = gains.lam
     k1 = gains.k1
-    M, dM, Phi, dPhi_dth, dPhi_dw = model.terms(th, w)
+    M, dM, Phi, dPhi_dth, dPhi_dw = model._terms(th, w)
     e = th - ref.theta  # rad
     de = w - ref.dtheta  # rad/s
     s = de + lam * e  # rad/s
@@ -750,7 +760,7 @@ def paper_law(model: ReducedModel, gains: ControllerGains, bt: BacksteppingTerms
     """
     p = model.p
     th, w, tau = x
-    M = model.terms(th, w)[0]
+    M = model.terms(th, w).M
     u = bt.dx3d - gains.k2 * bt.eta - bt.s / M  # N.m/s
     return (p.L / p.Kt) * ((p.Ra / p.L) * tau + model.b * w + u)
 
