@@ -74,6 +74,8 @@ SLOW = {
     # cosim run, several times, writing CSV, .npy and figures
     "test_typed_streaming.py::test_cosim_run_output_interval_records_every_nth_step": "3 cosim runs",
     "test_typed_streaming.py::test_cosim_run_announces_a_large_result_before_the_run": "2 cosim runs",
+    "test_typed_streaming.py::test_cosim_run_record_chooses_the_columns": "4 cosim runs",
+    "test_cli_user.py::test_python_api_in_a_few_lines": "2 runs and a PDF figure",
     # Dask clusters
     "test_sweep.py::test_tiny_sweep_rows_match_single_runs": "a local Dask cluster",
     "test_sweep.py::test_sweep_runs_on_a_scheduler_given_by_address": "a Dask scheduler and worker",
@@ -87,6 +89,7 @@ SLOW = {
     "test_cli_user.py::test_figures_explain_the_limit_in_any_format": "cosim run with references",
     "test_cli_user.py::test_reference_and_cosim_csvs_share_names_and_units":
         "cosim run with references",
+    "test_cli_user.py::test_references_are_cached_by_all_they_depend_on": "3 DOP853 references",
 }
 
 
