@@ -10,7 +10,9 @@ its own modelDescription.xml:
 - InitialUnknowns (initialization mode): perturbing an input or a parameter with
   initial="exact" changes exactly the initial unknowns that list it (the outputs, and the
   state derivatives of an FMU that also offers Model Exchange, read through its
-  co-simulation interface).
+  co-simulation interface);
+- Derivatives (the native plant as Model Exchange, continuous-time mode): perturbing a
+  state or the input changes exactly the derivatives that list it.
 
 "Exactly" is checked both ways:
 - not declared -> not changed, bit for bit, at every operating point: an output that
@@ -99,7 +101,7 @@ class Probe:
         self.slave = Slave(path, f"dep_{tag}", echo=None)
         self.fmu = self.slave.fmu
         self.vars = self.slave.vars
-        # what is read: the outputs, or the unknowns of the list being checked (set_watched)
+        # what is read: the outputs; _check sets it to the unknowns of the list it checks
         self.outputs = [v for v in self.slave.md.modelVariables if v.causality == "output"]
         self.values = {v.name: v.start for v in self.slave.md.modelVariables
                        if v.causality in ("input", "parameter")}
