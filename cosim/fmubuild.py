@@ -176,10 +176,13 @@ def model_description(
     ms = SubElement(root, "ModelStructure")
     outs = [v for v in variables if v.causality == "output"]
     def unknowns(tag: str, which: list[Var]) -> None:
-        """Outputs or Derivatives: each with what it depends on at an instant."""
+        """Outputs or Derivatives: each with what it depends on at an instant (with Model
+        Exchange, the continuous states an output is made from too)."""
         element = SubElement(ms, tag)
         for v in which:
-            deps = sorted(index[d] for d in v.depends)
+            states = interface.OUTPUT_STATE_DEPENDS.get(v.name, ()) \
+                if model_exchange and tag == "Outputs" else ()
+            deps = sorted({index[d] for d in (*v.depends, *states)})
             SubElement(element, "Unknown", {"index": str(index[v.name]),
                                             "dependencies": " ".join(map(str, deps))})
 

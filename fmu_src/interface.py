@@ -198,6 +198,11 @@ PLANT_VARIABLES: tuple[Var, ...] = (
 # references of the co-simulation contract stay the same in every FMU). `depends`: the
 # states and inputs a derivative depends on; `init_depends`: what it depends on at init.
 PLANT_STATES = ("theta1", "omega1", "tau_a")
+# In Model Exchange the states are knowns too: the plant's outputs are made from these
+OUTPUT_STATE_DEPENDS = {
+    "theta1": ("theta1",), "omega1": ("omega1",), "tau_a": ("tau_a",), "theta2": ("theta1",),
+    "current": ("tau_a",), "tendon_tension": PLANT_STATES, "slider_x": ("theta1",),
+}
 STATE_NOMINALS = {"theta1": 1.0, "omega1": 10.0, "tau_a": 0.1}  # rad, rad/s, N.m
 PLANT_DERIVATIVES: tuple[Var, ...] = (
     Var("der(theta1)", "Real", "local", "time derivative of theta1", None, "rad/s",

@@ -190,6 +190,7 @@ def _check(path, points, kind: str) -> None:
     and exact parameters perturbed)."""
     witnessed: dict[tuple[str, str], str] = {}
     undeclared: list[str] = []
+    perturbed: set[str] = set()
     decl = None
     for point in points:
         probe = Probe(path, point, f"{kind}_{point.name}")
@@ -208,6 +209,7 @@ def _check(path, points, kind: str) -> None:
                 if point.step:
                     probe.fmu.doStep(point.start_time, point.step)
                 names = [v.name for v in probe.slave.md.modelVariables if v.causality == "input"]
+            perturbed.update(names)
             for name, (changes, touches) in probe.effects(names).items():
                 for out in touches:
                     if name not in decl[out]:
@@ -217,8 +219,10 @@ def _check(path, points, kind: str) -> None:
         finally:
             probe.close()
     assert not undeclared, "not declared: " + "; ".join(undeclared)
+    # (the continuous states a Model Exchange output lists are knowns of that interface,
+    # not perturbed here: the Model Exchange test below moves them)
     never = [f"{out} <- {name}" for out, deps in decl.items() for name in sorted(deps)
-             if (out, name) not in witnessed]
+             if name in perturbed and (out, name) not in witnessed]
     assert not never, f"declared but never seen at {[p.name for p in points]}: " + ", ".join(never)
 
 

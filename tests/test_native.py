@@ -70,8 +70,11 @@ def test_model_descriptions_agree_variable_by_variable(fmus, native):
             assert getattr(a, attr) == getattr(b, attr), (a.name, attr)
     for kind in ("outputs", "initialUnknowns"):
         pa = {u.variable.name: sorted(d.name for d in u.dependencies) for u in getattr(py, kind)}
-        ca = {u.variable.name: sorted(d.name for d in u.dependencies) for u in getattr(c, kind)
-              if not u.variable.name.startswith("der(")}  # Model Exchange's, the native's own
+        # the native plant's own for Model Exchange: the derivatives, and the states its
+        # outputs are made from (knowns in Model Exchange)
+        ca = {u.variable.name: sorted(d.name for d in u.dependencies
+                                      if kind != "outputs" or d.causality == "input")
+              for u in getattr(c, kind) if not u.variable.name.startswith("der(")}
         assert pa == ca, kind
     native_units = {u.name: [(d.name, d.factor) for d in u.displayUnits] for u in c.unitDefinitions}
     for u in py.unitDefinitions:  # the derivatives bring units of their own
