@@ -219,8 +219,8 @@ def _check(path, points, kind: str) -> None:
         finally:
             probe.close()
     assert not undeclared, "not declared: " + "; ".join(undeclared)
-    # (the continuous states a Model Exchange output lists are knowns of that interface,
-    # not perturbed here: the Model Exchange test below moves them)
+    # (the continuous states a Model Exchange output lists, knowns of that interface only,
+    # are not perturbed here)
     never = [f"{out} <- {name}" for out, deps in decl.items() for name in sorted(deps)
              if name in perturbed and (out, name) not in witnessed]
     assert not never, f"declared but never seen at {[p.name for p in points]}: " + ", ".join(never)
