@@ -304,25 +304,45 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    """`cosim sweep`: many runs on Dask, one CSV row each, and a plot."""
-    from .sweep import gain_specs, mismatch_specs, plot_rows, run_sweep, write_rows
+    """`cosim sweep`: many runs on Dask, one CSV row each, and a plot. Exit status 0 when
+    every run is ok, 1 when some run failed, 2 when the sweep could not run (bad
+    arguments, scheduler unreachable or lost, no worker, a worker without this project's
+    version)."""
+    from .sweep import SweepError, gain_specs, mismatch_specs, plot_rows, run_sweep, write_rows
 
+    if args.scheduler is None and args.workers < 1:
+        raise ValueError(f"--workers = {args.workers} must be >= 1")
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
     if args.study == "mismatch":
         specs = mismatch_specs(args.runs, args.spread, args.seed)
     else:
         specs = gain_specs([float(v) for v in args.lambdas.split(",")],
                            [float(v) for v in args.k1s.split(",")])
-    rows, rate = run_sweep(specs, plant, controller, args.scenario, args.law, args.stop_time,
-                           args.workers, args.scheduler)
     out = Path(args.out)
-    write_rows(rows, out / f"sweep_{args.study}.csv")
-    plot_rows(rows, out / f"sweep_{args.study}.png", f"{args.study} sweep, {args.scenario}")
-    failed = sum(r["status"] != "ok" for r in rows)
+    csv_path, png_path = out / f"sweep_{args.study}.csv", out / f"sweep_{args.study}.png"
+    try:
+        rows, rate = run_sweep(specs, plant, controller, args.scenario, args.law,
+                               args.stop_time, args.workers, args.scheduler,
+                               connect_timeout=args.connect_timeout,
+                               worker_timeout=args.worker_timeout)
+    except SweepError as exc:
+        if exc.rows:
+            write_rows(exc.rows, csv_path)
+            print(f"cosim: wrote {csv_path} ({len(exc.rows)} rows, the runs not done failed)",
+                  file=sys.stderr)
+        print(f"cosim: {exc}", file=sys.stderr)
+        return 2
+    write_rows(rows, csv_path)
+    plot_rows(rows, png_path, f"{args.study} sweep, {args.scenario}")
+    failed = [r for r in rows if r["status"] != "ok"]
     where = args.scheduler or f"local cluster, {args.workers} workers"
-    print(f"{len(rows)} runs ({failed} not ok) on {where}: {rate:.2f} runs/s; "
-          f"wrote {out / f'sweep_{args.study}.csv'} and {out / f'sweep_{args.study}.png'}")
-    return 0
+    print(f"{len(rows)} runs ({len(failed)} not ok) on {where}: {rate:.2f} runs/s; "
+          f"wrote {csv_path} and {png_path}")
+    for r in failed[:5]:
+        print(f"run {r['run']} {r['status']}: {r.get('message', '')}", file=sys.stderr)
+    if len(failed) > 5:
+        print(f"... and {len(failed) - 5} more failed runs, see {csv_path}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def cmd_doctor(args: argparse.Namespace) -> int:
@@ -440,6 +460,11 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                        help="local Dask workers (default: one per core)")
     sweep.add_argument("--scheduler", help="address of a Dask scheduler (default: local cluster)")
+    sweep.add_argument("--connect-timeout", type=float, default=10.0,
+                       help="seconds to reach the scheduler before giving up (exit 2)")
+    sweep.add_argument("--worker-timeout", type=float, default=60.0,
+                       help="seconds without any worker before giving up: at the start, "
+                            "exit 2; mid-sweep, the runs not done fail")
     _fmu_arguments(sweep)
     sweep.add_argument("--out", type=Path, default=Path("results"))
     sweep.set_defaults(func=cmd_sweep)
@@ -461,7 +486,8 @@ def _main(args: argparse.Namespace) -> int:
         print(f"cosim: --output-interval = {args.output_interval!r} must be >= 1", file=sys.stderr)
         return 2
     if args.command in ("run", "sweep"):
-        for name in ("step_size", "stop_time") if args.command == "run" else ("stop_time",):
+        for name in (("step_size", "stop_time") if args.command == "run"
+                     else ("stop_time", "connect_timeout", "worker_timeout")):
             value = getattr(args, name)
             if value is not None and not (value > 0 and math.isfinite(value)):
                 print(f"cosim: --{name.replace('_', '-')} = {value!r} must be > 0",

@@ -5,18 +5,39 @@ Studies: `mismatch` draws the controller's copy of the plant parameters off by u
 ±spread from the plant's (seeded, so a sweep can be repeated); `gains` is a grid over
 lambda and k1. Every run becomes one row (its parameters, settling time, overshoot, max
 error, peak voltage, status, message); a run that fails is a row too, never a lost sweep.
+
+What travels to the workers: the FMUs' bytes, once per worker, inside a Dask worker plugin
+(`FmuPlugin`, registered with the scheduler, which also hands it to workers that join
+later). Each worker writes them into a temporary folder of its own, keyed by their
+SHA-256 digests, loads them from there for every run (kept loaded between runs, see
+`SlaveCache`) and frees both the loaded FMUs and the folder when the sweep ends. A run
+names its FMUs by digest: nothing in it depends on the client's paths or working
+directory. The code does not travel: every worker needs this project installed, the same
+version with the same sources; `check_workers` compares them when the sweep starts.
+
+Faults: a scheduler that cannot be reached within `connect_timeout` seconds, no worker
+within `worker_timeout` seconds, or a worker unfit for the sweep raise `SweepError`
+before any run starts. A worker that dies mid-sweep loses no row: Dask runs its runs again
+elsewhere, and a run on which `distributed.scheduler.allowed-failures` + 1 workers died
+becomes a failed row saying so. When no worker is left for `worker_timeout` seconds, or
+the scheduler is lost, the runs not done become failed rows with that reason.
 """
 
 from __future__ import annotations
 
-import atexit
 import csv
+import hashlib
 import math
 import random
+import shutil
+import tempfile
 import threading
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
+
+from distributed import WorkerPlugin
 
 from fmu_src.interface import PLANT_PARAMETER_NAMES
 from fmu_src.model import FingerParameters
@@ -54,28 +75,197 @@ def gain_specs(lams: list[float], k1s: list[float]) -> list[RunSpec]:
             for i, (lam, k1) in enumerate((a, b) for a in lams for b in k1s)]
 
 
-# Per worker thread (a Dask worker may run several): the FMUs stay loaded from one run to
-# the next (fmi2Reset, then the run's start values) instead of being unzipped and
-# instantiated again; freed at exit.
-_LOCAL = threading.local()
+class SweepError(RuntimeError):
+    """The sweep cannot go on: the scheduler cannot be reached or was lost, no worker
+    joined, or a worker lacks this project or has another version of it. `rows` holds
+    the rows obtained before, if any (every run accounted for: the rest failed)."""
+
+    def __init__(self, message: str, rows: list[dict] | None = None) -> None:
+        super().__init__(message)
+        self.rows = rows or []
 
 
-def _cache() -> SlaveCache:
-    cache = getattr(_LOCAL, "cache", None)
-    if cache is None:
-        cache = _LOCAL.cache = SlaveCache()
-        atexit.register(cache.close)
-    return cache
+@dataclass(frozen=True)
+class FmuFile:
+    """An FMU as it travels to the workers: its file name, SHA-256 digest and bytes."""
+
+    name: str
+    digest: str
+    data: bytes
+
+    @classmethod
+    def read(cls, path: str | Path) -> FmuFile:
+        """The FMU at `path` (FileNotFoundError naming it if there is none)."""
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"FMU not found: {path}")
+        data = p.read_bytes()
+        return cls(p.name, hashlib.sha256(data).hexdigest(), data)
 
 
-def run_one(spec: RunSpec, plant: str, controller: str, scenario: str, law: int,
+def _fingerprint_function():
+    """A function, pickled by value (it is local), that tells which version of this project
+    a process has: {"version": ..., "sources": digest of the packages' sources, "python":
+    ...}; "error" instead when the project is not installed there. It imports nothing of
+    the project, so it runs on a worker that lacks it."""
+
+    def fingerprint() -> dict[str, str]:
+        import hashlib as _hashlib
+        import importlib.metadata as _metadata
+        import importlib.util as _util
+        import os as _os
+        import platform as _platform
+
+        out = {"python": _platform.python_version()}
+        try:
+            out["version"] = _metadata.version("fingerfmu")
+        except _metadata.PackageNotFoundError:
+            return {**out, "error": "the fingerfmu project is not installed"}
+        h = _hashlib.sha256()
+        for package in ("cosim", "fmu_src"):
+            spec = _util.find_spec(package)
+            if spec is None or not spec.submodule_search_locations:
+                return {**out, "error": f"fingerfmu {out['version']} is installed but its "
+                                        f"package {package} cannot be imported"}
+            root = list(spec.submodule_search_locations)[0]
+            for folder, dirs, files in sorted(_os.walk(root)):
+                dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+                for f in sorted(files):
+                    if f.endswith((".py", ".c")):
+                        path = _os.path.join(folder, f)
+                        h.update(f"{package}/{_os.path.relpath(path, root)}\0".encode())
+                        with open(path, "rb") as fh:
+                            h.update(fh.read())
+        out["sources"] = h.hexdigest()[:16]
+        return out
+
+    return fingerprint
+
+
+def project_fingerprint() -> dict[str, str]:
+    """This process's version of the project (see `_fingerprint_function`)."""
+    return _fingerprint_function()()
+
+
+def describe(fp: dict[str, str]) -> str:
+    """A fingerprint as text: 'fingerfmu 0.1.0 (sources 0123abcd..., Python 3.11.2)'."""
+    if "error" in fp:
+        return f"{fp['error']} (Python {fp.get('python', '?')})"
+    return f"fingerfmu {fp['version']} (sources {fp['sources']}, Python {fp['python']})"
+
+
+def unfit_workers(mine: dict[str, str], theirs: dict[str, object]) -> list[str]:
+    """One line per worker whose fingerprint differs from `mine` (version or sources), or
+    on which the check failed; Python versions are shown, not compared."""
+    lines = []
+    for address, fp in sorted(theirs.items()):
+        if isinstance(fp, BaseException):
+            lines.append(f"worker {address}: the version check failed there "
+                         f"({type(fp).__name__}: {fp})")
+        elif not isinstance(fp, dict) or "error" in fp or \
+                (fp.get("version"), fp.get("sources")) != (mine["version"], mine["sources"]):
+            lines.append(f"worker {address} has {describe(fp) if isinstance(fp, dict) else fp!r}")
+    return lines
+
+
+def check_workers(client) -> None:
+    """Stop with SweepError naming every worker that lacks this project or has another
+    version (or other sources) of it than this client."""
+    mine = project_fingerprint()
+    theirs = client.run(_fingerprint_function(), on_error="return")
+    bad = unfit_workers(mine, theirs)
+    if bad:
+        raise SweepError(
+            "the sweep needs this project on every worker, the same version as here ("
+            + describe(mine) + "):\n  " + "\n  ".join(bad)
+            + "\ninstall it there (pip install fingerfmu==" + mine["version"]
+            + ", or the same checkout) and restart those workers")
+
+
+class FmuPlugin(WorkerPlugin):
+    """Carries the sweep's FMUs to each worker (the scheduler hands it to every worker,
+    including those that join later). On a worker, `setup` writes them into a temporary
+    folder of that worker's own, one file per digest, and drops the bytes; runs take the
+    files by digest and a per-thread `SlaveCache`; `teardown` (at the end of the sweep, when
+    the client unregisters the plugin, or when the worker closes) frees the kept FMUs and
+    removes the folder. A worker whose project differs from the client's (`fingerprint`)
+    gets no files, and its runs fail with the reason."""
+
+    def __init__(self, fmus: tuple[FmuFile, ...], fingerprint: dict[str, str], token: str):
+        self.fmus = fmus
+        self.fingerprint = fingerprint
+        self.name = f"fingerfmu-sweep-{token}"
+        self.folder: str | None = None
+        self.paths: dict[str, str] = {}
+        self.problem: str | None = None
+        self._caches: dict[int, SlaveCache] = {}
+        self._lock: threading.Lock | None = None
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_lock"] = None
+        state["_caches"] = {}
+        return state
+
+    def setup(self, worker) -> None:
+        """Write the FMUs into this worker's own temporary folder."""
+        self._lock = threading.Lock()
+        mine = project_fingerprint()
+        if unfit_workers(self.fingerprint, {worker.address: mine}):
+            self.problem = (f"worker {worker.address} has {describe(mine)}, the client "
+                            f"{describe(self.fingerprint)}")
+            self.fmus = ()
+            return
+        self.folder = tempfile.mkdtemp(prefix="fingerfmu-fmus-")
+        for f in self.fmus:
+            folder = Path(self.folder) / f.digest
+            folder.mkdir(exist_ok=True)
+            path = folder / f.name
+            path.write_bytes(f.data)
+            if hashlib.sha256(path.read_bytes()).hexdigest() != f.digest:
+                raise OSError(f"{path}: written FMU does not match its digest {f.digest}")
+            self.paths[f.digest] = str(path)
+        self.fmus = ()  # the files hold them now
+
+    def cache(self) -> SlaveCache:
+        """The calling thread's cache of loaded FMUs (one per thread, see SlaveCache)."""
+        assert self._lock is not None, "FmuPlugin.setup has not run"
+        with self._lock:
+            return self._caches.setdefault(threading.get_ident(), SlaveCache())
+
+    def teardown(self, worker) -> None:
+        """Free the kept FMUs and remove the folder."""
+        if self._lock is not None:
+            with self._lock:
+                caches = list(self._caches.values())
+                self._caches.clear()
+            for c in caches:
+                c.close()
+        if self.folder is not None:
+            shutil.rmtree(self.folder, ignore_errors=True)
+            self.folder = None
+        self.paths = {}
+
+
+def run_one(spec: RunSpec, plugin: str, plant: str, controller: str, scenario: str, law: int,
             stop_time: float) -> dict[str, object]:
-    """One closed-loop run as a row; any failure is caught into the row."""
+    """One closed-loop run as a row, on a Dask worker holding the FmuPlugin named `plugin`;
+    the FMUs are given by digest. Any failure is caught into the row."""
+    from distributed import get_worker
+
     row: dict[str, object] = {"run": spec.index, **dict(spec.controller)}
     try:
-        run = run_scenario(plant, controller, scenario, law, stop_time=stop_time,
+        worker = get_worker()
+        fmus = worker.plugins.get(plugin)
+        if not isinstance(fmus, FmuPlugin):
+            raise SweepError(f"worker {worker.address} has not received the sweep's FMUs "
+                             f"(no worker plugin {plugin})")
+        if fmus.problem is not None:
+            raise SweepError(fmus.problem)
+        run = run_scenario(fmus.paths[plant], fmus.paths[controller], scenario, law,
+                           stop_time=stop_time,
                            extra_start_values={"controller": dict(spec.controller)}, echo=None,
-                           cache=_cache())
+                           cache=fmus.cache())
         m = run.metrics
         row.update(status=run.result.status,
                    message=" | ".join(run.result.message.splitlines()))
@@ -87,38 +277,135 @@ def run_one(spec: RunSpec, plant: str, controller: str, scenario: str, law: int,
     return row
 
 
+def _failed_row(spec: RunSpec, message: str) -> dict[str, object]:
+    return {"run": spec.index, **dict(spec.controller), "status": "error", "message": message}
+
+
 def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str = "cubic",
               law: int = 2, stop_time: float = 10.0, workers: int = 2,
-              scheduler: str | None = None, progress: bool = True) -> tuple[list[dict], float]:
-    """All runs on Dask; returns the rows (in run order) and the runs per second."""
-    from dask.distributed import Client, LocalCluster, as_completed
+              scheduler: str | None = None, progress: bool = True,
+              connect_timeout: float = 10.0, worker_timeout: float = 60.0
+              ) -> tuple[list[dict], float]:
+    """All runs on Dask; returns one row per spec (in run order) and the runs per second.
 
+    Raises SweepError (nothing run) when the scheduler cannot be reached within
+    connect_timeout s, no worker is there within worker_timeout s, or a worker lacks this
+    project's version; and (with the rows so far, the rest failed) when the scheduler is
+    lost mid-sweep. Runs left when no worker was there for worker_timeout s become
+    failed rows.
+    """
+    for name, value in (("connect_timeout", connect_timeout), ("worker_timeout", worker_timeout)):
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"{name} = {value!r} must be > 0 (seconds)")
+    from dask.distributed import Client, LocalCluster
+
+    files = (FmuFile.read(plant), FmuFile.read(controller))
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None)
         client = Client(cluster)
+        where = f"the local cluster at {cluster.scheduler_address}"
     else:
-        client = Client(scheduler)
+        where = f"the Dask scheduler at {scheduler}"
+        try:
+            client = Client(scheduler, timeout=connect_timeout)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SweepError(f"cannot reach {where} within {connect_timeout:g} s "
+                             f"({type(exc).__name__}: {exc})") from exc
     try:
-        t0 = time.perf_counter()
-        futures = [client.submit(run_one, s, str(plant), str(controller), scenario, law,
-                                 stop_time, pure=False) for s in specs]
-        rows = []
-        iterator = as_completed(futures)
-        if progress:
-            from tqdm import tqdm
-
-            iterator = tqdm(iterator, total=len(futures), desc="sweep", unit="run")
-        for fut in iterator:
-            rows.append(fut.result())
-        rate = len(rows) / (time.perf_counter() - t0)
+        try:
+            client.wait_for_workers(1, timeout=worker_timeout)
+        except TimeoutError as exc:
+            raise SweepError(f"no worker joined {where} within {worker_timeout:g} s") from exc
+        check_workers(client)
+        plugin = FmuPlugin(files, project_fingerprint(), uuid.uuid4().hex[:12])
+        client.register_plugin(plugin)
+        try:
+            t0 = time.perf_counter()
+            futures = {client.submit(run_one, s, plugin.name, files[0].digest, files[1].digest,
+                                     scenario, law, stop_time, pure=False): s for s in specs}
+            rows = _collect(client, futures, where, progress, worker_timeout)
+            rate = len(rows) / (time.perf_counter() - t0)
+        finally:
+            if client.status == "running":
+                try:
+                    client.unregister_worker_plugin(plugin.name)
+                except Exception:  # noqa: BLE001 - cleanup must not hide the sweep's rows
+                    pass  # a worker gone meanwhile frees its folder as it exits
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
     rows.sort(key=lambda r: r["run"])
     return rows, rate
+
+
+def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: float
+             ) -> list[dict]:
+    """The rows of the futures as they complete. A run whose workers died (KilledWorker)
+    is a failed row; when no worker is left for worker_timeout s, the runs not done are;
+    a lost scheduler raises SweepError with every row (the runs not done failed)."""
+    from concurrent.futures import CancelledError
+
+    from distributed import wait
+    from distributed.scheduler import KilledWorker
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(futures), desc="sweep", unit="run")
+    rows: list[dict] = []
+    pending = set(futures)
+    alone_since: float | None = None
+    try:
+        while pending:
+            try:
+                done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            for fut in done:
+                spec = futures[fut]
+                try:
+                    rows.append(fut.result())
+                except KilledWorker as exc:
+                    rows.append(_failed_row(spec, f"KilledWorker: {exc}"))
+                except CancelledError as exc:
+                    if client.status != "running":  # the scheduler is gone: below
+                        pending.add(fut)
+                        continue
+                    rows.append(_failed_row(spec, f"cancelled: {exc}"))
+                except Exception as exc:  # noqa: BLE001 - any other loss is a failed row
+                    rows.append(_failed_row(spec, f"{type(exc).__name__}: {exc}"))
+                if bar is not None:
+                    bar.update(1)
+            if client.status != "running":
+                lost = f"lost {where} (client {client.status})"
+                rows += [_failed_row(futures[f], lost) for f in pending]
+                raise SweepError(lost, rows)
+            if done:
+                alone_since = None
+                continue
+            try:
+                n = len(client.nthreads())
+            except (OSError, TimeoutError) as exc:
+                lost = f"lost {where} ({type(exc).__name__}: {exc})"
+                rows += [_failed_row(futures[f], lost) for f in pending]
+                raise SweepError(lost, rows) from exc
+            if n:
+                alone_since = None
+            elif alone_since is None:
+                alone_since = time.monotonic()
+            elif time.monotonic() - alone_since > worker_timeout:
+                reason = f"no worker on {where} for {worker_timeout:g} s"
+                rows += [_failed_row(futures[f], reason) for f in pending]
+                client.cancel(list(pending))
+                pending = set()
+    finally:
+        if bar is not None:
+            bar.close()
+    return rows
 
 
 def write_rows(rows: list[dict], path: Path) -> None:
