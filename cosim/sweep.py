@@ -121,6 +121,9 @@ def _fingerprint_function():
             out["version"] = _metadata.version("fingerfmu")
         except _metadata.PackageNotFoundError:
             return {**out, "error": "the fingerfmu project is not installed"}
+        except Exception as exc:  # noqa: BLE001 - a broken install is reported, not raised
+            return {**out, "error": f"the fingerfmu project's metadata cannot be read "
+                                    f"({type(exc).__name__}: {exc})"}
         h = _hashlib.sha256()
         for package in ("cosim", "fmu_src"):
             spec = _util.find_spec(package)
@@ -164,7 +167,8 @@ def unfit_workers(mine: dict[str, str], theirs: dict[str, object]) -> list[str]:
                          f"({type(fp).__name__}: {fp})")
         elif not isinstance(fp, dict) or "error" in fp or \
                 (fp.get("version"), fp.get("sources")) != (mine["version"], mine["sources"]):
-            lines.append(f"worker {address} has {describe(fp) if isinstance(fp, dict) else fp!r}")
+            text = describe(fp) if isinstance(fp, dict) else repr(fp)
+            lines.append(f"worker {address} has {text}")
     return lines
 
 
@@ -346,11 +350,14 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
     """The rows of the futures as they complete. A run whose workers died (KilledWorker)
     is a failed row; when no worker is left for worker_timeout s, the runs not done are;
     a lost scheduler raises SweepError with every row (the runs not done failed)."""
+    import queue
     from concurrent.futures import CancelledError
 
-    from distributed import wait
     from distributed.scheduler import KilledWorker
 
+    finished: queue.Queue = queue.Queue()
+    for fut in futures:  # called in a thread of Dask's when the run ends, errs or is cancelled
+        fut.add_done_callback(finished.put)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -359,40 +366,41 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
     rows: list[dict] = []
     pending = set(futures)
     alone_since: float | None = None
+
+    def lost(reason: str) -> SweepError:
+        return SweepError(reason, rows + [_failed_row(futures[f], reason) for f in pending])
+
     try:
         while pending:
             try:
-                done, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                done = set()
-            for fut in done:
-                spec = futures[fut]
+                fut = finished.get(timeout=1.0)
+            except queue.Empty:
+                fut = None
+            if fut is not None:
+                if fut not in pending:
+                    continue
                 try:
-                    rows.append(fut.result())
+                    row = fut.result()
                 except KilledWorker as exc:
-                    rows.append(_failed_row(spec, f"KilledWorker: {exc}"))
+                    row = _failed_row(futures[fut], f"KilledWorker: {exc}")
                 except CancelledError as exc:
-                    if client.status != "running":  # the scheduler is gone: below
-                        pending.add(fut)
-                        continue
-                    rows.append(_failed_row(spec, f"cancelled: {exc}"))
+                    if client.status != "running":
+                        raise lost(f"lost {where} ({type(exc).__name__}: {exc})") from exc
+                    row = _failed_row(futures[fut], f"cancelled: {exc}")
                 except Exception as exc:  # noqa: BLE001 - any other loss is a failed row
-                    rows.append(_failed_row(spec, f"{type(exc).__name__}: {exc}"))
+                    row = _failed_row(futures[fut], f"{type(exc).__name__}: {exc}")
+                pending.discard(fut)
+                rows.append(row)
+                alone_since = None
                 if bar is not None:
                     bar.update(1)
-            if client.status != "running":
-                lost = f"lost {where} (client {client.status})"
-                rows += [_failed_row(futures[f], lost) for f in pending]
-                raise SweepError(lost, rows)
-            if done:
-                alone_since = None
                 continue
+            if client.status != "running":
+                raise lost(f"lost {where} (client {client.status})")
             try:
                 n = len(client.nthreads())
             except (OSError, TimeoutError) as exc:
-                lost = f"lost {where} ({type(exc).__name__}: {exc})"
-                rows += [_failed_row(futures[f], lost) for f in pending]
-                raise SweepError(lost, rows) from exc
+                raise lost(f"lost {where} ({type(exc).__name__}: {exc})") from exc
             if n:
                 alone_since = None
             elif alone_since is None:

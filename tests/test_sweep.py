@@ -1,11 +1,39 @@
-"""The sweep's rows are the single runs' figures, and a failing run is a row."""
+"""The sweep's rows are the single runs' figures, and a failing run is a row; on a real
+cluster (scheduler and workers started apart, a worker that cannot see the client's
+files) the rows are the local sweep's, a worker killed mid-sweep loses no row, and the
+exit status says whether every run was ok (0), some failed (1) or the sweep could not run
+(2)."""
 
 from __future__ import annotations
 
 import csv
+import json
+import os
+import shlex
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
 
 from cosim.scenarios import run_scenario
-from cosim.sweep import RunSpec, mismatch_specs, run_sweep, write_rows
+from cosim.sweep import (
+    FmuFile,
+    RunSpec,
+    SweepError,
+    describe,
+    mismatch_specs,
+    project_fingerprint,
+    run_sweep,
+    write_rows,
+)
 
 
 def test_tiny_sweep_rows_match_single_runs(fmus, tmp_path):
@@ -45,3 +73,382 @@ def test_sweep_runs_on_a_scheduler_given_by_address(fmus):
     assert rate > 0
     assert [r["status"] for r in remote] == ["ok"] * 6
     assert remote == local
+
+
+# --- a real cluster: `dask scheduler` and `dask worker` as processes of their own ----------
+
+START_TIMEOUT = 90.0  # s for a scheduler or a worker to come up on a busy 2-core machine
+
+
+def free_port() -> int:
+    """A loopback TCP port nothing listens on (bound, then released)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class ProcessCluster:
+    """A scheduler and workers started with the `dask` command as separate processes, on
+    127.0.0.1 with free ports, each in a working directory of its own; a worker may be
+    started in its own mount namespace (`unshare --mount`) with folders hidden under empty
+    tmpfs mounts, or files hidden under /dev/null. `close` ends them all."""
+
+    def __init__(self, root: Path, scheduler_env: dict[str, str] | None = None) -> None:
+        self.root = root
+        self.procs: list[subprocess.Popen] = []
+        self.workers: dict[str, subprocess.Popen] = {}  # by name
+        folder = root / "scheduler"
+        folder.mkdir(parents=True)
+        info = folder / "scheduler.json"
+        self._spawn([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1",
+                     "--port", "0", "--no-dashboard", "--scheduler-file", str(info)],
+                    folder, scheduler_env)
+        deadline = time.monotonic() + START_TIMEOUT
+        while not info.is_file() or not info.read_text().strip().endswith("}"):
+            if time.monotonic() > deadline or self.procs[0].poll() is not None:
+                self.close()
+                raise RuntimeError(f"no scheduler within {START_TIMEOUT} s: "
+                                   f"{(folder / 'log').read_text()[-2000:]}")
+            time.sleep(0.1)
+        self.address = json.loads(info.read_text())["address"]
+
+    def _spawn(self, cmd: list[str], cwd: Path, env: dict[str, str] | None) -> subprocess.Popen:
+        log = open(cwd / "log", "w")
+        p = subprocess.Popen(cmd, cwd=cwd, stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, env={**os.environ, **(env or {})},
+                             start_new_session=True)
+        log.close()
+        self.procs.append(p)
+        return p
+
+    def add_worker(self, name: str, hide_dirs: tuple[Path, ...] = (),
+                   without_project: bool = False, env: dict[str, str] | None = None) -> Path:
+        """Start a worker (one thread, no nanny) in its folder root/name, its TMPDIR there
+        too; returns the folder. hide_dirs: folders it sees empty; without_project: it sees
+        its site-packages without this project's entries (as if never installed)."""
+        folder = self.root / name
+        (folder / "tmp").mkdir(parents=True)
+        cmd = [sys.executable, "-m", "dask", "worker", self.address, "--name", name,
+               "--nthreads", "1", "--no-nanny", "--host", "127.0.0.1", "--no-dashboard",
+               "--local-directory", str(folder / "dask")]
+        if hide_dirs or without_project:
+            mounts = [f"mount -t tmpfs -o size=1m tmpfs {shlex.quote(str(d))}" for d in hide_dirs]
+            if without_project:
+                mounts.append(_SITE_WITHOUT_PROJECT.format(site=shlex.quote(_site_packages())))
+            script = " && ".join(["set -e", *mounts, "exec " + shlex.join(cmd)])
+            cmd = ["unshare", "--mount", "--propagation", "private", "sh", "-c", script]
+        self.workers[name] = self._spawn(cmd, folder, {"TMPDIR": str(folder / "tmp"),
+                                                       **(env or {})})
+        return folder
+
+    def wait_for_workers(self, n: int) -> None:
+        """Until n workers are connected (RuntimeError with the logs if not in time)."""
+        from distributed import Client
+
+        with Client(self.address, timeout=START_TIMEOUT) as c:
+            try:
+                c.wait_for_workers(n, timeout=START_TIMEOUT)
+            except TimeoutError:
+                logs = {p.name: (p / "log").read_text()[-1500:] for p in self.root.iterdir()
+                        if (p / "log").is_file()}
+                raise RuntimeError(f"fewer than {n} workers within {START_TIMEOUT} s: "
+                                   f"{logs}") from None
+
+    def address_of(self, name: str) -> str:
+        """The address of the worker started as `name`."""
+        from distributed import Client
+
+        with Client(self.address, timeout=START_TIMEOUT) as c:
+            found = [a for a, w in c.scheduler_info()["workers"].items() if w["name"] == name]
+        assert len(found) == 1, f"worker {name}: {found}"
+        return found[0]
+
+    def close(self) -> None:
+        """End every process started (and its process group): the workers first (a worker
+        told to stop while its scheduler closes can hang), SIGKILL after 20 s."""
+        for group in (self.procs[1:], self.procs[:1]):
+            for p in group:
+                if p.poll() is None:
+                    _signal_group(p, signal.SIGTERM)
+            deadline = time.monotonic() + 20
+            for p in group:
+                try:
+                    p.wait(max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    _signal_group(p, signal.SIGKILL)
+                    p.wait(10)
+
+
+def _signal_group(p: subprocess.Popen, sig: int) -> None:
+    try:
+        os.killpg(p.pid, sig)
+    except ProcessLookupError:
+        pass
+
+
+# In a mount namespace: site-packages replaced by a tmpfs into which every entry but this
+# project's (its dist-info, an editable install's .pth and finder) is bind-mounted back.
+_SITE_WITHOUT_PROJECT = """stash=$(mktemp -d); mount --bind {site} "$stash"
+mount -t tmpfs tmpfs {site}
+for e in "$stash"/* "$stash"/.[!.]*; do
+  [ -e "$e" ] || continue; n=$(basename "$e")
+  case "$n" in fingerfmu-*|__editable__*fingerfmu*) continue;; esac
+  if [ -d "$e" ]; then mkdir {site}/"$n"; else touch {site}/"$n"; fi
+  mount --bind "$e" {site}/"$n"
+done"""
+
+
+def _site_packages() -> str:
+    """The site-packages folder this project is installed in."""
+    import importlib.metadata
+
+    dist = importlib.metadata.distribution("fingerfmu")
+    for entry in map(Path, sys.path):
+        if entry.name == "site-packages" and list(entry.glob("fingerfmu-*.dist-info")):
+            return str(entry)
+    raise RuntimeError(f"fingerfmu {dist.version} is not in a site-packages folder on {sys.path}")
+
+
+@contextmanager
+def process_cluster(root: Path, scheduler_env: dict[str, str] | None = None
+                    ) -> Iterator[ProcessCluster]:
+    cluster = ProcessCluster(root, scheduler_env)
+    try:
+        yield cluster
+    finally:
+        cluster.close()
+
+
+needs_root = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("unshare") is None,
+                                reason="hiding a folder from a worker needs root and unshare")
+
+
+# The same 24 mismatch runs of the full 10 s cubic (about 0.1 s each, so that a sweep lasts
+# long enough to be watched and interrupted) for every cluster test, against one local
+# sweep of them.
+SPECS = mismatch_specs(24, 0.2, seed=11)
+STOP = 10.0
+
+
+@pytest.fixture(scope="module")
+def local_rows(fmus) -> list[dict]:
+    rows, _ = run_sweep(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP, workers=1,
+                        progress=False)
+    assert len(rows) == len(SPECS) and any(r["status"] == "ok" for r in rows)
+    return rows
+
+
+@pytest.fixture(scope="module")
+def hidden_cluster(fmus, tmp_path_factory) -> Iterator[ProcessCluster]:
+    """A scheduler and one worker started apart; the worker in its own folder and mount
+    namespace, where the folder holding the client's FMUs is an empty tmpfs."""
+    with process_cluster(tmp_path_factory.mktemp("cluster")) as cluster:
+        cluster.add_worker("hidden", hide_dirs=(fmus["dir"],))
+        cluster.wait_for_workers(1)
+        yield cluster
+
+
+class SweepThread(threading.Thread):
+    """run_sweep in a thread, so that the test can watch or break the cluster meanwhile."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(daemon=True)
+        self.args_, self.kwargs_ = args, kwargs
+        self.result: tuple[list[dict], float] | None = None
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            self.result = run_sweep(*self.args_, progress=False, **self.kwargs_)
+        except BaseException as exc:  # noqa: BLE001 - handed to the test
+            self.error = exc
+
+    def outcome(self, timeout: float = 300.0) -> tuple[list[dict], float]:
+        self.join(timeout)
+        assert not self.is_alive(), f"the sweep did not end within {timeout} s"
+        if self.error is not None:
+            raise self.error
+        assert self.result is not None
+        return self.result
+
+
+@pytest.mark.slow
+@needs_root
+def test_sweep_on_a_separate_worker_that_cannot_see_the_clients_fmus(fmus, hidden_cluster,
+                                                                    local_rows):
+    from distributed import Client
+
+    with Client(hidden_cluster.address) as c:
+        ((exists, listing, cwd),) = c.run(
+            lambda p, d: (os.path.exists(p), os.listdir(d), os.getcwd()),
+            str(fmus["plant"]), str(fmus["dir"])).values()
+    assert Path(fmus["plant"]).is_file()  # here, the FMUs are there
+    assert not exists and listing == []  # on the worker, their folder is empty
+    assert Path(cwd) == hidden_cluster.root / "hidden" != Path.cwd()
+    worker_tmp = hidden_cluster.root / "hidden" / "tmp"
+    sweep = SweepThread(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+                        scheduler=hidden_cluster.address)
+    sweep.start()
+    fmu_files: set[Path] = set()
+    extractions: set[str] = set()
+    while sweep.is_alive():  # what the worker holds in its own temporary folder meanwhile
+        fmu_files |= {p.relative_to(worker_tmp)
+                      for p in worker_tmp.glob("fingerfmu-fmus-*/*/*.fmu")}
+        extractions |= {p.name for p in worker_tmp.glob("cosim_plant_*")}
+        time.sleep(0.01)
+    rows, rate = sweep.outcome()
+    assert rows == local_rows  # every figure and message equal, run by run
+    assert rate > 0
+    # each FMU went there once, as a file named by its digest, in one folder of the worker's
+    digests = {FmuFile.read(fmus[k]).digest: Path(fmus[k]).name for k in ("plant", "controller")}
+    assert {(p.parent.name, p.name) for p in fmu_files} == set(digests.items())
+    assert len({p.parts[0] for p in fmu_files}) == 1
+    # the plant was unzipped and instantiated once, then reset for the next run, except
+    # after a failed run (whose FMUs are freed): without that reuse there would be one per run
+    failed = sum(r["status"] != "ok" for r in rows)
+    assert 1 <= len(extractions) <= 1 + failed < len(SPECS) / 2
+    assert list(worker_tmp.iterdir()) == []  # and everything freed at the end
+
+
+def _cosim(*args: str, cwd: Path) -> tuple[subprocess.CompletedProcess, float]:
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=cwd, capture_output=True,
+                       text=True, timeout=300, stdin=subprocess.DEVNULL)
+    return p, time.monotonic() - t0
+
+
+# The command's own start (Python, dask, numpy, matplotlib imports) on a loaded 2-core
+# machine takes 2-5 s; Dask's default connect timeout (30 s) would exceed this margin.
+START_MARGIN = 15.0
+
+
+@pytest.mark.slow
+@needs_root
+def test_sweep_exit_status(fmus, hidden_cluster, tmp_path):
+    fmu_args = ["--plant", str(fmus["plant"]), "--controller", str(fmus["controller"]),
+                "--stop-time", "0.5", "--out", str(tmp_path / "out")]
+    address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
+    p, elapsed = _cosim("sweep", "--scheduler", address, "--connect-timeout", "3", *fmu_args,
+                        cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    assert f"cannot reach the Dask scheduler at {address} within 3 s" in p.stderr
+    assert elapsed < 3 + START_MARGIN
+    # one run of two fails (lambda < 0 is refused by the controller FMU): 1
+    p, _ = _cosim("sweep", "--study", "gains", "--lambdas=-1,3.4", "--k1s", "28", "--scheduler",
+                  hidden_cluster.address, *fmu_args, cwd=tmp_path)
+    assert p.returncode == 1, p.stderr
+    with open(tmp_path / "out" / "sweep_gains.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["lambda"], r["status"]) for r in rows] == [("-1.0", "failed"), ("3.4", "ok")]
+    assert "2 runs (1 not ok)" in p.stdout and "run 0 failed" in p.stderr
+    # every run ok: 0
+    p, _ = _cosim("sweep", "--study", "gains", "--lambdas", "3.4", "--k1s", "14,28",
+                  "--scheduler", hidden_cluster.address, *fmu_args, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "2 runs (0 not ok)" in p.stdout
+
+
+def _watch_until(address: str, worker: str, done: int, timeout: float = 120.0) -> list:
+    """Wait until `done` runs are finished and `worker` is running one; its runs then."""
+    from distributed import Client
+
+    with Client(address) as c:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            finished = c.run_on_scheduler(
+                lambda dask_scheduler: sum(ts.state == "memory" and ts.prefix.name == "run_one"
+                                           for ts in dask_scheduler.tasks.values()))
+            busy = c.processing().get(worker, [])
+            if finished >= done and busy:
+                return list(busy)
+            time.sleep(0.02)
+    raise AssertionError(f"not {done} runs done with {worker} busy within {timeout} s")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("allowed_failures", [None, 0], ids=["retried", "failed-row"])
+def test_a_worker_killed_mid_sweep_loses_no_row(fmus, local_rows, tmp_path, allowed_failures):
+    """SIGKILL of a worker while it runs a run: with Dask's default (a run may see 3
+    workers die) its runs are run again on the other worker, every row as the local
+    sweep's; with allowed-failures 0 on the scheduler the run it was running is a failed
+    row saying that its worker died, and every other row is the local sweep's."""
+    env = ({} if allowed_failures is None
+           else {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": str(allowed_failures)})
+    with process_cluster(tmp_path, env) as cluster:
+        cluster.add_worker("a")
+        cluster.add_worker("b")
+        cluster.wait_for_workers(2)
+        victim = cluster.address_of("b")
+        sweep = SweepThread(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+                            scheduler=cluster.address)
+        sweep.start()
+        running = _watch_until(cluster.address, victim, done=3)
+        cluster.workers["b"].kill()
+        rows, _ = sweep.outcome()
+    assert running  # b was running a run when it died
+    assert [r["run"] for r in rows] == list(range(len(SPECS)))
+    if allowed_failures is None:
+        assert rows == local_rows
+    else:
+        killed = [r for r in rows if r != local_rows[r["run"]]]
+        assert killed, "the run on the killed worker should be a failed row"
+        for r in killed:
+            assert r["status"] == "error" and r["message"].startswith("KilledWorker")
+            assert victim in r["message"]
+
+
+@pytest.mark.slow
+def test_a_lost_scheduler_ends_the_sweep_with_every_row(fmus, local_rows, tmp_path):
+    with process_cluster(tmp_path) as cluster:
+        cluster.add_worker("a")
+        cluster.wait_for_workers(1)
+        sweep = SweepThread(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+                            scheduler=cluster.address, connect_timeout=3)
+        sweep.start()
+        _watch_until(cluster.address, cluster.address_of("a"), done=3)
+        cluster.procs[0].kill()  # the scheduler
+        t0 = time.monotonic()
+        with pytest.raises(SweepError) as caught:
+            sweep.outcome()
+        elapsed = time.monotonic() - t0
+    assert f"lost the Dask scheduler at {cluster.address}" in str(caught.value)
+    assert elapsed < 3 + 10  # within the connect timeout, 10 s margin for a busy machine
+    rows = caught.value.rows
+    assert sorted(r["run"] for r in rows) == list(range(len(SPECS)))
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert len(ok) >= 3 and all(r == local_rows[r["run"]] for r in ok)
+    assert all("lost the Dask scheduler" in r["message"] for r in rows if r["status"] != "ok")
+
+
+@pytest.mark.slow
+@needs_root
+def test_a_worker_without_the_project_or_with_other_sources_stops_the_sweep(fmus, tmp_path):
+    import cosim
+    import fmu_src
+
+    other = tmp_path / "other"  # the project with one line changed, found first on that worker
+    for pkg in (cosim, fmu_src):
+        shutil.copytree(Path(pkg.__file__).parent, other / pkg.__name__,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    with open(other / "cosim" / "sweep.py", "a") as f:
+        f.write("# changed\n")
+    with process_cluster(tmp_path / "cluster") as cluster:
+        cluster.add_worker("bare", without_project=True)
+        cluster.add_worker("other", env={"PYTHONPATH": str(other)})
+        cluster.wait_for_workers(2)
+        bare, changed = cluster.address_of("bare"), cluster.address_of("other")
+        with pytest.raises(SweepError) as caught:
+            run_sweep(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+                      scheduler=cluster.address, progress=False)
+        from distributed import Client
+
+        with Client(cluster.address) as c:
+            submitted = c.run_on_scheduler(
+                lambda dask_scheduler: "run_one" in dask_scheduler.task_prefixes)
+    message = str(caught.value)
+    mine = project_fingerprint()
+    assert describe(mine) in message
+    assert f"worker {bare} has the fingerfmu project is not installed" in message
+    line = next(ln for ln in message.splitlines() if changed in ln)
+    assert f"fingerfmu {mine['version']} (sources " in line and mine["sources"] not in line
+    assert not submitted  # stopped before any run was sent
