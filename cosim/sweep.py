@@ -353,8 +353,6 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
     import queue
     from concurrent.futures import CancelledError
 
-    from distributed.scheduler import KilledWorker
-
     finished: queue.Queue = queue.Queue()
     for fut in futures:  # called in a thread of Dask's when the run ends, errs or is cancelled
         fut.add_done_callback(finished.put)
@@ -381,13 +379,11 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
                     continue
                 try:
                     row = fut.result()
-                except KilledWorker as exc:
-                    row = _failed_row(futures[fut], f"KilledWorker: {exc}")
                 except CancelledError as exc:
                     if client.status != "running":
                         raise lost(f"lost {where} ({type(exc).__name__}: {exc})") from exc
                     row = _failed_row(futures[fut], f"cancelled: {exc}")
-                except Exception as exc:  # noqa: BLE001 - any other loss is a failed row
+                except Exception as exc:  # noqa: BLE001 - KilledWorker (workers died running it)
                     row = _failed_row(futures[fut], f"{type(exc).__name__}: {exc}")
                 pending.discard(fut)
                 rows.append(row)
