@@ -165,10 +165,12 @@ def unfit_workers(mine: dict[str, str], theirs: dict[str, object]) -> list[str]:
         if isinstance(fp, BaseException):
             lines.append(f"worker {address}: the version check failed there "
                          f"({type(fp).__name__}: {fp})")
-        elif not isinstance(fp, dict) or "error" in fp or \
-                (fp.get("version"), fp.get("sources")) != (mine["version"], mine["sources"]):
-            text = describe(fp) if isinstance(fp, dict) else repr(fp)
-            lines.append(f"worker {address} has {text}")
+        elif not isinstance(fp, dict):
+            lines.append(f"worker {address}: the version check returned {fp!r}")
+        elif "error" in fp:
+            lines.append(f"worker {address}: {describe(fp)}")
+        elif (fp.get("version"), fp.get("sources")) != (mine["version"], mine["sources"]):
+            lines.append(f"worker {address} has {describe(fp)}")
     return lines
 
 

@@ -448,7 +448,36 @@ def test_a_worker_without_the_project_or_with_other_sources_stops_the_sweep(fmus
     message = str(caught.value)
     mine = project_fingerprint()
     assert describe(mine) in message
-    assert f"worker {bare} has the fingerfmu project is not installed" in message
+    assert f"worker {bare}: the fingerfmu project is not installed" in message
     line = next(ln for ln in message.splitlines() if changed in ln)
     assert f"fingerfmu {mine['version']} (sources " in line and mine["sources"] not in line
     assert not submitted  # stopped before any run was sent
+
+
+@pytest.mark.slow
+def test_no_worker_left_fails_the_runs_not_done_and_no_worker_stops_a_sweep(fmus, local_rows,
+                                                                             tmp_path):
+    with process_cluster(tmp_path) as cluster:
+        cluster.add_worker("a")
+        cluster.wait_for_workers(1)
+        sweep = SweepThread(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+                            scheduler=cluster.address, worker_timeout=2)
+        sweep.start()
+        _watch_until(cluster.address, cluster.address_of("a"), done=3)
+        cluster.workers["a"].kill()  # the only worker
+        t0 = time.monotonic()
+        rows, _ = sweep.outcome()
+        elapsed = time.monotonic() - t0
+        assert [r["run"] for r in rows] == list(range(len(SPECS)))
+        ok = [r for r in rows if r == local_rows[r["run"]]]
+        gone = [r for r in rows if r["message"] == f"no worker on the Dask scheduler at "
+                                                  f"{cluster.address} for 2 s"]
+        assert len(ok) >= 3 and gone and len(ok) + len(gone) == len(SPECS)
+        assert all(r["status"] == "error" for r in gone)
+        assert elapsed < 2 + 10  # the timeout, plus 1 s polling and a busy machine's margin
+        t0 = time.monotonic()
+        with pytest.raises(SweepError, match=f"no worker joined the Dask scheduler at "
+                                             f"{cluster.address} within 2 s"):
+            run_sweep(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+                      scheduler=cluster.address, worker_timeout=2, progress=False)
+        assert time.monotonic() - t0 < 2 + 10

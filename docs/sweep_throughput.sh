@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Runs per second of `cosim sweep` through a Dask scheduler started apart (as on a
+# cluster), with 1, 2 and 4 worker processes of one thread each, for the two pythonfmu
+# FMUs and for the native plant with the Python controller. Everything on 127.0.0.1.
+# Usage, from the project folder with the project installed:
+#   bash docs/sweep_throughput.sh [RUNS (default 128)] [BUILD_DIR (default build)]
+set -euo pipefail
+runs=${1:-128}
+build=$(realpath -m "${2:-build}")
+python build_fmu.py --out "$build" >/dev/null
+work=$(mktemp -d)
+port=$(python -c "import socket; s = socket.socket(); s.bind(('127.0.0.1', 0)); print(s.getsockname()[1])")
+addr=tcp://127.0.0.1:$port
+cleanup() { kill $(jobs -p) 2>/dev/null || true; wait || true; rm -rf "$work"; }
+trap cleanup EXIT
+(cd "$work" && exec dask scheduler --host 127.0.0.1 --port "$port" --no-dashboard \
+    >scheduler.log 2>&1) &
+workers() {  # wait until the scheduler has exactly $1 workers
+    python -c "
+from distributed import Client
+with Client('$addr', timeout=60) as c:
+    while len(c.nthreads()) != $1:
+        import time; time.sleep(0.2)"
+}
+echo "runs  workers  plant                  runs/s"
+for n in 1 2 4; do
+    (cd "$work" && exec dask worker "$addr" --nworkers "$n" --nthreads 1 --no-dashboard \
+        >"workers$n.log" 2>&1) &
+    wpid=$!
+    workers "$n"
+    for plant in FingerPlant FingerPlantNative; do
+        line=$(cd "$work" && cosim sweep --scheduler "$addr" --runs "$runs" --stop-time 10 \
+            --plant "$build/$plant.fmu" --controller "$build/BacksteppingController.fmu" \
+            --out "$work/out" 2>>"$work/sweep.log" | tail -1) || true  # exit 1: some runs failed
+        rate=$(sed -n 's/.*: \([0-9.]*\) runs\/s.*/\1/p' <<<"$line")
+        printf "%-5s %-8s %-22s %s    (%s)\n" "$runs" "$n" "$plant" "$rate" "${line%%;*}"
+    done
+    kill "$wpid"
+    wait "$wpid" || true
+    workers 0
+done
