@@ -122,14 +122,17 @@ class ProcessCluster:
         return p
 
     def add_worker(self, name: str, hide_dirs: tuple[Path, ...] = (),
-                   without_project: bool = False, env: dict[str, str] | None = None) -> Path:
+                   without_project: bool = False, env: dict[str, str] | None = None,
+                   nanny: bool = False) -> Path:
         """Start a worker (one thread, no nanny) in its folder root/name, its TMPDIR there
         too; returns the folder. hide_dirs: folders it sees empty; without_project: it sees
-        its site-packages without this project's entries (as if never installed)."""
+        its site-packages without this project's entries (as if never installed); nanny:
+        under a nanny process, which starts the worker again when it dies."""
         folder = self.root / name
         (folder / "tmp").mkdir(parents=True)
         cmd = [sys.executable, "-m", "dask", "worker", self.address, "--name", name,
-               "--nthreads", "1", "--no-nanny", "--host", "127.0.0.1", "--no-dashboard",
+               "--nthreads", "1", "--nanny" if nanny else "--no-nanny", "--host", "127.0.0.1",
+               "--no-dashboard",
                "--local-directory", str(folder / "dask")]
         if hide_dirs or without_project:
             mounts = [f"mount -t tmpfs -o size=1m tmpfs {shlex.quote(str(d))}" for d in hide_dirs]
@@ -395,6 +398,29 @@ def test_a_worker_killed_mid_sweep_loses_no_row(fmus, local_rows, tmp_path, allo
         for r in killed:
             assert r["status"] == "error" and r["message"].startswith("KilledWorker")
             assert victim in r["message"]
+
+
+@pytest.mark.slow
+def test_a_worker_started_again_gets_the_fmus_and_finishes_the_sweep(fmus, local_rows, tmp_path):
+    """The only worker, under a nanny, killed mid-sweep: the nanny starts a new worker
+    process, which gets the FMUs from the scheduler as it joins and runs the rest."""
+    from distributed import Client
+
+    with process_cluster(tmp_path) as cluster:
+        cluster.add_worker("n", nanny=True)
+        cluster.wait_for_workers(1)
+        with Client(cluster.address) as c:
+            ((first, pid),) = c.run(os.getpid).items()
+        sweep = SweepThread(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+                            scheduler=cluster.address)
+        sweep.start()
+        _watch_until(cluster.address, first, done=3)
+        os.kill(pid, signal.SIGKILL)
+        rows, _ = sweep.outcome()
+        with Client(cluster.address) as c:
+            ((second, pid_after),) = c.run(os.getpid).items()
+    assert pid_after != pid and second != first  # a new worker process did the rest
+    assert rows == local_rows
 
 
 @pytest.mark.slow
