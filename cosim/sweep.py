@@ -131,7 +131,7 @@ def _fingerprint_function():
                 return {**out, "error": f"fingerfmu {out['version']} is installed but its "
                                         f"package {package} cannot be imported"}
             root = list(spec.submodule_search_locations)[0]
-            for folder, dirs, files in sorted(_os.walk(root)):
+            for folder, dirs, files in _os.walk(root):  # top-down, in sorted order
                 dirs[:] = sorted(d for d in dirs if d != "__pycache__")
                 for f in sorted(files):
                     if f.endswith((".py", ".c")):
