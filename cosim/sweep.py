@@ -107,7 +107,9 @@ def _fingerprint_function():
     """A function, pickled by value (it is local), that tells which version of this project
     a process has: {"version": ..., "sources": digest of the packages' sources, "python":
     ...}; "error" instead when the project is not installed there. It imports nothing of
-    the project, so it runs on a worker that lacks it."""
+    the project, so it runs on a worker that lacks it. In a process that has imported this
+    module, the answer is the one of that import (the code it runs, even if the files have
+    changed since)."""
 
     def fingerprint() -> dict[str, str]:
         import hashlib as _hashlib
@@ -115,7 +117,11 @@ def _fingerprint_function():
         import importlib.util as _util
         import os as _os
         import platform as _platform
+        import sys as _sys
 
+        loaded = getattr(_sys.modules.get("cosim.sweep"), "FINGERPRINT_AT_IMPORT", None)
+        if loaded is not None:
+            return dict(loaded)
         out = {"python": _platform.python_version()}
         try:
             out["version"] = _metadata.version("fingerfmu")
@@ -146,8 +152,12 @@ def _fingerprint_function():
 
 
 def project_fingerprint() -> dict[str, str]:
-    """This process's version of the project (see `_fingerprint_function`)."""
-    return _fingerprint_function()()
+    """This process's version of the project, as it was when this module was imported
+    (see `_fingerprint_function`)."""
+    return dict(FINGERPRINT_AT_IMPORT)
+
+
+FINGERPRINT_AT_IMPORT: dict[str, str] = _fingerprint_function()()
 
 
 def describe(fp: dict[str, str]) -> str:
@@ -218,7 +228,7 @@ class FmuPlugin(WorkerPlugin):
         self._lock = threading.Lock()
         mine = project_fingerprint()
         if unfit_workers(self.fingerprint, {worker.address: mine}):
-            self.problem = (f"worker {worker.address} has {describe(mine)}, the client "
+            self.problem = (f"worker {worker.address}: {describe(mine)}; the client: "
                             f"{describe(self.fingerprint)}")
             self.fmus = ()
             return

@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # Runs per second of `cosim sweep` through a Dask scheduler started apart (as on a
 # cluster), with 1, 2 and 4 worker processes of one thread each, for the two pythonfmu
-# FMUs and for the native plant with the Python controller. Everything on 127.0.0.1.
+# FMUs, the native plant with the Python controller, and the two native FMUs. Everything
+# on 127.0.0.1.
 # Usage, from the project folder with the project installed:
-#   bash docs/sweep_throughput.sh [RUNS (default 128)] [BUILD_DIR (default build)]
+#   bash docs/sweep_throughput.sh [RUNS (default 128)] [BUILD_DIR (default build)] [ROUNDS (default 1)]
+# Each round sweeps every pair in turn, so that a change of the machine's speed falls on all.
 set -euo pipefail
 runs=${1:-128}
 build=$(realpath -m "${2:-build}")
+rounds=${3:-1}
 python build_fmu.py --out "$build" >/dev/null
 work=$(mktemp -d)
 port=$(python -c "import socket; s = socket.socket(); s.bind(('127.0.0.1', 0)); print(s.getsockname()[1])")
@@ -22,18 +25,21 @@ with Client('$addr', timeout=60) as c:
     while len(c.nthreads()) != $1:
         import time; time.sleep(0.2)"
 }
-echo "runs  workers  plant                  runs/s"
+echo "runs  workers  plant + controller                             runs/s"
 for n in 1 2 4; do
     (cd "$work" && exec dask worker "$addr" --nworkers "$n" --nthreads 1 --no-dashboard \
         >"workers$n.log" 2>&1) &
     wpid=$!
     workers "$n"
-    for plant in FingerPlant FingerPlantNative; do
+    for round in $(seq "$rounds"); do
+    for pair in FingerPlant+BacksteppingController FingerPlantNative+BacksteppingController \
+                FingerPlantNative+BacksteppingControllerNative; do
         line=$(cd "$work" && cosim sweep --scheduler "$addr" --runs "$runs" --stop-time 10 \
-            --plant "$build/$plant.fmu" --controller "$build/BacksteppingController.fmu" \
+            --plant "$build/${pair%+*}.fmu" --controller "$build/${pair#*+}.fmu" \
             --out "$work/out" 2>>"$work/sweep.log" | tail -1) || true  # exit 1: some runs failed
         rate=$(sed -n 's/.*: \([0-9.]*\) runs\/s.*/\1/p' <<<"$line")
-        printf "%-5s %-8s %-22s %s    (%s)\n" "$runs" "$n" "$plant" "$rate" "${line%%;*}"
+        printf "%-5s %-8s %-46s %s    (%s)\n" "$runs" "$n" "$pair" "$rate" "${line%%;*}"
+    done
     done
     kill "$wpid"
     wait "$wpid" || true

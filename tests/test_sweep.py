@@ -7,6 +7,7 @@ exit status says whether every run was ok (0), some failed (1) or the sweep coul
 from __future__ import annotations
 
 import csv
+import importlib
 import json
 import os
 import shlex
@@ -449,25 +450,33 @@ def test_a_lost_scheduler_ends_the_sweep_with_every_row(fmus, local_rows, tmp_pa
 @pytest.mark.slow
 @needs_root
 def test_a_worker_without_the_project_or_with_other_sources_stops_the_sweep(fmus, tmp_path):
+    from distributed import Client
+
     import cosim
     import fmu_src
 
-    other = tmp_path / "other"  # the project with one line changed, found first on that worker
-    for pkg in (cosim, fmu_src):
-        shutil.copytree(Path(pkg.__file__).parent, other / pkg.__name__,
-                        ignore=shutil.ignore_patterns("__pycache__"))
-    with open(other / "cosim" / "sweep.py", "a") as f:
-        f.write("# changed\n")
+    original = (Path(cosim.__file__).parent / "sweep.py").read_text()
+    copies = {}
+    for name in ("other", "stale"):  # the project with one line changed, first on that worker
+        copies[name] = tmp_path / name
+        for pkg in (cosim, fmu_src):
+            shutil.copytree(Path(pkg.__file__).parent, copies[name] / pkg.__name__,
+                            ignore=shutil.ignore_patterns("__pycache__"))
+        (copies[name] / "cosim" / "sweep.py").write_text(original + "# changed\n")
     with process_cluster(tmp_path / "cluster") as cluster:
         cluster.add_worker("bare", without_project=True)
-        cluster.add_worker("other", env={"PYTHONPATH": str(other)})
-        cluster.wait_for_workers(2)
-        bare, changed = cluster.address_of("bare"), cluster.address_of("other")
+        for name, copy in copies.items():
+            cluster.add_worker(name, env={"PYTHONPATH": str(copy)})
+        cluster.wait_for_workers(3)
+        bare, changed, stale = (cluster.address_of(n) for n in ("bare", "other", "stale"))
+        # "stale" imports the changed code, then its files become this client's again: it
+        # still runs the changed code, and the check must say so
+        with Client(cluster.address) as c:
+            c.run(importlib.import_module, "cosim.sweep", workers=[stale])
+        (copies["stale"] / "cosim" / "sweep.py").write_text(original)
         with pytest.raises(SweepError) as caught:
             run_sweep(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
                       scheduler=cluster.address, progress=False)
-        from distributed import Client
-
         with Client(cluster.address) as c:
             submitted = c.run_on_scheduler(
                 lambda dask_scheduler: "run_one" in dask_scheduler.task_prefixes)
@@ -475,8 +484,9 @@ def test_a_worker_without_the_project_or_with_other_sources_stops_the_sweep(fmus
     mine = project_fingerprint()
     assert describe(mine) in message
     assert f"worker {bare}: the fingerfmu project is not installed" in message
-    line = next(ln for ln in message.splitlines() if changed in ln)
-    assert f"fingerfmu {mine['version']} (sources " in line and mine["sources"] not in line
+    for address in (changed, stale):
+        line = next(ln for ln in message.splitlines() if address in ln)
+        assert f"fingerfmu {mine['version']} (sources " in line and mine["sources"] not in line
     assert not submitted  # stopped before any run was sent
 
 
