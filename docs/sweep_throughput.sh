@@ -25,7 +25,14 @@ with Client('$addr', timeout=60) as c:
     while len(c.nthreads()) != $1:
         import time; time.sleep(0.2)"
 }
-echo "runs  workers  plant + controller                             runs/s"
+cpu() {  # CPU seconds the workers have used so far (they are idle between sweeps)
+    python -c "
+import time
+from distributed import Client
+with Client('$addr', timeout=60) as c:
+    print(sum(c.run(time.process_time).values()))"
+}
+echo "runs  workers  plant + controller                             runs/s  worker CPU ms/run"
 for n in 1 2 4; do
     (cd "$work" && exec dask worker "$addr" --nworkers "$n" --nthreads 1 --no-dashboard \
         >"workers$n.log" 2>&1) &
@@ -34,11 +41,13 @@ for n in 1 2 4; do
     for round in $(seq "$rounds"); do
     for pair in FingerPlant+BacksteppingController FingerPlantNative+BacksteppingController \
                 FingerPlantNative+BacksteppingControllerNative; do
+        before=$(cpu)
         line=$(cd "$work" && cosim sweep --scheduler "$addr" --runs "$runs" --stop-time 10 \
             --plant "$build/${pair%+*}.fmu" --controller "$build/${pair#*+}.fmu" \
             --out "$work/out" 2>>"$work/sweep.log" | tail -1) || true  # exit 1: some runs failed
+        ms=$(python -c "print(f'{($(cpu) - $before) / $runs * 1000:.0f}')")
         rate=$(sed -n 's/.*: \([0-9.]*\) runs\/s.*/\1/p' <<<"$line")
-        printf "%-5s %-8s %-46s %s    (%s)\n" "$runs" "$n" "$pair" "$rate" "${line%%;*}"
+        printf "%-5s %-8s %-46s %-7s %-6s (%s)\n" "$runs" "$n" "$pair" "$rate" "$ms" "${line%%;*}"
     done
     done
     kill "$wpid"
