@@ -77,8 +77,8 @@ def gain_specs(lams: list[float], k1s: list[float]) -> list[RunSpec]:
 
 class SweepError(RuntimeError):
     """The sweep cannot go on: the scheduler cannot be reached or was lost, no worker
-    joined, or a worker lacks this project or has another version of it. `rows` holds
-    the rows obtained before, if any (every run accounted for: the rest failed)."""
+    joined, or a worker lacks this project or has another version of it. `rows`, when the
+    sweep had started: one per run in run order, those not done failed with the reason."""
 
     def __init__(self, message: str, rows: list[dict] | None = None) -> None:
         super().__init__(message)
@@ -378,7 +378,8 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
     alone_since: float | None = None
 
     def lost(reason: str) -> SweepError:
-        return SweepError(reason, rows + [_failed_row(futures[f], reason) for f in pending])
+        every = rows + [_failed_row(futures[f], reason) for f in pending]
+        return SweepError(reason, sorted(every, key=lambda r: r["run"]))
 
     try:
         while pending:

@@ -337,6 +337,7 @@ def test_sweep_exit_status(fmus, hidden_cluster, tmp_path):
     assert p.returncode == 2, p.stderr
     assert f"cannot reach the Dask scheduler at {address} within 3 s" in p.stderr
     assert elapsed < 3 + START_MARGIN
+    assert not (tmp_path / "out").exists()  # nothing written
     # one run of two fails (lambda < 0 is refused by the controller FMU): 1
     p, _ = _cosim("sweep", "--study", "gains", "--lambdas=-1,3.4", "--k1s", "28", "--scheduler",
                   hidden_cluster.address, *fmu_args, cwd=tmp_path)
@@ -425,26 +426,43 @@ def test_a_worker_started_again_gets_the_fmus_and_finishes_the_sweep(fmus, local
 
 
 @pytest.mark.slow
-def test_a_lost_scheduler_ends_the_sweep_with_every_row(fmus, local_rows, tmp_path):
-    with process_cluster(tmp_path) as cluster:
+def test_a_lost_scheduler_ends_the_sweep_with_every_row_and_exit_2(fmus, local_rows, tmp_path):
+    """`cosim sweep` whose scheduler is killed mid-sweep: exit 2 soon after, naming it; the
+    CSV has a row for every run, those done as the local sweep's, the others failed."""
+    with process_cluster(tmp_path / "cluster") as cluster:
         cluster.add_worker("a")
         cluster.wait_for_workers(1)
-        sweep = SweepThread(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
-                            scheduler=cluster.address, connect_timeout=3)
-        sweep.start()
-        _watch_until(cluster.address, cluster.address_of("a"), done=3)
-        cluster.procs[0].kill()  # the scheduler
-        t0 = time.monotonic()
-        with pytest.raises(SweepError) as caught:
-            sweep.outcome()
-        elapsed = time.monotonic() - t0
-    assert f"lost the Dask scheduler at {cluster.address}" in str(caught.value)
-    assert elapsed < 3 + 10  # within the connect timeout, 10 s margin for a busy machine
-    rows = caught.value.rows
-    assert sorted(r["run"] for r in rows) == list(range(len(SPECS)))
-    ok = [r for r in rows if r["status"] == "ok"]
-    assert len(ok) >= 3 and all(r == local_rows[r["run"]] for r in ok)
-    assert all("lost the Dask scheduler" in r["message"] for r in rows if r["status"] != "ok")
+        out = tmp_path / "out"
+        cmd = [sys.executable, "-m", "cosim.cli", "sweep", "--scheduler", cluster.address,
+               "--runs", str(len(SPECS)), "--seed", "11", "--spread", "0.2", "--stop-time",
+               str(STOP), "--connect-timeout", "3", "--plant", str(fmus["plant"]),
+               "--controller", str(fmus["controller"]), "--out", str(out)]
+        with subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              stdin=subprocess.DEVNULL, text=True) as sweep:
+            try:
+                _watch_until(cluster.address, cluster.address_of("a"), done=3)
+                cluster.procs[0].kill()  # the scheduler
+                t0 = time.monotonic()
+                stdout, stderr = sweep.communicate(timeout=120)
+                elapsed = time.monotonic() - t0
+            finally:
+                sweep.kill()
+    assert sweep.returncode == 2, stderr
+    assert f"cosim: lost the Dask scheduler at {cluster.address}" in stderr
+    assert elapsed < 3 + 10  # noticed at once; 3 s connect timeout, 10 s for a busy machine
+    with open(out / "sweep_mismatch.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["run"]) for r in rows] == list(range(len(SPECS)))
+    done = lost = 0
+    for r in rows:
+        if r["message"].startswith(f"lost the Dask scheduler at {cluster.address}"):
+            assert r["status"] == "error"
+            lost += 1
+        else:  # as the local sweep wrote it
+            mine = local_rows[int(r["run"])]
+            assert r == {k: "" if mine.get(k) is None else str(mine[k]) for k in r}
+            done += 1
+    assert done >= 3 and lost >= 1
 
 
 @pytest.mark.slow
