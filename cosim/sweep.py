@@ -85,6 +85,11 @@ class SweepError(RuntimeError):
         self.rows = rows or []
 
 
+class UnfitWorker(SweepError):
+    """Raised by a run on a worker that cannot run the sweep (it joined after the start
+    with another version of this project, or without the sweep's FMUs): the sweep stops."""
+
+
 @dataclass(frozen=True)
 class FmuFile:
     """An FMU as it travels to the workers: its file name, SHA-256 digest and bytes."""
@@ -266,18 +271,20 @@ class FmuPlugin(WorkerPlugin):
 def run_one(spec: RunSpec, plugin: str, plant: str, controller: str, scenario: str, law: int,
             stop_time: float) -> dict[str, object]:
     """One closed-loop run as a row, on a Dask worker holding the FmuPlugin named `plugin`;
-    the FMUs are given by digest. Any failure is caught into the row."""
+    the FMUs are given by digest. Any failure of the run is caught into the row; a worker
+    unfit for the sweep raises UnfitWorker instead (the sweep stops: such a worker would
+    fail every run it is given, at once)."""
     from distributed import get_worker
 
+    worker = get_worker()
+    fmus = worker.plugins.get(plugin)
+    if not isinstance(fmus, FmuPlugin):
+        raise UnfitWorker(f"worker {worker.address} has not received the sweep's FMUs "
+                          f"(no worker plugin {plugin})")
+    if fmus.problem is not None:
+        raise UnfitWorker(fmus.problem)
     row: dict[str, object] = {"run": spec.index, **dict(spec.controller)}
     try:
-        worker = get_worker()
-        fmus = worker.plugins.get(plugin)
-        if not isinstance(fmus, FmuPlugin):
-            raise SweepError(f"worker {worker.address} has not received the sweep's FMUs "
-                             f"(no worker plugin {plugin})")
-        if fmus.problem is not None:
-            raise SweepError(fmus.problem)
         run = run_scenario(fmus.paths[plant], fmus.paths[controller], scenario, law,
                            stop_time=stop_time,
                            extra_start_values={"controller": dict(spec.controller)}, echo=None,
@@ -365,6 +372,8 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
     import queue
     from concurrent.futures import CancelledError
 
+    from distributed.scheduler import KilledWorker
+
     finished: queue.Queue = queue.Queue()
     for fut in futures:  # called in a thread of Dask's when the run ends, errs or is cancelled
         fut.add_done_callback(finished.put)
@@ -396,8 +405,15 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
                     if client.status != "running":
                         raise lost(f"lost {where} ({type(exc).__name__}: {exc})") from exc
                     row = _failed_row(futures[fut], f"cancelled: {exc}")
-                except Exception as exc:  # noqa: BLE001 - KilledWorker (workers died running it)
-                    row = _failed_row(futures[fut], f"{type(exc).__name__}: {exc}")
+                except KilledWorker as exc:  # the workers running it died
+                    row = _failed_row(futures[fut], f"KilledWorker: {exc}")
+                except Exception as exc:  # noqa: BLE001 - run_one keeps a run's own failures:
+                    # this is a worker that cannot run the sweep (UnfitWorker, or one that
+                    # cannot even load run_one), which would fail every run given to it
+                    client.cancel(list(pending))
+                    why = str(exc) if isinstance(exc, UnfitWorker) else \
+                        f"{type(exc).__name__}: {exc}"
+                    raise lost(f"the sweep stopped: {why}") from exc
                 pending.discard(fut)
                 rows.append(row)
                 alone_since = None

@@ -535,3 +535,52 @@ def test_no_worker_left_fails_the_runs_not_done_and_no_worker_stops_a_sweep(fmus
             run_sweep(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
                       scheduler=cluster.address, worker_timeout=2, progress=False)
         assert time.monotonic() - t0 < 2 + 10
+
+
+@pytest.mark.slow
+@needs_root
+@pytest.mark.parametrize("kind", ["other-sources", "no-project"])
+def test_a_worker_joining_mid_sweep_unfit_for_it(fmus, local_rows, tmp_path, kind):
+    """One with other sources would fail at once every run it is given: the sweep stops,
+    naming it, with the rows done so far (as the local sweep's) and the others failed.
+    One without the project cannot load the sweep's worker plugin, so Dask stops it as it
+    starts, and the sweep goes on without it."""
+    import cosim
+    import fmu_src
+
+    other = tmp_path / "other"
+    for pkg in (cosim, fmu_src):
+        shutil.copytree(Path(pkg.__file__).parent, other / pkg.__name__,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    with open(other / "cosim" / "sweep.py", "a") as f:
+        f.write("# changed\n")
+    # SPECS three times over, so that the sweep outlasts the new worker's start
+    specs = [RunSpec(i, SPECS[i % len(SPECS)].controller) for i in range(3 * len(SPECS))]
+    expected = [{**local_rows[i % len(SPECS)], "run": i} for i in range(len(specs))]
+    with process_cluster(tmp_path / "cluster") as cluster:
+        cluster.add_worker("a")
+        cluster.wait_for_workers(1)
+        sweep = SweepThread(specs, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+                            scheduler=cluster.address)
+        sweep.start()
+        _watch_until(cluster.address, cluster.address_of("a"), done=3)
+        if kind == "no-project":
+            folder = cluster.add_worker("late", without_project=True)
+            rows, _ = sweep.outcome()
+            assert rows == expected
+            assert cluster.workers["late"].wait(60) != 0  # it stopped, having run nothing
+            assert "Reason: failure-to-start-<class 'ModuleNotFoundError'>" in \
+                (folder / "log").read_text()
+            return
+        cluster.add_worker("late", env={"PYTHONPATH": str(other)})
+        with pytest.raises(SweepError) as caught:
+            sweep.outcome()
+        joined = cluster.address_of("late")
+    message = str(caught.value)
+    assert message.startswith(f"the sweep stopped: worker {joined}: fingerfmu ")
+    assert f"; the client: {describe(project_fingerprint())}" in message
+    rows = caught.value.rows
+    assert [r["run"] for r in rows] == list(range(len(specs)))
+    done = [r for r in rows if r["message"] != message]
+    assert len(done) >= 3 and all(r == expected[r["run"]] for r in done)
+    assert all(r["status"] == "error" for r in rows if r not in done)
