@@ -307,12 +307,21 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """`cosim sweep`: many runs on Dask, one CSV row each, and a plot. Exit status 0 when
     every run is ok, 1 when some run failed, 2 when the sweep could not run (bad
     arguments, scheduler unreachable or lost, no worker, a worker without this project's
-    version)."""
-    from .sweep import SweepError, gain_specs, mismatch_specs, plot_rows, run_sweep, write_rows
+    version), 130 on Ctrl-C (the rows done kept)."""
+    from .sweep import (
+        SweepError,
+        SweepInterrupted,
+        gain_specs,
+        mismatch_specs,
+        plot_rows,
+        run_sweep,
+        write_rows,
+    )
 
     if args.scheduler is None and args.workers < 1:
         raise ValueError(f"--workers = {args.workers} must be >= 1")
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    fixed = _sets(args, plant, controller)
     if args.study == "mismatch":
         specs = mismatch_specs(args.runs, args.spread, args.seed)
     else:
@@ -324,14 +333,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         rows, rate = run_sweep(specs, plant, controller, args.scenario, args.law,
                                args.stop_time, args.workers, args.scheduler,
                                connect_timeout=args.connect_timeout,
-                               worker_timeout=args.worker_timeout)
+                               worker_timeout=args.worker_timeout, start_values=fixed)
     except SweepError as exc:
         if exc.rows:
             write_rows(exc.rows, csv_path)
             print(f"cosim: wrote {csv_path} ({len(exc.rows)} rows, the runs not done failed)",
                   file=sys.stderr)
         print(f"cosim: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_INTERRUPTED if isinstance(exc, SweepInterrupted) else 2
     write_rows(rows, csv_path)
     plot_rows(rows, png_path, f"{args.study} sweep, {args.scenario}")
     failed = [r for r in rows if r["status"] != "ok"]

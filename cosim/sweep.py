@@ -42,6 +42,7 @@ from distributed import WorkerPlugin
 from fmu_src.interface import PLANT_PARAMETER_NAMES
 from fmu_src.model import FingerParameters
 
+from .interrupt import INTERRUPTED
 from .master import SlaveCache
 from .scenarios import run_scenario
 
@@ -83,6 +84,11 @@ class SweepError(RuntimeError):
     def __init__(self, message: str, rows: list[dict] | None = None) -> None:
         super().__init__(message)
         self.rows = rows or []
+
+
+class SweepInterrupted(SweepError):
+    """Ctrl-C (SIGINT, see cosim.interrupt) during the sweep: the runs not done are
+    cancelled; `rows` holds every run, those not done failed."""
 
 
 class UnfitWorker(SweepError):
@@ -269,9 +275,11 @@ class FmuPlugin(WorkerPlugin):
 
 
 def run_one(spec: RunSpec, plugin: str, plant: str, controller: str, scenario: str, law: int,
-            stop_time: float) -> dict[str, object]:
+            stop_time: float, fixed: dict[str, dict[str, float | int | bool]] | None = None
+            ) -> dict[str, object]:
     """One closed-loop run as a row, on a Dask worker holding the FmuPlugin named `plugin`;
-    the FMUs are given by digest. Any failure of the run is caught into the row; a worker
+    the FMUs are given by digest; `fixed`: start values of every run ({role: {name: value}},
+    the spec's controller values over them). Any failure of the run is caught into the row; a worker
     unfit for the sweep raises UnfitWorker instead (the sweep stops: such a worker would
     fail every run it is given, at once)."""
     from distributed import get_worker
@@ -287,7 +295,7 @@ def run_one(spec: RunSpec, plugin: str, plant: str, controller: str, scenario: s
     try:
         run = run_scenario(fmus.paths[plant], fmus.paths[controller], scenario, law,
                            stop_time=stop_time,
-                           extra_start_values={"controller": dict(spec.controller)}, echo=None,
+                           extra_start_values=_start_values(fixed, spec), echo=None,
                            cache=fmus.cache())
         m = run.metrics
         row.update(status=run.result.status,
@@ -300,6 +308,13 @@ def run_one(spec: RunSpec, plugin: str, plant: str, controller: str, scenario: s
     return row
 
 
+def _start_values(fixed: dict[str, dict] | None, spec: RunSpec) -> dict[str, dict]:
+    """A run's extra start values: the fixed ones, the spec's controller values over them."""
+    fixed = fixed or {}
+    return {"plant": dict(fixed.get("plant", {})),
+            "controller": {**fixed.get("controller", {}), **dict(spec.controller)}}
+
+
 def _failed_row(spec: RunSpec, message: str) -> dict[str, object]:
     return {"run": spec.index, **dict(spec.controller), "status": "error", "message": message}
 
@@ -307,9 +322,11 @@ def _failed_row(spec: RunSpec, message: str) -> dict[str, object]:
 def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str = "cubic",
               law: int = 2, stop_time: float = 10.0, workers: int = 2,
               scheduler: str | None = None, progress: bool = True,
-              connect_timeout: float = 10.0, worker_timeout: float = 60.0
+              connect_timeout: float = 10.0, worker_timeout: float = 60.0,
+              start_values: dict[str, dict[str, float | int | bool]] | None = None
               ) -> tuple[list[dict], float]:
     """All runs on Dask; returns one row per spec (in run order) and the runs per second.
+    `start_values` ({role: {contract name: value}}) go to every run, under the spec's.
 
     Raises SweepError (nothing run) when the scheduler cannot be reached within
     connect_timeout s, no worker is there within worker_timeout s, or a worker lacks this
@@ -347,7 +364,8 @@ def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str
         try:
             t0 = time.perf_counter()
             futures = {client.submit(run_one, s, plugin.name, files[0].digest, files[1].digest,
-                                     scenario, law, stop_time, pure=False): s for s in specs}
+                                     scenario, law, stop_time, start_values, pure=False): s
+                       for s in specs}
             rows = _collect(client, futures, where, progress, worker_timeout)
             rate = len(rows) / (time.perf_counter() - t0)
         finally:
@@ -392,8 +410,13 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
 
     try:
         while pending:
+            if INTERRUPTED.is_set():  # Ctrl-C: keep what is done, cancel the rest
+                client.cancel(list(pending))
+                every = rows + [_failed_row(futures[f], "interrupted (Ctrl-C)") for f in pending]
+                raise SweepInterrupted("sweep interrupted (Ctrl-C)",
+                                       sorted(every, key=lambda r: r["run"]))
             try:
-                fut = finished.get(timeout=1.0)
+                fut = finished.get(timeout=0.5)
             except queue.Empty:
                 fut = None
             if fut is not None:

@@ -346,11 +346,47 @@ def test_sweep_exit_status(fmus, hidden_cluster, tmp_path):
         rows = list(csv.DictReader(f))
     assert [(r["lambda"], r["status"]) for r in rows] == [("-1.0", "failed"), ("3.4", "ok")]
     assert "2 runs (1 not ok)" in p.stdout and "run 0 failed" in p.stderr
-    # every run ok: 0
+    # every run ok: 0 (and --set reaches every run: a 1 V limit caps each peak voltage)
     p, _ = _cosim("sweep", "--study", "gains", "--lambdas", "3.4", "--k1s", "14,28",
-                  "--scheduler", hidden_cluster.address, *fmu_args, cwd=tmp_path)
+                  "--set", "controller.E_max=1", "--scheduler", hidden_cluster.address,
+                  *fmu_args, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert "2 runs (0 not ok)" in p.stdout
+    with open(tmp_path / "out" / "sweep_gains.csv") as f:
+        assert [r["peak_voltage_V"] for r in csv.DictReader(f)] == ["1.0", "1.0"]
+
+
+@pytest.mark.slow
+@needs_root
+def test_ctrl_c_stops_the_sweep_with_every_row_and_exit_130(fmus, hidden_cluster, local_rows,
+                                                            tmp_path):
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "cosim.cli", "sweep", "--scheduler", hidden_cluster.address,
+           "--runs", str(len(SPECS)), "--seed", "11", "--spread", "0.2", "--stop-time",
+           str(STOP), "--plant", str(fmus["plant"]), "--controller", str(fmus["controller"]),
+           "--out", str(out)]
+    with subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          stdin=subprocess.DEVNULL, text=True) as sweep:
+        try:
+            _watch_until(hidden_cluster.address, hidden_cluster.address_of("hidden"), done=3)
+            sweep.send_signal(signal.SIGINT)
+            t0 = time.monotonic()
+            _, stderr = sweep.communicate(timeout=120)
+            elapsed = time.monotonic() - t0
+        finally:
+            sweep.kill()
+    assert sweep.returncode == 130, stderr
+    assert "cosim: sweep interrupted (Ctrl-C)" in stderr
+    assert elapsed < 10  # the loop looks every 0.5 s; 10 s for a busy machine
+    with open(out / "sweep_mismatch.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["run"]) for r in rows] == list(range(len(SPECS)))
+    stopped = [r for r in rows if r["message"] == "interrupted (Ctrl-C)"]
+    assert stopped and all(r["status"] == "error" for r in stopped)
+    for r in rows:
+        if r not in stopped:
+            mine = local_rows[int(r["run"])]
+            assert r == {k: "" if mine.get(k) is None else str(mine[k]) for k in r}
 
 
 def _watch_until(address: str, worker: str, done: int, timeout: float = 120.0) -> list:
