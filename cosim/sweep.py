@@ -25,6 +25,7 @@ the scheduler is lost, the runs not done become failed rows with that reason.
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import hashlib
 import math
@@ -46,6 +47,8 @@ from .interrupt import INTERRUPTED
 from .master import SlaveCache
 from .scenarios import run_scenario
 
+# Dask's timeouts: asyncio.TimeoutError, which is TimeoutError only from Python 3.11 on
+TIMEOUTS = (TimeoutError, asyncio.TimeoutError)
 FIELDS = ("run", "status", "settling_time_s", "overshoot_deg", "max_error_deg",
           "peak_voltage_V", "message")
 # Parameters the mismatch study perturbs (g and the radii define the geometry, kept)
@@ -350,13 +353,13 @@ def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str
         where = f"the Dask scheduler at {scheduler}"
         try:
             client = Client(scheduler, timeout=connect_timeout)
-        except (OSError, TimeoutError, ValueError) as exc:
+        except (OSError, *TIMEOUTS, ValueError) as exc:
             raise SweepError(f"cannot reach {where} within {connect_timeout:g} s "
                              f"({type(exc).__name__}: {exc})") from exc
     try:
         try:
             client.wait_for_workers(1, timeout=worker_timeout)
-        except TimeoutError as exc:
+        except TIMEOUTS as exc:
             raise SweepError(f"no worker joined {where} within {worker_timeout:g} s") from exc
         check_workers(client)
         plugin = FmuPlugin(files, project_fingerprint(), uuid.uuid4().hex[:12])
@@ -447,7 +450,7 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
                 raise lost(f"lost {where} (client {client.status})")
             try:
                 n = len(client.nthreads())
-            except (OSError, TimeoutError) as exc:
+            except (OSError, *TIMEOUTS) as exc:
                 raise lost(f"lost {where} ({type(exc).__name__}: {exc})") from exc
             if n:
                 alone_since = None

@@ -26,6 +26,7 @@ import pytest
 
 from cosim.scenarios import run_scenario
 from cosim.sweep import (
+    TIMEOUTS,
     FmuFile,
     RunSpec,
     SweepError,
@@ -152,7 +153,7 @@ class ProcessCluster:
         with Client(self.address, timeout=START_TIMEOUT) as c:
             try:
                 c.wait_for_workers(n, timeout=START_TIMEOUT)
-            except TimeoutError:
+            except TIMEOUTS:
                 logs = {p.name: (p / "log").read_text()[-1500:] for p in self.root.iterdir()
                         if (p / "log").is_file()}
                 raise RuntimeError(f"fewer than {n} workers within {START_TIMEOUT} s: "
