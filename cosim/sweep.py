@@ -433,6 +433,8 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
                     row = _failed_row(futures[fut], f"cancelled: {exc}")
                 except KilledWorker as exc:  # the workers running it died
                     row = _failed_row(futures[fut], f"KilledWorker: {exc}")
+                except OSError as exc:  # fetching the row: the connection to the scheduler
+                    raise lost(f"lost {where} ({type(exc).__name__}: {exc})") from exc
                 except Exception as exc:  # noqa: BLE001 - run_one keeps a run's own failures:
                     # this is a worker that cannot run the sweep (UnfitWorker, or one that
                     # cannot even load run_one), which would fail every run given to it
