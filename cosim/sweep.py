@@ -94,6 +94,11 @@ class SweepInterrupted(SweepError):
     cancelled; `rows` holds every run, those not done failed."""
 
 
+class SchedulerLost(SweepError):
+    """The connection to the scheduler broke mid-sweep (`rows`: every run, those not done
+    failed)."""
+
+
 class UnfitWorker(SweepError):
     """Raised by a run on a worker that cannot run the sweep (it joined after the start
     with another version of this project, or without the sweep's FMUs): the sweep stops."""
@@ -364,6 +369,7 @@ def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str
         check_workers(client)
         plugin = FmuPlugin(files, project_fingerprint(), uuid.uuid4().hex[:12])
         client.register_plugin(plugin)
+        gone = False
         try:
             t0 = time.perf_counter()
             futures = {client.submit(run_one, s, plugin.name, files[0].digest, files[1].digest,
@@ -371,14 +377,17 @@ def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str
                        for s in specs}
             rows = _collect(client, futures, where, progress, worker_timeout)
             rate = len(rows) / (time.perf_counter() - t0)
+        except SchedulerLost:
+            gone = True  # nothing more to ask it; the workers free their folders as they exit
+            raise
         finally:
-            if client.status == "running":
+            if not gone and client.status == "running":
                 try:
                     client.unregister_worker_plugin(plugin.name)
                 except Exception:  # noqa: BLE001 - cleanup must not hide the sweep's rows
                     pass  # a worker gone meanwhile frees its folder as it exits
     finally:
-        client.close()
+        client.close(timeout=connect_timeout)
         if cluster is not None:
             cluster.close()
     rows.sort(key=lambda r: r["run"])
@@ -407,9 +416,9 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
     pending = set(futures)
     alone_since: float | None = None
 
-    def lost(reason: str) -> SweepError:
+    def lost(reason: str, kind: type[SweepError] = SchedulerLost) -> SweepError:
         every = rows + [_failed_row(futures[f], reason) for f in pending]
-        return SweepError(reason, sorted(every, key=lambda r: r["run"]))
+        return kind(reason, sorted(every, key=lambda r: r["run"]))
 
     try:
         while pending:
@@ -441,7 +450,7 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
                     client.cancel(list(pending))
                     why = str(exc) if isinstance(exc, UnfitWorker) else \
                         f"{type(exc).__name__}: {exc}"
-                    raise lost(f"the sweep stopped: {why}") from exc
+                    raise lost(f"the sweep stopped: {why}", SweepError) from exc
                 pending.discard(fut)
                 rows.append(row)
                 alone_since = None

@@ -477,7 +477,7 @@ def test_a_lost_scheduler_ends_the_sweep_with_every_row_and_exit_2(fmus, local_r
         with subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               stdin=subprocess.DEVNULL, text=True) as sweep:
             try:
-                _watch_until(cluster.address, cluster.address_of("a"), done=3)
+                _watch_until(cluster.address, cluster.address_of("a"), done=5)
                 cluster.procs[0].kill()  # the scheduler
                 t0 = time.monotonic()
                 stdout, stderr = sweep.communicate(timeout=120)
@@ -499,7 +499,8 @@ def test_a_lost_scheduler_ends_the_sweep_with_every_row_and_exit_2(fmus, local_r
             mine = local_rows[int(r["run"])]
             assert r == {k: "" if mine.get(k) is None else str(mine[k]) for k in r}
             done += 1
-    assert done >= 3 and lost >= 1
+    # rows done on the worker but not yet fetched by the client go with the scheduler
+    assert done >= 1 and lost >= 1
 
 
 @pytest.mark.slow
