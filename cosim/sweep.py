@@ -19,8 +19,11 @@ Faults: a scheduler that cannot be reached within `connect_timeout` seconds, no 
 within `worker_timeout` seconds, or a worker unfit for the sweep raise `SweepError`
 before any run starts. A worker that dies mid-sweep loses no row: Dask runs its runs again
 elsewhere, and a run on which `distributed.scheduler.allowed-failures` + 1 workers died
-becomes a failed row saying so. When no worker is left for `worker_timeout` seconds, or
-the scheduler is lost, the runs not done become failed rows with that reason.
+becomes a failed row saying so. When no worker is left for `worker_timeout` seconds, the
+runs not done become failed rows with that reason. A lost scheduler (`SchedulerLost`), a
+worker that joins mid-sweep unfit for it (`UnfitWorker`: it would fail every run given to
+it) and Ctrl-C (`SweepInterrupted`) stop the sweep with a `SweepError` whose rows hold
+every run, those not done failed with the reason.
 """
 
 from __future__ import annotations
