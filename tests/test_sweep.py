@@ -106,13 +106,16 @@ class ProcessCluster:
                      "--port", "0", "--no-dashboard", "--scheduler-file", str(info)],
                     folder, scheduler_env)
         deadline = time.monotonic() + START_TIMEOUT
-        while not info.is_file() or not info.read_text().strip().endswith("}"):
-            if time.monotonic() > deadline or self.procs[0].poll() is not None:
-                self.close()
-                raise RuntimeError(f"no scheduler within {START_TIMEOUT} s: "
-                                   f"{(folder / 'log').read_text()[-2000:]}")
-            time.sleep(0.1)
-        self.address = json.loads(info.read_text())["address"]
+        try:
+            while not info.is_file() or not info.read_text().strip().endswith("}"):
+                if time.monotonic() > deadline or self.procs[0].poll() is not None:
+                    raise RuntimeError(f"no scheduler within {START_TIMEOUT} s: "
+                                       f"{(folder / 'log').read_text()[-2000:]}")
+                time.sleep(0.1)
+            self.address = json.loads(info.read_text())["address"]
+        except BaseException:
+            self.close()
+            raise
 
     def _spawn(self, cmd: list[str], cwd: Path, env: dict[str, str] | None) -> subprocess.Popen:
         log = open(cwd / "log", "w")
@@ -234,6 +237,15 @@ needs_root = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("unshare") is 
 SPECS = mismatch_specs(24, 0.2, seed=11)
 STOP = 10.0
 
+# SPECS three times over, for sweeps that must outlast what the test does meanwhile (a
+# worker's start, or the watcher's own connection on a busy machine); their rows are the
+# local sweep's, run by run.
+LONG_SPECS = [RunSpec(i, SPECS[i % len(SPECS)].controller) for i in range(3 * len(SPECS))]
+
+
+def _long_rows(local_rows: list[dict]) -> list[dict]:
+    return [{**local_rows[i % len(SPECS)], "run": i} for i in range(len(LONG_SPECS))]
+
 
 @pytest.fixture(scope="module")
 def local_rows(fmus) -> list[dict]:
@@ -322,6 +334,21 @@ def _cosim(*args: str, cwd: Path) -> tuple[subprocess.CompletedProcess, float]:
     return p, time.monotonic() - t0
 
 
+# `cosim sweep --runs 72 --seed 11 --spread 0.2`: its first 24 runs are SPECS
+CLI_SPECS = mismatch_specs(len(LONG_SPECS), 0.2, seed=11)
+assert [s.controller for s in CLI_SPECS[:len(SPECS)]] == [s.controller for s in SPECS]
+
+
+def _assert_cli_row(row: dict[str, str], local_rows: list[dict]) -> None:
+    """A CSV row of a CLI sweep of CLI_SPECS: its run's parameters; for the first 24, every
+    field as the local sweep wrote it."""
+    i = int(row["run"])
+    assert {k: float(row[k]) for k, _ in CLI_SPECS[i].controller} == dict(CLI_SPECS[i].controller)
+    if i < len(SPECS):
+        mine = local_rows[i]
+        assert row == {k: "" if mine.get(k) is None else str(mine[k]) for k in row}
+
+
 # The command's own start (Python, dask, numpy, matplotlib imports) on a loaded 2-core
 # machine takes 2-5 s; Dask's default connect timeout (30 s) would exceed this margin.
 START_MARGIN = 15.0
@@ -363,13 +390,14 @@ def test_ctrl_c_stops_the_sweep_with_every_row_and_exit_130(fmus, hidden_cluster
                                                             tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "cosim.cli", "sweep", "--scheduler", hidden_cluster.address,
-           "--runs", str(len(SPECS)), "--seed", "11", "--spread", "0.2", "--stop-time",
+           "--runs", str(len(LONG_SPECS)), "--seed", "11", "--spread", "0.2", "--stop-time",
            str(STOP), "--plant", str(fmus["plant"]), "--controller", str(fmus["controller"]),
            "--out", str(out)]
     with subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                           stdin=subprocess.DEVNULL, text=True) as sweep:
         try:
-            _watch_until(hidden_cluster.address, hidden_cluster.address_of("hidden"), done=3)
+            _watch_until(hidden_cluster.address, hidden_cluster.address_of("hidden"), done=3,
+                         alive=lambda: sweep.poll() is None)
             sweep.send_signal(signal.SIGINT)
             t0 = time.monotonic()
             _, stderr = sweep.communicate(timeout=120)
@@ -381,17 +409,17 @@ def test_ctrl_c_stops_the_sweep_with_every_row_and_exit_130(fmus, hidden_cluster
     assert elapsed < 10  # the loop looks every 0.5 s; 10 s for a busy machine
     with open(out / "sweep_mismatch.csv") as f:
         rows = list(csv.DictReader(f))
-    assert [int(r["run"]) for r in rows] == list(range(len(SPECS)))
+    assert [int(r["run"]) for r in rows] == list(range(len(LONG_SPECS)))
     stopped = [r for r in rows if r["message"] == "interrupted (Ctrl-C)"]
     assert stopped and all(r["status"] == "error" for r in stopped)
     for r in rows:
         if r not in stopped:
-            mine = local_rows[int(r["run"])]
-            assert r == {k: "" if mine.get(k) is None else str(mine[k]) for k in r}
+            _assert_cli_row(r, local_rows)
 
 
-def _watch_until(address: str, worker: str, done: int, timeout: float = 120.0) -> list:
-    """Wait until `done` runs are finished and `worker` is running one; its runs then."""
+def _watch_until(address: str, worker: str, done: int, alive, timeout: float = 120.0) -> list:
+    """Wait until `done` runs are finished and `worker` is running one; its runs then.
+    alive(): whether the sweep is still going (AssertionError at once if not)."""
     from distributed import Client
 
     with Client(address) as c:
@@ -403,6 +431,9 @@ def _watch_until(address: str, worker: str, done: int, timeout: float = 120.0) -
             busy = c.processing().get(worker, [])
             if finished >= done and busy:
                 return list(busy)
+            if not alive():
+                raise AssertionError(f"the sweep ended before {done} runs were done with "
+                                     f"{worker} busy")
             time.sleep(0.02)
     raise AssertionError(f"not {done} runs done with {worker} busy within {timeout} s")
 
@@ -421,18 +452,19 @@ def test_a_worker_killed_mid_sweep_loses_no_row(fmus, local_rows, tmp_path, allo
         cluster.add_worker("b")
         cluster.wait_for_workers(2)
         victim = cluster.address_of("b")
-        sweep = SweepThread(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+        sweep = SweepThread(LONG_SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
                             scheduler=cluster.address)
         sweep.start()
-        running = _watch_until(cluster.address, victim, done=3)
+        running = _watch_until(cluster.address, victim, done=3, alive=sweep.is_alive)
         cluster.workers["b"].kill()
         rows, _ = sweep.outcome()
     assert running  # b was running a run when it died
-    assert [r["run"] for r in rows] == list(range(len(SPECS)))
+    expected = _long_rows(local_rows)
+    assert [r["run"] for r in rows] == list(range(len(LONG_SPECS)))
     if allowed_failures is None:
-        assert rows == local_rows
+        assert rows == expected
     else:
-        killed = [r for r in rows if r != local_rows[r["run"]]]
+        killed = [r for r in rows if r != expected[r["run"]]]
         assert killed, "the run on the killed worker should be a failed row"
         for r in killed:
             assert r["status"] == "error" and r["message"].startswith("KilledWorker")
@@ -450,16 +482,16 @@ def test_a_worker_started_again_gets_the_fmus_and_finishes_the_sweep(fmus, local
         cluster.wait_for_workers(1)
         with Client(cluster.address) as c:
             ((first, pid),) = c.run(os.getpid).items()
-        sweep = SweepThread(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+        sweep = SweepThread(LONG_SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
                             scheduler=cluster.address)
         sweep.start()
-        _watch_until(cluster.address, first, done=3)
+        _watch_until(cluster.address, first, done=3, alive=sweep.is_alive)
         os.kill(pid, signal.SIGKILL)
         rows, _ = sweep.outcome()
         with Client(cluster.address) as c:
             ((second, pid_after),) = c.run(os.getpid).items()
     assert pid_after != pid and second != first  # a new worker process did the rest
-    assert rows == local_rows
+    assert rows == _long_rows(local_rows)
 
 
 @pytest.mark.slow
@@ -471,13 +503,14 @@ def test_a_lost_scheduler_ends_the_sweep_with_every_row_and_exit_2(fmus, local_r
         cluster.wait_for_workers(1)
         out = tmp_path / "out"
         cmd = [sys.executable, "-m", "cosim.cli", "sweep", "--scheduler", cluster.address,
-               "--runs", str(len(SPECS)), "--seed", "11", "--spread", "0.2", "--stop-time",
+               "--runs", str(len(LONG_SPECS)), "--seed", "11", "--spread", "0.2", "--stop-time",
                str(STOP), "--connect-timeout", "3", "--plant", str(fmus["plant"]),
                "--controller", str(fmus["controller"]), "--out", str(out)]
         with subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               stdin=subprocess.DEVNULL, text=True) as sweep:
             try:
-                _watch_until(cluster.address, cluster.address_of("a"), done=5)
+                _watch_until(cluster.address, cluster.address_of("a"), done=5,
+                             alive=lambda: sweep.poll() is None)
                 cluster.procs[0].kill()  # the scheduler
                 t0 = time.monotonic()
                 stdout, stderr = sweep.communicate(timeout=120)
@@ -489,15 +522,14 @@ def test_a_lost_scheduler_ends_the_sweep_with_every_row_and_exit_2(fmus, local_r
     assert elapsed < 3 + 10  # noticed at once; 3 s connect timeout, 10 s for a busy machine
     with open(out / "sweep_mismatch.csv") as f:
         rows = list(csv.DictReader(f))
-    assert [int(r["run"]) for r in rows] == list(range(len(SPECS)))
+    assert [int(r["run"]) for r in rows] == list(range(len(LONG_SPECS)))
     done = lost = 0
     for r in rows:
         if r["message"].startswith(f"lost the Dask scheduler at {cluster.address}"):
             assert r["status"] == "error"
             lost += 1
-        else:  # as the local sweep wrote it
-            mine = local_rows[int(r["run"])]
-            assert r == {k: "" if mine.get(k) is None else str(mine[k]) for k in r}
+        else:
+            _assert_cli_row(r, local_rows)
             done += 1
     # rows done on the worker but not yet fetched by the client go with the scheduler
     assert done >= 1 and lost >= 1
@@ -552,19 +584,20 @@ def test_no_worker_left_fails_the_runs_not_done_and_no_worker_stops_a_sweep(fmus
     with process_cluster(tmp_path) as cluster:
         cluster.add_worker("a")
         cluster.wait_for_workers(1)
-        sweep = SweepThread(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
+        sweep = SweepThread(LONG_SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
                             scheduler=cluster.address, worker_timeout=2)
         sweep.start()
-        _watch_until(cluster.address, cluster.address_of("a"), done=3)
+        _watch_until(cluster.address, cluster.address_of("a"), done=3, alive=sweep.is_alive)
         cluster.workers["a"].kill()  # the only worker
         t0 = time.monotonic()
         rows, _ = sweep.outcome()
         elapsed = time.monotonic() - t0
-        assert [r["run"] for r in rows] == list(range(len(SPECS)))
-        ok = [r for r in rows if r == local_rows[r["run"]]]
+        assert [r["run"] for r in rows] == list(range(len(LONG_SPECS)))
+        expected = _long_rows(local_rows)
+        ok = [r for r in rows if r == expected[r["run"]]]
         gone = [r for r in rows if r["message"] == f"no worker on the Dask scheduler at "
                                                   f"{cluster.address} for 2 s"]
-        assert len(ok) >= 3 and gone and len(ok) + len(gone) == len(SPECS)
+        assert len(ok) >= 3 and gone and len(ok) + len(gone) == len(LONG_SPECS)
         assert all(r["status"] == "error" for r in gone)
         assert elapsed < 2 + 10  # the timeout, plus 1 s polling and a busy machine's margin
         t0 = time.monotonic()
@@ -592,16 +625,14 @@ def test_a_worker_joining_mid_sweep_unfit_for_it(fmus, local_rows, tmp_path, kin
                         ignore=shutil.ignore_patterns("__pycache__"))
     with open(other / "cosim" / "sweep.py", "a") as f:
         f.write("# changed\n")
-    # SPECS three times over, so that the sweep outlasts the new worker's start
-    specs = [RunSpec(i, SPECS[i % len(SPECS)].controller) for i in range(3 * len(SPECS))]
-    expected = [{**local_rows[i % len(SPECS)], "run": i} for i in range(len(specs))]
+    specs, expected = LONG_SPECS, _long_rows(local_rows)
     with process_cluster(tmp_path / "cluster") as cluster:
         cluster.add_worker("a")
         cluster.wait_for_workers(1)
         sweep = SweepThread(specs, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
                             scheduler=cluster.address)
         sweep.start()
-        _watch_until(cluster.address, cluster.address_of("a"), done=3)
+        _watch_until(cluster.address, cluster.address_of("a"), done=3, alive=sweep.is_alive)
         if kind == "no-project":
             folder = cluster.add_worker("late", without_project=True)
             rows, _ = sweep.outcome()
