@@ -320,13 +320,29 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     if args.scheduler is None and args.workers < 1:
         raise ValueError(f"--workers = {args.workers} must be >= 1")
+    if args.study == "mismatch":
+        if args.runs < 1:
+            raise ValueError(f"--runs = {args.runs} must be >= 1")
+        if not (0.0 <= args.spread < 1.0):
+            raise ValueError(f"--spread = {args.spread!r} must be >= 0 and < 1 (a spread of 1 or "
+                             "more would draw masses and lengths of zero or less)")
+    else:
+        grids = {}
+        for name in ("lambdas", "k1s"):
+            text = getattr(args, name)
+            try:
+                values = [float(v) for v in text.split(",") if v.strip()]
+            except ValueError:
+                raise ValueError(f"--{name} {text!r}: expected comma-separated numbers") from None
+            if not values or not all(v > 0 and math.isfinite(v) for v in values):
+                raise ValueError(f"--{name} {text!r}: every value must be > 0")
+            grids[name] = values
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
     fixed = _sets(args, plant, controller)
     if args.study == "mismatch":
         specs = mismatch_specs(args.runs, args.spread, args.seed)
     else:
-        specs = gain_specs([float(v) for v in args.lambdas.split(",")],
-                           [float(v) for v in args.k1s.split(",")])
+        specs = gain_specs(grids["lambdas"], grids["k1s"])
     out = Path(args.out)
     csv_path, png_path = out / f"sweep_{args.study}.csv", out / f"sweep_{args.study}.png"
     try:
@@ -337,12 +353,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except SweepError as exc:
         if exc.rows:
             write_rows(exc.rows, csv_path)
-            print(f"cosim: wrote {csv_path} ({len(exc.rows)} rows, the runs not done failed)",
-                  file=sys.stderr)
+            plot_rows(exc.rows, png_path, f"{args.study} sweep, {args.scenario} (stopped)",
+                      args.study)
+            print(f"cosim: wrote {csv_path} ({len(exc.rows)} rows, the runs not done failed) and "
+                  f"{png_path}", file=sys.stderr)
         print(f"cosim: {exc}", file=sys.stderr)
         return EXIT_INTERRUPTED if isinstance(exc, SweepInterrupted) else 2
     write_rows(rows, csv_path)
-    plot_rows(rows, png_path, f"{args.study} sweep, {args.scenario}")
+    plot_rows(rows, png_path, f"{args.study} sweep, {args.scenario}", args.study)
     failed = [r for r in rows if r["status"] != "ok"]
     where = args.scheduler or f"local cluster, {args.workers} workers"
     print(f"{len(rows)} runs ({len(failed)} not ok) on {where}: {rate:.2f} runs/s; "

@@ -222,3 +222,48 @@ def test_ctrl_c_handler_does_not_raise_inside_the_loop():
             signal.raise_signal(signal.SIGINT)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     assert not INTERRUPTED.is_set()  # honoured within the block only: later runs start afresh
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (["--runs", "0"], "--runs = 0 must be >= 1"),
+    (["--runs", "-3"], "--runs = -3 must be >= 1"),
+    (["--spread", "1.5"], "--spread = 1.5 must be >= 0 and < 1"),
+    (["--workers", "0"], "--workers = 0 must be >= 1"),
+    (["--study", "gains", "--lambdas", "2,x"], "--lambdas '2,x': expected comma-separated"),
+    (["--study", "gains", "--k1s", "0"], "--k1s '0': every value must be > 0"),
+])
+def test_sweep_arguments_are_checked_before_any_run(fmus, tmp_path, capsys, args, words):
+    out = tmp_path / "sweep"
+    assert cli.main(["sweep", *args, "--plant", str(fmus["plant"]), "--controller",
+                     str(fmus["controller"]), "--out", str(out)]) == 2
+    assert words in capsys.readouterr().err and not out.exists()
+
+
+def test_sweep_figures_are_drawn_against_what_was_varied(tmp_path):
+    """mismatch: one panel per perturbed parameter (no empty one); gains: max error
+    against lambda, and a settling panel only when some run settles."""
+    import matplotlib.pyplot as plt
+
+    from cosim import sweep
+
+    drawn = []
+    real = plt.Figure.savefig
+    specs = sweep.mismatch_specs(5, 0.2, seed=2)
+    rows = [{"run": s.index, "status": "ok", "max_error_deg": 1.0 + s.index,
+             "settling_time_s": None, **dict(s.controller)} for s in specs]
+    try:
+        plt.Figure.savefig = lambda self, *a, **k: (drawn.append(self), real(self, *a, **k))[1]
+        sweep.plot_rows(rows, tmp_path / "m.png", "m", "mismatch")
+        grid = sweep.gain_specs([2.0, 3.4], [14.0, 28.0])
+        rows = [{"run": s.index, "status": "ok", "max_error_deg": 0.1, "settling_time_s": None,
+                 **dict(s.controller)} for s in grid]
+        sweep.plot_rows(rows, tmp_path / "g.png", "g", "gains")
+        rows[0]["settling_time_s"] = 1.2
+        sweep.plot_rows(rows, tmp_path / "g2.png", "g", "gains")
+    finally:
+        plt.Figure.savefig = real
+    mismatch, gains, settling = drawn
+    assert len(mismatch.axes) == len(sweep.MISMATCH)
+    assert all("controller's model off by" in ax.get_xlabel() for ax in mismatch.axes)
+    assert len(gains.axes) == 1 and gains.axes[0].get_xlabel().startswith("lambda")
+    assert len(settling.axes) == 2
