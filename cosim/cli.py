@@ -24,7 +24,7 @@ from .recording import WARN_BYTES, write_csv
 from .scenarios import SCENARIOS, UNLIMITED_VOLTAGE, run_scenario, step_of
 
 LAWS = [int(code) for code in model.Law]
-LAW_HELP = f"control law: {model.describe_codes(model.Law)} (default {int(DEFAULT_LAW)})"
+LAW_HELP = f"control law: {model.describe_codes(model.Law)}"
 
 DEFAULT_BUILD = Path("build")
 
@@ -37,15 +37,16 @@ def _fmt(value: float | None, spec: str) -> str:
 
 def format_table(rows: list[tuple[str, str, Metrics | None, float]]) -> str:
     """One line per run: settling, overshoot, max |e|, final |e|, peak |E|, wall time."""
-    head = (f"{'run':<40} {'status':<7} {'t_settle 2% [s]':>15} {'overshoot [deg]':>15} "
+    w = max([40, *(len(name) for name, _, _, _ in rows)])
+    head = (f"{'run':<{w}} {'status':<11} {'t_settle 2% [s]':>15} {'overshoot [deg]':>15} "
             f"{'max|e| [deg]':>13} {'final|e| [deg]':>14} {'peak|E| [V]':>11} {'wall [s]':>9}")
     lines = [head, "-" * len(head)]
     for name, status, m, wall in rows:
         if m is None:
-            lines.append(f"{name:<40} {status:<7}")
+            lines.append(f"{name:<{w}} {status:<11}")
             continue
         lines.append(
-            f"{name:<40} {status:<7} {_fmt(m.settling_time, '15.2f')} "
+            f"{name:<{w}} {status:<11} {_fmt(m.settling_time, '15.2f')} "
             f"{_fmt(m.overshoot_deg, '15.3g')} {_fmt(m.max_error_deg, '13.4g')} "
             f"{_fmt(m.final_error_deg, '14.3g')} {_fmt(m.peak_voltage, '11.2f')} {wall:9.2f}"
         )
@@ -320,6 +321,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     if args.scheduler is None and args.workers < 1:
         raise ValueError(f"--workers = {args.workers} must be >= 1")
+    other = {"mismatch": ("lambdas", "k1s"), "gains": ("runs", "spread")}[args.study]
+    given = [f"--{n}" for n in other if getattr(args, n) is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)} belong to the other study, not to --study "
+                         f"{args.study}")
+    args.runs = 20 if args.runs is None else args.runs
+    args.spread = 0.2 if args.spread is None else args.spread
+    args.lambdas = "2,3.4,5" if args.lambdas is None else args.lambdas
+    args.k1s = "14,28,56" if args.k1s is None else args.k1s
     if args.study == "mismatch":
         if args.runs < 1:
             raise ValueError(f"--runs = {args.runs} must be >= 1")
@@ -334,8 +344,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 values = [float(v) for v in text.split(",") if v.strip()]
             except ValueError:
                 raise ValueError(f"--{name} {text!r}: expected comma-separated numbers") from None
-            if not values or not all(v > 0 and math.isfinite(v) for v in values):
-                raise ValueError(f"--{name} {text!r}: every value must be > 0")
+            if not values or not all(math.isfinite(v) for v in values):
+                raise ValueError(f"--{name} {text!r}: every value must be a finite number "
+                                 "(one outside the gain's bound makes a failed run of its own)")
             grids[name] = values
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
     fixed = _sets(args, plant, controller)
@@ -398,7 +409,7 @@ class _Help(argparse.ArgumentDefaultsHelpFormatter):
     """--help shows each option's default (not when it has none)."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
-        if action.default is None or action.default is False:
+        if action.default is None or isinstance(action.default, bool):  # flags say it
             return action.help or ""
         return super()._get_help_string(action)
 
@@ -423,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="which scenario (default: all)")
     _fmu_arguments(run)
     run.add_argument("--law", type=int, choices=LAWS,
-                     help=LAW_HELP.replace("(default", "(default law"))
+                     help=f"{LAW_HELP} (default: {int(DEFAULT_LAW)})")
     run.add_argument("--step-size", type=float,
                      help="communication step [s]; the controller's Ts follows it unless --set "
                      "controller.Ts=... (default: 0.01)")
@@ -434,9 +445,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="controller voltage limit E_max [V] (default: the FMU's, 24 V; law 1: "
                      "none)")
     run.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], default="gauss-seidel",
-                     help="coupling: by declared dependencies (default) or all at once")
+                     help="coupling: in the order the declared dependencies allow, or all at once")
     run.add_argument("--interface", choices=["cs", "me"], default="cs",
-                     help="an FMU that offers both: run it as co-simulation (default) or as "
+                     help="an FMU that offers both: run it as co-simulation or as "
                      "Model Exchange, integrated by the master with CVode (an FMU that offers "
                      "one of them is run as that one)")
     run.add_argument("--no-reference", dest="reference", action="store_false",
@@ -475,17 +486,21 @@ def build_parser() -> argparse.ArgumentParser:
                        help="also profile one run of (a) and print where a step goes")
     bench.set_defaults(func=cmd_bench)
     sweep = add("sweep", help="many runs with varied parameters, on Dask")
-    sweep.add_argument("--study", choices=["mismatch", "gains"], default="mismatch")
-    sweep.add_argument("--runs", type=int, default=20, help="mismatch: number of runs")
-    sweep.add_argument("--spread", type=float, default=0.2, help="mismatch: +- relative spread")
-    sweep.add_argument("--seed", type=int, default=1)
-    sweep.add_argument("--lambdas", default="2,3.4,5", help="gains: comma-separated lambda values")
-    sweep.add_argument("--k1s", default="14,28,56", help="gains: comma-separated k1 values")
-    sweep.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
+    sweep.add_argument("--study", choices=["mismatch", "gains"], default="mismatch",
+                       help="mismatch: the controller's copy of the plant parameters drawn off "
+                       "the plant's; gains: a grid over lambda and k1")
+    sweep.add_argument("--runs", type=int, help="mismatch: number of runs (default: 20)")
+    sweep.add_argument("--spread", type=float,
+                       help="mismatch: +- relative spread of the parameters (default: 0.2)")
+    sweep.add_argument("--seed", type=int, default=1, help="mismatch: random seed")
+    sweep.add_argument("--lambdas", help="gains: comma-separated lambda values (default: 2,3.4,5)")
+    sweep.add_argument("--k1s", help="gains: comma-separated k1 values (default: 14,28,56)")
+    sweep.add_argument("--scenario", choices=list(SCENARIOS), default="cubic",
+                       help="the scenario every run follows")
     sweep.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
-    sweep.add_argument("--stop-time", type=float, default=10.0)
+    sweep.add_argument("--stop-time", type=float, default=10.0, help="stop time of each run [s]")
     sweep.add_argument("--workers", type=int, default=os.cpu_count() or 1,
-                       help="local Dask workers (default: one per core)")
+                       help="local Dask workers (one per core)")
     sweep.add_argument("--scheduler", help="address of a Dask scheduler (default: local cluster)")
     sweep.add_argument("--connect-timeout", type=float, default=10.0,
                        help="seconds to reach the scheduler before giving up (exit 2)")
@@ -493,7 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seconds without any worker before giving up: at the start, "
                             "exit 2; mid-sweep, the runs not done fail")
     _fmu_arguments(sweep)
-    sweep.add_argument("--out", type=Path, default=Path("results"))
+    sweep.add_argument("--out", type=Path, default=Path("results"),
+                       help="where the CSV and the figure go")
     sweep.set_defaults(func=cmd_sweep)
     doctor = add("doctor", help="what a non-Python host needs; do the FMUs load")
     doctor.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)

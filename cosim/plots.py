@@ -117,7 +117,7 @@ def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
                 continue
             t, y = curves[column]
             held = column == "plant.E"
-            ax.plot(t, np.degrees(y) if degrees else y, style,
+            ax.plot(t, np.degrees(y) if degrees else y, style, zorder=3,
                     label=("E (held per step)" if held else legend),
                     drawstyle="steps-post" if held else "default")
             drawn = drawn or legend is not None or held
@@ -130,10 +130,11 @@ def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
             drawn = True
         for (name, tr), color in zip(references, REFERENCE_COLORS):
             if label.startswith("proximal"):
-                ax.plot(tr.time, np.degrees(tr.theta1), lw=0.8, alpha=0.8, color=color, label=name)
+                ax.plot(tr.time, np.degrees(tr.theta1), lw=0.8, alpha=0.8, color=color, label=name,
+                        zorder=2)
                 drawn = True
             elif label.startswith("voltage"):
-                ax.plot(tr.time, tr.E, lw=0.8, alpha=0.8, color=color, label=name,
+                ax.plot(tr.time, tr.E, lw=0.8, alpha=0.8, color=color, label=name, zorder=2,
                         drawstyle="steps-post" if "ZOH" in name else "default")
                 drawn = True
         if drawn:

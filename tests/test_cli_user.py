@@ -230,7 +230,8 @@ def test_ctrl_c_handler_does_not_raise_inside_the_loop():
     (["--spread", "1.5"], "--spread = 1.5 must be >= 0 and < 1"),
     (["--workers", "0"], "--workers = 0 must be >= 1"),
     (["--study", "gains", "--lambdas", "2,x"], "--lambdas '2,x': expected comma-separated"),
-    (["--study", "gains", "--k1s", "0"], "--k1s '0': every value must be > 0"),
+    (["--study", "gains", "--k1s", "inf"], "--k1s 'inf': every value must be a finite number"),
+    (["--study", "gains", "--k1s", ""], "--k1s '': every value must be a finite number"),
 ])
 def test_sweep_arguments_are_checked_before_any_run(fmus, tmp_path, capsys, args, words):
     out = tmp_path / "sweep"
