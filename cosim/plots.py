@@ -145,7 +145,8 @@ def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
         title += f"; voltage limited at +-{e_max:g} V for {limited:.2f} s"
     axes[0].set_title(title, fontsize=10)
     axes[-1].set_xlabel("time [s]")
-    fig.tight_layout()
+    # fixed margins (tight_layout measures every text once more: a third of the drawing)
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.96, bottom=0.055, hspace=0.12)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
