@@ -278,30 +278,30 @@ class NativeSpec:
     model_exchange: bool = False  # offers Model Exchange beside co-simulation
 
 
-_COMMON_HEADERS = ("model.h", "finger_model.h", "finger_parameters.h")
+_COMMON_HEADERS = ("model.h", "glue.h", "finger_model.h", "finger_parameters.h")
 NATIVE_FMUS: dict[str, NativeSpec] = {
     "FingerPlantNative": NativeSpec(
         interface.PLANT_VARIABLES + interface.PLANT_DERIVATIVES,
         interface.PLANT_DESCRIPTION + " (native C implementation, no Python; co-simulation and "
         "Model Exchange)",
-        ("fmi2_glue.c", "finger_model.c", "finger_plant.c"),
+        ("fmi2_glue.c", "glue.c", "finger_model.c", "finger_plant.c"),
         (*_COMMON_HEADERS, "finger_plant.h"), "finger_plant.h", model_exchange=True),
     "BacksteppingControllerNative": NativeSpec(
         interface.CONTROLLER_VARIABLES,
         interface.CONTROLLER_DESCRIPTION + " (native C implementation, no Python)",
-        ("fmi2_glue.c", "finger_model.c", "backstepping.c", "backstepping_controller.c"),
+        ("fmi2_glue.c", "glue.c", "finger_model.c", "backstepping.c", "backstepping_controller.c"),
         (*_COMMON_HEADERS, "backstepping.h", "backstepping_controller.h"),
         "backstepping_controller.h"),
 }
 # The FMI call floor of a native pair for the benchmark: the glue with no equations
 TRIVIAL_NATIVE: dict[str, NativeSpec] = {
     "TrivialPlantNative": NativeSpec(interface.PLANT_VARIABLES, "no equations (benchmark floor)",
-                                     ("fmi2_glue.c", "trivial_model.c"),
-                                     ("model.h", "trivial_model.h"), "trivial_model.h"),
+                                     ("fmi2_glue.c", "glue.c", "trivial_model.c"),
+                                     ("model.h", "glue.h", "trivial_model.h"), "trivial_model.h"),
     "TrivialControllerNative": NativeSpec(interface.CONTROLLER_VARIABLES,
                                           "no equations (benchmark floor)",
-                                          ("fmi2_glue.c", "trivial_model.c"),
-                                          ("model.h", "trivial_model.h"), "trivial_model.h"),
+                                          ("fmi2_glue.c", "glue.c", "trivial_model.c"),
+                                          ("model.h", "glue.h", "trivial_model.h"), "trivial_model.h"),
 }
 NATIVE_NAME = "FingerPlantNative"
 NATIVE_CONTROLLER_NAME = "BacksteppingControllerNative"

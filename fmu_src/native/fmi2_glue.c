@@ -3,8 +3,9 @@
  * Holds what every model shares: the state machine (allowed-state masks in the manner
  * of the Reference FMUs), checks of calls, value references, types, causalities and
  * bounds, logging categories, the dirty flag in front of calculate_values, status
- * functions and fmi2Reset. A model file (model.h) supplies only its equations. Every
- * message has the words of the Python twin (fmu_src/slaves.py).
+ * functions and fmi2Reset; what the FMI 3.0 glue (fmi3_glue.c) does the same way is in
+ * glue.c. A model file (model.h) supplies only its equations. Every message has the
+ * words of the Python twin (fmu_src/slaves.py).
  */
 #include <math.h>
 #include <stdarg.h>
@@ -13,12 +14,11 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
-#include "model.h"
+#include "glue.h"
 
-const VarInfo VARS[N_VARS] = VAR_TABLE;
+const char GLUE_PREFIX[] = "fmi2";
 
 /* ---- where each function may be called (FMI 2.0, section 4.2.4) ---------------------------- */
-#define ME_MODES (EventMode | ContinuousTimeMode)
 #define MASK_fmi2SetDebugLogging (Instantiated | InitializationMode | ME_MODES | StepComplete | StepFailed | Terminated | ErrorState)
 #define MASK_fmi2FreeInstance MASK_fmi2SetDebugLogging
 #define MASK_fmi2SetupExperiment Instantiated
@@ -47,7 +47,7 @@ const VarInfo VARS[N_VARS] = VAR_TABLE;
 #define MASK_fmi2GetDerivatives (ME_MODES | Terminated | ErrorState)
 #define MASK_fmi2GetNominalsOfContinuousStates (Instantiated | ME_MODES | Terminated | ErrorState)
 
-static const char *state_name(ModelState s) {
+const char *state_name(ModelState s) {
     switch (s) {
     case Instantiated: return "instantiated";
     case InitializationMode: return "initialization mode";
@@ -62,31 +62,6 @@ static const char *state_name(ModelState s) {
     }
 }
 
-static const char *const LOG_CATEGORY[N_LOG_CATEGORIES] = LOG_CATEGORY_NAMES;
-enum { LOG_ALL = N_LOG_CATEGORIES - 1 }; /* "logAll": every message */
-
-static int category_of(Status s) {
-    switch (s) {
-    case Warning: return 0;
-    case Discard: return 1;
-    case Error: return 2;
-    case Fatal: return 3;
-    default: return LOG_ALL;
-    }
-}
-
-void log_message(ModelInstance *inst, Status status, const char *fmt, ...) {
-    int cat = category_of(status);
-    if (!inst->logger) return;
-    if (!(inst->log_enabled & (1u << cat)) && !(inst->log_enabled & (1u << LOG_ALL))) return;
-    char buf[1024];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    inst->logger(inst->env, inst->name, status, LOG_CATEGORY[cat], buf);
-}
-
 /* The call is refused: nothing changes, the host learns why */
 #define REFUSE(...)                                                                  \
     do {                                                                             \
@@ -94,129 +69,13 @@ void log_message(ModelInstance *inst, Status status, const char *fmt, ...) {
         return fmi2Error;                                                            \
     } while (0)
 
-static int allowed_state(ModelInstance *inst, const char *function, int mask) {
-    if (inst->state & mask) return 1;
-    log_message(inst, Error, "%s: %s is not allowed in state %s", inst->name, function,
-                state_name(inst->state));
-    return 0;
-}
-
 #define BEGIN(F, MASK)                                                               \
     ModelInstance *inst = (ModelInstance *)c;                                        \
     if (!inst) return fmi2Error;                                                     \
     if (!allowed_state(inst, #F, MASK)) return fmi2Error
 
-const char *repr_double(double x, char buf[32]) {
-    if (isnan(x)) return strcpy(buf, "nan");
-    if (isinf(x)) return strcpy(buf, x > 0 ? "inf" : "-inf");
-    char e[40], digits[24];
-    int p, n = 0, exp10;
-    for (p = 1; p <= 17; p++) { /* the shortest digits that give x back, as repr */
-        snprintf(e, sizeof e, "%.*e", p - 1, x);
-        if (strtod(e, NULL) == x) break;
-    }
-    const char *s = e;
-    int neg = *s == '-';
-    if (neg) s++;
-    for (; *s && *s != 'e'; s++)
-        if (*s >= '0' && *s <= '9') digits[n++] = *s;
-    exp10 = atoi(s + 1);
-    while (n > 1 && digits[n - 1] == '0') n--;
-    digits[n] = '\0';
-    int decpt = exp10 + 1; /* x = 0.digits * 10^decpt */
-    char *o = buf;
-    if (neg) *o++ = '-';
-    if (x == 0.0) {
-        strcpy(o, "0.0");
-        return buf;
-    }
-    if (decpt <= -4 || decpt > 16) { /* d[.ddd]e+XX */
-        *o++ = digits[0];
-        if (n > 1) {
-            *o++ = '.';
-            memcpy(o, digits + 1, (size_t)(n - 1));
-            o += n - 1;
-        }
-        sprintf(o, "e%c%02d", exp10 < 0 ? '-' : '+', exp10 < 0 ? -exp10 : exp10);
-    } else if (decpt <= 0) { /* 0.000ddd */
-        *o++ = '0';
-        *o++ = '.';
-        for (int k = 0; k < -decpt; k++) *o++ = '0';
-        strcpy(o, digits);
-    } else if (decpt >= n) { /* ddd000.0 */
-        memcpy(o, digits, (size_t)n);
-        o += n;
-        for (int k = n; k < decpt; k++) *o++ = '0';
-        strcpy(o, ".0");
-    } else { /* dd.ddd */
-        memcpy(o, digits, (size_t)decpt);
-        o += decpt;
-        *o++ = '.';
-        strcpy(o, digits + decpt);
-    }
-    return buf;
-}
-
-static const char *type_name(char t) {
+const char *type_name(char t) {
     return t == 'R' ? "Real" : t == 'I' ? "Integer" : t == 'B' ? "Boolean" : "String";
-}
-
-/* What is wrong with value v for variable vr ("must be > 0"), or NULL */
-static const char *violation(int vr, double v, char *buf, size_t len) {
-    const VarInfo *info = &VARS[vr];
-    if (!(info->flags & VAR_CHECKED)) return NULL;
-    if (info->flags & VAR_CODES) {
-        if (v >= info->min && v <= info->max) return NULL;
-        snprintf(buf, len, "is not a known code (%s)", info->codes);
-        return buf;
-    }
-    if (isnan(v) || (isinf(v) && !((info->flags & VAR_ALLOW_INF) && v > 0.0))) {
-        if (!(isinf(v) && (info->flags & VAR_HAS_MIN) && v < 0.0)) return "is not finite";
-    }
-    if (info->flags & VAR_HAS_MIN) {
-        if ((info->flags & VAR_MIN_STRICT) ? !(v > info->min) : !(v >= info->min)) {
-            snprintf(buf, len, "must be %s %g", (info->flags & VAR_MIN_STRICT) ? ">" : ">=",
-                     info->min);
-            return buf;
-        }
-    }
-    if ((info->flags & VAR_HAS_MAX) && !(v <= info->max)) {
-        snprintf(buf, len, "must be <= %g", info->max);
-        return buf;
-    }
-    return NULL;
-}
-
-static void value_text(const ModelInstance *inst, int vr, char buf[32]) {
-    if (VARS[vr].type == 'R') repr_double(inst->r[vr], buf);
-    else snprintf(buf, 32, "%d", inst->i[vr]);
-}
-
-int invalid_parameter(const ModelInstance *inst, char *msg, size_t len) {
-    for (int vr = 0; vr < N_VARS; vr++) {
-        char why[256], value[32];
-        if (VARS[vr].causality != 'p' || VARS[vr].type == 'B') continue;
-        double v = VARS[vr].type == 'R' ? inst->r[vr] : (double)inst->i[vr];
-        const char *problem = violation(vr, v, why, sizeof why);
-        if (problem) {
-            value_text(inst, vr, value);
-            snprintf(msg, len, "parameter %s = %s %s", VARS[vr].name, value, problem);
-            return 1;
-        }
-    }
-    return 0;
-}
-
-static void reset_values(ModelInstance *inst) {
-    for (int vr = 0; vr < N_VARS; vr++) {
-        inst->r[vr] = VARS[vr].type == 'R' ? VARS[vr].start : 0.0;
-        inst->i[vr] = VARS[vr].type == 'R' ? 0 : (int)VARS[vr].start;
-    }
-    inst->time = 0.0;
-    inst->state = Instantiated;
-    inst->dirty = 1;
-    inst->last_step = OK;
-    model_reset(inst);
 }
 
 /* ---- FMI 2.0 functions ---------------------------------------------------------------------- */
@@ -226,20 +85,7 @@ const char *fmi2GetVersion(void) { return fmi2Version; }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
     BEGIN(fmi2SetDebugLogging, MASK_fmi2SetDebugLogging);
-    unsigned bits = 0;
-    if (n == 0) bits = (1u << N_LOG_CATEGORIES) - 1u;
-    for (size_t k = 0; k < n; k++) {
-        int found = -1;
-        for (int j = 0; j < N_LOG_CATEGORIES; j++)
-            if (cat && cat[k] && strcmp(cat[k], LOG_CATEGORY[j]) == 0) found = j;
-        if (found < 0)
-            REFUSE("%s: fmi2SetDebugLogging: unknown log category '%s' (known: %s)", inst->name,
-                   cat && cat[k] ? cat[k] : "(null)", LOG_CATEGORY_LIST);
-        bits |= 1u << found;
-    }
-    if (on) inst->log_enabled |= bits;
-    else inst->log_enabled &= ~bits;
-    return fmi2OK;
+    return (fmi2Status)set_debug_logging(inst, "fmi2SetDebugLogging", on, n, cat);
 }
 
 static void host_logger(void *env, const char *instance, Status status, const char *category,
@@ -320,18 +166,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     BEGIN(fmi2ExitInitializationMode, MASK_fmi2ExitInitializationMode);
-    char msg[512];
-    if (invalid_parameter(inst, msg, sizeof msg)) {
-        inst->state = ErrorState;
-        REFUSE("%s: %s", inst->name, msg);
-    }
-    if (model_initialize(inst) != OK) {
-        inst->state = ErrorState;
-        return fmi2Error;
-    }
-    inst->state = inst->model_exchange ? EventMode : StepComplete;
-    inst->dirty = 1;
-    return fmi2OK;
+    return (fmi2Status)exit_initialization(inst);
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
@@ -347,63 +182,6 @@ fmi2Status fmi2Reset(fmi2Component c) {
 }
 
 /* ---- get and set ---------------------------------------------------------------------------- */
-
-/* 0 when vr names a variable of type t (and, to set it, one that may be set now) */
-static int check_vr(ModelInstance *inst, const char *function, fmi2ValueReference vr, char t) {
-    if (vr >= N_VARS) {
-        log_message(inst, Error, "%s: %s: no variable has value reference %u", inst->name, function,
-                    (unsigned)vr);
-        return 1;
-    }
-    if (VARS[vr].type != t) {
-        log_message(inst, Error, "%s: %s: %s (value reference %u) is of type %s, not %s", inst->name,
-                    function, VARS[vr].name, (unsigned)vr, type_name(VARS[vr].type), type_name(t));
-        return 1;
-    }
-    return 0;
-}
-
-static int check_settable(ModelInstance *inst, const char *function, fmi2ValueReference vr,
-                          double value) {
-    const VarInfo *v = &VARS[vr];
-    if (v->causality == 'o' || v->causality == 'l') {
-        log_message(inst, Error, "%s: %s: %s is %s: it cannot be set", inst->name, function, v->name,
-                    v->causality == 'o' ? "an output" : "calculated by the FMU");
-        return 1;
-    }
-    int mask = v->causality == 'i' || v->variability == 't'
-                   ? (Instantiated | InitializationMode | StepComplete | ME_MODES)
-                   : (Instantiated | InitializationMode);
-    if (!(inst->state & mask)) {
-        if (v->causality == 'p' && inst->state == StepComplete)
-            log_message(inst, Error, "%s: %s: parameter %s is %s: it cannot be set in state %s (only "
-                        "before fmi2ExitInitializationMode)", inst->name, function, v->name,
-                        v->variability == 'f' ? "fixed" : "tunable", state_name(inst->state));
-        else
-            log_message(inst, Error, "%s: %s: %s cannot be set in state %s", inst->name, function,
-                        v->name, state_name(inst->state));
-        return 1;
-    }
-    if (v->causality == 'p' && (inst->state & (StepComplete | ME_MODES))) { /* a tunable one */
-        char why[256], text[32];
-        const char *problem = violation((int)vr, value, why, sizeof why);
-        if (problem) {
-            if (v->type == 'R') repr_double(value, text);
-            else snprintf(text, sizeof text, "%d", (int)value);
-            log_message(inst, Error, "%s: %s: parameter %s = %s %s", inst->name, function, v->name,
-                        text, problem);
-            return 1;
-        }
-    }
-    return 0;
-}
-
-static void refresh(ModelInstance *inst) {
-    if (inst->dirty) {
-        calculate_values(inst);
-        inst->dirty = 0;
-    }
-}
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
     BEGIN(fmi2GetReal, MASK_fmi2Get);
@@ -553,48 +331,10 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
 
 /* ---- stepping ---------------------------------------------------------------------------------- */
 
-/* math.isclose(t, expected, rel_tol=1e-9, abs_tol=1e-9*max(h, 1e-300)), as the Python twin */
-static int time_matches(double t, double expected, double h) {
-    double d = fabs(t - expected), rel = 1e-9 * fmax(fabs(t), fabs(expected));
-    double abs_tol = 1e-9 * fmax(h, 1e-300);
-    return t == expected || d <= fmax(rel, abs_tol);
-}
-
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noPrior) {
     (void)noPrior;
     BEGIN(fmi2DoStep, MASK_fmi2DoStep);
-    char a[32], b[32];
-    Status status = OK;
-    if (!(h > 0.0 && isfinite(h))) {
-        log_message(inst, Error, "%s: communicationStepSize = %s must be > 0", inst->name,
-                    repr_double(h, a));
-        status = Discard;
-    } else if (!time_matches(t, inst->time, h)) {
-        log_message(inst, Error, "%s: currentCommunicationPoint = %s but the FMU is at t = %s",
-                    inst->name, repr_double(t, a), repr_double(inst->time, b));
-        status = Discard;
-    } else {
-        for (int vr = 0; vr < N_VARS && status == OK; vr++) {
-            char why[256];
-            if (VARS[vr].causality != 'i' || VARS[vr].type != 'R') continue;
-            if (violation(vr, inst->r[vr], why, sizeof why)) {
-                log_message(inst, Error, "%s: input %s = %s%s%s at t = %s", inst->name, VARS[vr].name,
-                            repr_double(inst->r[vr], a), *VARS[vr].unit ? " " : "", VARS[vr].unit,
-                            repr_double(t, b));
-                status = Discard;
-            }
-        }
-    }
-    if (status == OK) status = model_do_step(inst, t, h);
-    inst->last_step = status;
-    if (status == OK || status == Warning) {
-        inst->time = t + h;
-        inst->dirty = 1;
-        inst->state = StepComplete;
-    } else {
-        inst->state = StepFailed;
-    }
-    return (fmi2Status)status;
+    return (fmi2Status)do_step(inst, t, h);
 }
 
 /* ---- status ------------------------------------------------------------------------------------ */

@@ -1,0 +1,47 @@
+/* What the FMI 2.0 and FMI 3.0 glues (fmi2_glue.c, fmi3_glue.c) share, in glue.c.
+ *
+ * The state machine's checks, value-reference and type checks, bounds, the dirty flag,
+ * logging categories, fmi*ExitInitializationMode and fmi*DoStep: written once, with the
+ * words of the Python twins. Each glue supplies only what differs between the versions:
+ * the prefix of its function names, the words for its states and its type names.
+ */
+#ifndef GLUE_H
+#define GLUE_H
+
+#include <stddef.h>
+
+#include "model.h"
+
+#define ME_MODES (EventMode | ContinuousTimeMode) /* FMI 2.0 Model Exchange's states */
+
+/* ---- provided by each glue ------------------------------------------------------------------ */
+extern const char GLUE_PREFIX[]; /* "fmi2" or "fmi3" */
+/* The words for a state ("step complete", "step mode") */
+const char *state_name(ModelState s);
+/* The FMI type name of a VarInfo type code ('R': "Real" or "Float64") */
+const char *type_name(char t);
+
+/* ---- provided by glue.c --------------------------------------------------------------------- */
+/* 1 when the instance is in one of the states of mask; else log "F is not allowed in state S" */
+int allowed_state(ModelInstance *inst, const char *function, int mask);
+/* What is wrong with value v for variable vr ("must be > 0"), or NULL */
+const char *violation(int vr, double v, char *buf, size_t len);
+/* Every variable to its start value, the clock to 0, state instantiated */
+void reset_values(ModelInstance *inst);
+/* 0 when vr names a variable of type t; else log why and return 1 */
+int check_vr(ModelInstance *inst, const char *function, unsigned vr, char t);
+/* 0 when value may be written to variable vr now; else log why and return 1 */
+int check_settable(ModelInstance *inst, const char *function, unsigned vr, double value);
+/* Outputs up to date (calculate_values when something changed) */
+void refresh(ModelInstance *inst);
+/* Enable or disable the named log categories (n = 0: all); Error for an unknown name */
+Status set_debug_logging(ModelInstance *inst, const char *function, int on, size_t n,
+                         const char *const categories[]);
+/* Check the parameters and initialize the model: OK (state step complete, or event mode for
+ * Model Exchange), or Error (state error) */
+Status exit_initialization(ModelInstance *inst);
+/* Check the arguments and inputs and step the model from t by h: OK or Warning (state step
+ * complete, clock at t + h), or Discard (state step failed, nothing changed) */
+Status do_step(ModelInstance *inst, double t, double h);
+
+#endif
