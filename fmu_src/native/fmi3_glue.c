@@ -83,6 +83,18 @@ const char *type_name(char t) {
     if (!inst) return fmi3Error;                                                     \
     if (!allowed_state(inst, #F, MASK)) return fmi3Error
 
+/* FMI 3.0 declares the independent variable: time, value reference N_VARS (after the table) */
+#define VR_TIME N_VARS
+
+/* check_vr of glue.c, knowing time too */
+static int check_vr3(ModelInstance *inst, const char *function, unsigned vr, char t) {
+    if (vr != VR_TIME) return check_vr(inst, function, vr, t);
+    if (t == 'R') return 0;
+    log_message(inst, Error, "%s: %s: time (value reference %u) is of type Float64, not %s", inst->name,
+                function, vr, type_name(t));
+    return 1;
+}
+
 /* Every variable is a scalar: one value per value reference */
 static int check_n(ModelInstance *inst, const char *function, size_t nvr, size_t nv) {
     if (nv == nvr) return 0;
@@ -244,9 +256,9 @@ fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     BEGIN(fmi3GetFloat64, MASK_fmi3Get);
     if (check_n(inst, "fmi3GetFloat64", n, nv)) return fmi3Error;
     for (size_t k = 0; k < n; k++)
-        if (check_vr(inst, "fmi3GetFloat64", vr[k], 'R')) return fmi3Error;
+        if (check_vr3(inst, "fmi3GetFloat64", vr[k], 'R')) return fmi3Error;
     refresh(inst);
-    for (size_t k = 0; k < n; k++) v[k] = inst->r[vr[k]];
+    for (size_t k = 0; k < n; k++) v[k] = vr[k] == VR_TIME ? inst->time : inst->r[vr[k]];
     return fmi3OK;
 }
 
@@ -255,7 +267,7 @@ fmi3Status fmi3GetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
     BEGIN(fmi3GetInt32, MASK_fmi3Get);
     if (check_n(inst, "fmi3GetInt32", n, nv)) return fmi3Error;
     for (size_t k = 0; k < n; k++)
-        if (check_vr(inst, "fmi3GetInt32", vr[k], 'I')) return fmi3Error;
+        if (check_vr3(inst, "fmi3GetInt32", vr[k], 'I')) return fmi3Error;
     for (size_t k = 0; k < n; k++) v[k] = inst->i[vr[k]];
     return fmi3OK;
 }
@@ -265,7 +277,7 @@ fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     BEGIN(fmi3GetBoolean, MASK_fmi3Get);
     if (check_n(inst, "fmi3GetBoolean", n, nv)) return fmi3Error;
     for (size_t k = 0; k < n; k++)
-        if (check_vr(inst, "fmi3GetBoolean", vr[k], 'B')) return fmi3Error;
+        if (check_vr3(inst, "fmi3GetBoolean", vr[k], 'B')) return fmi3Error;
     for (size_t k = 0; k < n; k++) v[k] = inst->i[vr[k]] ? fmi3True : fmi3False;
     return fmi3OK;
 }
@@ -274,9 +286,12 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
                           size_t nv) {
     BEGIN(fmi3SetFloat64, MASK_fmi3Set);
     if (check_n(inst, "fmi3SetFloat64", n, nv)) return fmi3Error;
-    for (size_t k = 0; k < n; k++) /* all or nothing */
+    for (size_t k = 0; k < n; k++) { /* all or nothing */
+        if (vr[k] == VR_TIME)
+            REFUSE("%s: fmi3SetFloat64: time is the independent variable: it cannot be set", inst->name);
         if (check_vr(inst, "fmi3SetFloat64", vr[k], 'R') || check_settable(inst, "fmi3SetFloat64", vr[k], v[k]))
             return fmi3Error;
+    }
     for (size_t k = 0; k < n; k++) inst->r[vr[k]] = v[k];
     inst->dirty = 1;
     return fmi3OK;
@@ -287,7 +302,7 @@ fmi3Status fmi3SetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
     BEGIN(fmi3SetInt32, MASK_fmi3Set);
     if (check_n(inst, "fmi3SetInt32", n, nv)) return fmi3Error;
     for (size_t k = 0; k < n; k++)
-        if (check_vr(inst, "fmi3SetInt32", vr[k], 'I') ||
+        if (check_vr3(inst, "fmi3SetInt32", vr[k], 'I') ||
             check_settable(inst, "fmi3SetInt32", vr[k], (double)v[k]))
             return fmi3Error;
     for (size_t k = 0; k < n; k++) inst->i[vr[k]] = v[k];
@@ -300,7 +315,7 @@ fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     BEGIN(fmi3SetBoolean, MASK_fmi3Set);
     if (check_n(inst, "fmi3SetBoolean", n, nv)) return fmi3Error;
     for (size_t k = 0; k < n; k++)
-        if (check_vr(inst, "fmi3SetBoolean", vr[k], 'B') ||
+        if (check_vr3(inst, "fmi3SetBoolean", vr[k], 'B') ||
             check_settable(inst, "fmi3SetBoolean", vr[k], v[k] ? 1.0 : 0.0))
             return fmi3Error;
     for (size_t k = 0; k < n; k++) inst->i[vr[k]] = v[k] ? 1 : 0;
@@ -315,7 +330,7 @@ fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
         BEGIN(F, MASK_fmi3Get);                                                                 \
         if (check_n(inst, #F, n, nv)) return fmi3Error;                                         \
         for (size_t k = 0; k < n; k++)                                                          \
-            if (check_vr(inst, #F, vr[k], T)) return fmi3Error;                                 \
+            if (check_vr3(inst, #F, vr[k], T)) return fmi3Error;                                 \
         return fmi3OK;                                                                          \
     }
 #define NO_SETTER(F, T, CTYPE)                                                                  \
@@ -325,7 +340,7 @@ fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
         BEGIN(F, MASK_fmi3Set);                                                                 \
         if (check_n(inst, #F, n, nv)) return fmi3Error;                                         \
         for (size_t k = 0; k < n; k++)                                                          \
-            if (check_vr(inst, #F, vr[k], T)) return fmi3Error;                                 \
+            if (check_vr3(inst, #F, vr[k], T)) return fmi3Error;                                 \
         return fmi3OK;                                                                          \
     }
 
@@ -355,7 +370,7 @@ fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t n
     BEGIN(fmi3GetBinary, MASK_fmi3Get);
     if (check_n(inst, "fmi3GetBinary", n, nv)) return fmi3Error;
     for (size_t k = 0; k < n; k++)
-        if (check_vr(inst, "fmi3GetBinary", vr[k], 'Y')) return fmi3Error;
+        if (check_vr3(inst, "fmi3GetBinary", vr[k], 'Y')) return fmi3Error;
     return fmi3OK;
 }
 
@@ -366,7 +381,7 @@ fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t n
     BEGIN(fmi3SetBinary, MASK_fmi3Set);
     if (check_n(inst, "fmi3SetBinary", n, nv)) return fmi3Error;
     for (size_t k = 0; k < n; k++)
-        if (check_vr(inst, "fmi3SetBinary", vr[k], 'Y')) return fmi3Error;
+        if (check_vr3(inst, "fmi3SetBinary", vr[k], 'Y')) return fmi3Error;
     return fmi3OK;
 }
 
@@ -374,7 +389,7 @@ fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
     (void)v;
     BEGIN(fmi3GetClock, MASK_fmi3Get);
     for (size_t k = 0; k < n; k++)
-        if (check_vr(inst, "fmi3GetClock", vr[k], 'C')) return fmi3Error;
+        if (check_vr3(inst, "fmi3GetClock", vr[k], 'C')) return fmi3Error;
     return fmi3OK;
 }
 
@@ -382,7 +397,7 @@ fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
     (void)v;
     BEGIN(fmi3SetClock, MASK_fmi3Set);
     for (size_t k = 0; k < n; k++)
-        if (check_vr(inst, "fmi3SetClock", vr[k], 'C')) return fmi3Error;
+        if (check_vr3(inst, "fmi3SetClock", vr[k], 'C')) return fmi3Error;
     return fmi3OK;
 }
 

@@ -1,0 +1,224 @@
+"""Builds the FMI 3.0 co-simulation twins of every FMU, from the same interface description.
+
+The FMI 3.0 twins carry the same variables (names, units with display units, bounds,
+descriptions, causality, variability, initial), the same output and initial dependencies,
+DefaultExperiment and log categories as the FMI 2.0 FMUs, written here by an FMI 3.0
+writer from fmu_src.interface. fmpy's own modelDescription template
+(fmpy/templates/modelDescription.xml) writes Float64 variables only, without units,
+bounds, display units or dependencies, so it cannot carry this contract.
+
+- native: `fmi3_glue.c` in place of `fmi2_glue.c`, with the same model files, binaries
+  under `binaries/x86_64-linux` and `binaries/x86_64-windows` and the sources listed in
+  `sources/buildDescription.xml`.
+- Python: pythonfmu3 slave classes (fmu_src/slaves3.py).
+
+modelIdentifiers end in 3 (FingerPlant3, FingerPlantNative3, ...), so the FMI 2.0 and
+FMI 3.0 FMUs can lie in one folder and be loaded into one process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.dom.minidom import parseString
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+from fmu_src import interface
+from fmu_src.interface import UNITS, Var
+
+from .fmubuild import (
+    LOG_CATEGORIES,
+    NATIVE_DIR,
+    NATIVE_FMUS,
+    WIN64_CC,
+    NativeSpec,
+    _fmt,
+    compile_native,
+    config_header,
+    native_digest,
+    stable_guid,
+)
+
+TIME = "time"  # the independent variable, value reference len(variables)
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
+LOG_CATEGORIES3 = {name: text.replace("fmi2", "fmi3") for name, text in LOG_CATEGORIES.items()}
+# FMI 3.0 platform tuples of the binaries
+PLATFORMS = {"linux64": "x86_64-linux", "win64": "x86_64-windows"}
+
+
+def fmi3_name(fmi2_name: str) -> str:
+    """The FMI 3.0 twin's name (and modelIdentifier) of an FMI 2.0 FMU."""
+    return fmi2_name + "3"
+
+
+def _fmt3(value: float | int | bool) -> str:
+    """A value as xs:double/xs:int/xs:boolean writes it."""
+    if isinstance(value, float) and value != value:
+        return "NaN"
+    if isinstance(value, float) and value in (float("inf"), float("-inf")):
+        return "INF" if value > 0 else "-INF"
+    return _fmt(value)
+
+
+def model_description3(
+    model_name: str, variables: tuple[Var, ...], description: str, token: str,
+    generation_tool: str, native: bool,
+) -> bytes:
+    """modelDescription.xml for one FMU of the contract (FMI 3.0 co-simulation).
+
+    native: a C FMU (no execution tool, no FMU state); else a pythonfmu3 FMU, which saves
+    and restores and serializes its state.
+    """
+    root = Element("fmiModelDescription", {
+        "fmiVersion": "3.0",
+        "modelName": model_name,
+        "instantiationToken": token,
+        "description": description,
+        "generationTool": generation_tool,
+        "variableNamingConvention": "flat",
+    })
+    SubElement(root, "CoSimulation", {
+        "modelIdentifier": model_name,
+        "needsExecutionTool": "false" if native else "true",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canGetAndSetFMUState": "false" if native else "true",
+        "canSerializeFMUState": "false" if native else "true",
+        "canHandleVariableCommunicationStepSize": "true",
+        "hasEventMode": "false",
+    })
+    units = SubElement(root, "UnitDefinitions")
+    for name in sorted({v.unit for v in variables if v.unit is not None} | {"s"}):
+        exps, shown = UNITS[name]
+        u = SubElement(units, "Unit", {"name": name})
+        SubElement(u, "BaseUnit", {k: str(e) for k, e in exps.items()})
+        for dname, factor in shown:
+            SubElement(u, "DisplayUnit", {"name": dname, "factor": repr(factor)})
+    cats = SubElement(root, "LogCategories")
+    for name, text in LOG_CATEGORIES3.items():
+        SubElement(cats, "Category", {"name": name, "description": text})
+    start, stop, step = interface.DEFAULT_EXPERIMENT
+    SubElement(root, "DefaultExperiment", {
+        "startTime": repr(start), "stopTime": repr(stop), "stepSize": repr(step),
+    })
+    mv = SubElement(root, "ModelVariables")
+    vr_of = {v.name: vr for vr, v in enumerate(variables)}
+    # FMI 3.0 declares the independent variable; its value reference follows the contract's
+    SubElement(mv, "Float64", {"name": TIME, "valueReference": str(len(variables)),
+                               "description": "simulation time", "causality": "independent",
+                               "variability": "continuous", "unit": "s"})
+    for vr, v in enumerate(variables):
+        attrs = {
+            "name": v.name,
+            "valueReference": str(vr),
+            "description": v.full_description,
+            "causality": v.causality,
+            "variability": v.fmi_variability,
+        }
+        if v.causality == "parameter":
+            attrs["initial"] = "exact"
+        if v.unit is not None:
+            attrs["unit"] = v.unit
+            if v.display_unit is not None:
+                attrs["displayUnit"] = v.display_unit
+        if v.min is not None:
+            attrs["min"] = _fmt3(v.min)
+        if v.max is not None:
+            attrs["max"] = _fmt3(v.max)
+        if v.start is not None:
+            attrs["start"] = _fmt3(v.start)
+        SubElement(mv, FMI3_TYPES[v.type], attrs)
+    ms = SubElement(root, "ModelStructure")
+    outs = [v for v in variables if v.causality == "output"]
+    for v in outs:
+        deps = sorted(vr_of[d] for d in v.depends)
+        SubElement(ms, "Output", {"valueReference": str(vr_of[v.name]),
+                                  "dependencies": " ".join(map(str, deps))})
+    for v in outs:
+        deps = sorted({vr_of[d] for d in v.depends + v.init_depends})
+        SubElement(ms, "InitialUnknown", {"valueReference": str(vr_of[v.name]),
+                                          "dependencies": " ".join(map(str, deps))})
+    return parseString(tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
+
+
+def build_description(model_identifier: str, sources: tuple[str, ...]) -> bytes:
+    """sources/buildDescription.xml: how a tool (fmpy compile) rebuilds the binary."""
+    root = Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    config = SubElement(root, "BuildConfiguration", {"modelIdentifier": model_identifier})
+    files = SubElement(config, "SourceFileSet", {"language": "C99"})
+    for name in sources:
+        SubElement(files, "SourceFile", {"name": name})
+    return parseString(tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
+
+
+# --- native twins: the FMI 3.0 glue with the same model files ------------------------------
+
+def _fmi3_spec(spec: NativeSpec) -> NativeSpec:
+    sources = tuple("fmi3_glue.c" if s == "fmi2_glue.c" else s for s in spec.sources)
+    return dataclasses.replace(spec, sources=sources,
+                               description=spec.description.replace(
+                                   "(native C", "(FMI 3.0, native C"))
+
+
+NATIVE3_FMUS: dict[str, NativeSpec] = {fmi3_name(n): _fmi3_spec(s) for n, s in NATIVE_FMUS.items()}
+NATIVE3_NAME = fmi3_name("FingerPlantNative")
+NATIVE3_CONTROLLER_NAME = fmi3_name("BacksteppingControllerNative")
+
+
+def native3_token(name: str, spec: NativeSpec) -> str:
+    """The instantiation token: the FMI 2.0 GUID scheme, from the sources and this builder."""
+    h = hashlib.sha256(native_digest(spec).encode())
+    h.update(Path(__file__).read_bytes())
+    return stable_guid(name, h.hexdigest()[:16])
+
+
+def build_native3(out_dir: Path, name: str = NATIVE3_NAME, cc: str | None = None,
+                  win64: bool | None = None, spec: NativeSpec | None = None) -> Path:
+    """Compile an FMI 3.0 native FMU (warnings are errors) and pack it with its sources:
+    x86_64-linux, and x86_64-windows when mingw-w64 is installed (win64=None) or asked."""
+    import fmpy
+
+    spec = spec or NATIVE3_FMUS[name]
+    cc = cc or shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise FileNotFoundError(f"no C compiler (cc or gcc) on PATH for {name}")
+    if win64 is None:
+        win64 = shutil.which(WIN64_CC) is not None
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    token = native3_token(name, spec)
+    headers = Path(fmpy.__file__).parent / "c-code"
+    with tempfile.TemporaryDirectory(prefix="fingernative3_") as tmp:
+        tmp = Path(tmp)
+        src = tmp / "sources"
+        src.mkdir()
+        for f in spec.sources + spec.headers:
+            shutil.copy2(NATIVE_DIR / f, src / f)
+        (src / "config.h").write_text(config_header(spec.variables, token, spec.data_header))
+        for h in FMI3_HEADERS:
+            shutil.copy2(headers / h, src / h)
+        libs = {f"binaries/{PLATFORMS['linux64']}/{name}.so": tmp / f"{name}.so"}
+        compile_native(src, tmp / f"{name}.so", cc, "linux64", spec.sources)
+        if win64:
+            dll = libs[f"binaries/{PLATFORMS['win64']}/{name}.dll"] = tmp / f"{name}.dll"
+            compile_native(src, dll, WIN64_CC, "win64", spec.sources)
+        xml = model_description3(name, spec.variables, spec.description, token,
+                                 "fingerfmu build_fmu.py (native C, FMI 3.0)", native=True)
+        target = out_dir / f"{name}.fmu"
+        with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", xml)
+            for arcname, lib in libs.items():
+                z.write(lib, arcname)
+            for f in sorted(src.iterdir()):
+                z.write(f, f"sources/{f.name}")
+            z.writestr("sources/buildDescription.xml", build_description(name, spec.sources))
+    return target
+
+
+def build_natives3(out_dir: Path, cc: str | None = None) -> list[Path]:
+    """Build every FMI 3.0 native FMU into out_dir."""
+    return [build_native3(out_dir, name, cc) for name in NATIVE3_FMUS]
