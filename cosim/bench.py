@@ -240,7 +240,7 @@ GROUPS = (
     ("FMI calls (ctypes, pythonfmu, get/set)",
      lambda f, fmu, n: (f.endswith("cosim/master.py") and n in {"read", "write", "step"})
      or (fmu is not None and (f.endswith("fmi2slave.py")
-                              or (f.endswith("slaves.py") and n in FMI_DISPATCH)))),
+                              or (f.endswith(("slaves.py", "contract.py")) and n in FMI_DISPATCH)))),
     ("plant integrator", lambda f, fmu, n: fmu == "plant" and f.endswith("model.py")
      and n in INTEGRATOR),
     ("plant model equations", lambda f, fmu, n: fmu == "plant" and f.endswith("model.py")),

@@ -26,7 +26,8 @@ from fmu_src import interface
 from fmu_src.interface import UNITS, Var
 
 SOURCE_DIR = Path(fmu_src.__file__).parent
-SOURCE_FILES = ("__init__.py", "model.py", "interface.py", "slaves.py", "pythonfmu_fixes.py")
+SOURCE_FILES = ("__init__.py", "model.py", "interface.py", "contract.py", "slaves.py",
+                "pythonfmu_fixes.py")
 
 FMUS = {
     "FingerPlant": (interface.PLANT_VARIABLES, interface.PLANT_DESCRIPTION),

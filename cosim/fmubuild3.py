@@ -31,12 +31,15 @@ from fmu_src import interface
 from fmu_src.interface import UNITS, Var
 
 from .fmubuild import (
+    FMUS,
     LOG_CATEGORIES,
     NATIVE_DIR,
     NATIVE_FMUS,
+    SOURCE_DIR,
     WIN64_CC,
     NativeSpec,
     _fmt,
+    _replace_in_zip,
     compile_native,
     config_header,
     native_digest,
@@ -222,3 +225,85 @@ def build_native3(out_dir: Path, name: str = NATIVE3_NAME, cc: str | None = None
 def build_natives3(out_dir: Path, cc: str | None = None) -> list[Path]:
     """Build every FMI 3.0 native FMU into out_dir."""
     return [build_native3(out_dir, name, cc) for name in NATIVE3_FMUS]
+
+
+# --- pythonfmu3 twins: the same contract logic under the FMI 3.0 API ---------------------
+
+SOURCE_FILES3 = ("__init__.py", "model.py", "interface.py", "contract.py", "slaves3.py",
+                 "pythonfmu_fixes.py")
+FMUS3 = {fmi3_name(name): spec for name, spec in FMUS.items()}
+
+# The script pythonfmu3 loads. pythonfmu3 finds the slave class by a regular expression on
+# this file ("class NAME(... Fmi3Slave ...):"), so the class is declared here, deriving
+# from the twin. Unlike pythonfmu 0.7.0's, pythonfmu3 0.3.4's loader keeps its references
+# to the module balanced (tests/test_fmi3.py creates instances again and again), so this
+# entry point takes no extra reference.
+ENTRY_POINT3 = '''"""FMU entry point: the {model} slave class (FMI 3.0)."""
+from pythonfmu3 import Fmi3Slave
+
+from {pkg}.slaves3 import {model} as _Twin
+
+
+class {model}(_Twin, Fmi3Slave):
+    """{model}, as fmu_src.slaves3 defines it."""
+
+
+__all__ = ["{model}"]
+'''
+
+
+def source_digest3() -> str:
+    """Short hash of what goes into a pythonfmu3 FMU (model sources, the builders, the
+    pythonfmu3 version), part of the in-FMU package name and of the instantiation token."""
+    from pythonfmu3 import __version__ as pythonfmu3_version
+
+    h = hashlib.sha256()
+    for name in SOURCE_FILES3:
+        h.update((SOURCE_DIR / name).read_bytes())
+    h.update(Path(__file__).read_bytes())
+    h.update(pythonfmu3_version.encode())
+    return h.hexdigest()[:10]
+
+
+def build_fmu3(model_name: str, out_dir: Path) -> Path:
+    """Build one pythonfmu3 FMU of the contract (FingerPlant3, BacksteppingController3)."""
+    from pythonfmu3 import FmuBuilder
+    from pythonfmu3 import __version__ as pythonfmu3_version
+
+    variables, description = FMUS3[model_name]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    digest = source_digest3()
+    pkg = f"_{model_name.lower()}_{digest}"
+    with tempfile.TemporaryDirectory(prefix="fingerfmu3_") as tmp:
+        tmp = Path(tmp)
+        pkg_dir = tmp / pkg
+        pkg_dir.mkdir()
+        for name in SOURCE_FILES3:
+            shutil.copy2(SOURCE_DIR / name, pkg_dir / name)
+        script = tmp / f"{pkg}_slave.py"
+        script.write_text(ENTRY_POINT3.format(model=model_name, pkg=pkg))
+        fmu = Path(FmuBuilder.build_FMU(script, dest=out_dir, project_files=[pkg_dir]))
+    target = out_dir / f"{model_name}.fmu"
+    if fmu != target:
+        fmu.replace(target)
+    xml = model_description3(model_name, variables, description, stable_guid(model_name, digest),
+                             f"fingerfmu build_fmu.py (pythonfmu3 {pythonfmu3_version})",
+                             native=False)
+    _replace_in_zip(target, "modelDescription.xml", xml)
+    return target
+
+
+def is_current3(fmu: Path, model_name: str) -> bool:
+    """True when the pythonfmu3 FMU at fmu holds the model sources as they are now."""
+    prefix = f"resources/_{model_name.lower()}_{source_digest3()}/"
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            return any(n.startswith(prefix) for n in z.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
+def build_all3(out_dir: Path) -> list[Path]:
+    """Build both pythonfmu3 FMUs into out_dir."""
+    return [build_fmu3(name, out_dir) for name in FMUS3]

@@ -37,8 +37,6 @@ import ctypes
 import sys
 from typing import NoReturn
 
-from pythonfmu import Fmi2Slave
-
 # pythonfmu 0.7.0's Fmi2Logger (x86-64 Linux, libstdc++), offsets in bytes:
 _DEBUG_LOGGING = 0x08  # bool debugLogging_ (fmi2SetDebugLogging's loggingOn)
 _NAME = 0x10  # std::string instanceName_: char *data, size_t size, 16-byte local buffer
@@ -149,11 +147,14 @@ class HostLog:
         return True
 
 
-def raise_in_fmu(slave: Fmi2Slave, exc: Exception) -> NoReturn:
+def raise_in_fmu(slave: object, exc: Exception) -> NoReturn:
     """Raise exc out of a pythonfmu slave method (it becomes fmi2Fatal): the queued
     messages go to the host first (HostLog.deliver, when the slave has a reachable
     `host_log`), then one more reference to the slave, its class and its log queue keeps
-    the interpreter whole when the wrapper releases them twice."""
+    the interpreter whole when the wrapper releases them twice. pythonfmu3 0.3.4's wrapper
+    (PySlaveInstance::handle_py_exception, the same code) releases them twice too, so its
+    slaves (fmu_src/slaves3.py, which have no host_log) raise through here as well; this
+    module imports no pythonfmu, so that FMI 3.0 FMUs can carry it."""
     host_log = getattr(slave, "host_log", None)
     if host_log is not None:
         host_log.deliver(slave.log_queue)
