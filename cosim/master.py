@@ -1,4 +1,5 @@
-"""Stepping of FMI 2.0 co-simulation slaves with fmpy: instantiate, initialize, step.
+"""Stepping of FMI 2.0 co-simulation slaves with fmpy: instantiate, initialize, step (FMI 3.0
+slaves: cosim.fmi3, mixed with FMI 2.0 ones as the FMUs are).
 
 Time is t_k = t0 + k*h, computed, never accumulated. At each communication point the
 connections are evaluated in the order their declared dependencies allow
@@ -424,6 +425,14 @@ class Slave:
             self.failed = exc.status is None or exc.status > fmi2Discard
             raise
 
+    def setup_experiment(self, start_time: float, stop_time: float | None) -> None:
+        """fmi2SetupExperiment (cosim.fmi3.Slave3 hands the times to fmi3EnterInitializationMode)."""
+        self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+
+    def enter_initialization_mode(self) -> None:
+        """fmi2EnterInitializationMode."""
+        self.fmu.enterInitializationMode()
+
     def set_start_values(self, values: dict[str, float | int | bool]) -> None:
         """Set parameters or inputs by name, each with the setter of its type."""
         for name, value in values.items():
@@ -502,8 +511,10 @@ class SlaveCache:
         try:
             if slaves is None:
                 slaves = {}
+                from .fmi3 import open_slave  # FMI 2.0 or 3.0, from the modelDescription
+
                 for name, path in fmus.items():
-                    slaves[name] = Slave(str(path), name, echo, prefer)
+                    slaves[name] = open_slave(str(path), name, echo, prefer)
             else:
                 for s in slaves.values():
                     s.reset(echo)
@@ -617,11 +628,11 @@ class Master:
         """Set start values, enter initialization, exchange once, exit initialization."""
         for name, s in self.slaves.items():
             with s.calling():
-                s.fmu.setupExperiment(startTime=self.t0, stopTime=self.tf)
+                s.setup_experiment(self.t0, self.tf)
                 s.set_start_values(start_values.get(name, {}))
         for s in self.slaves.values():
             with s.calling():
-                s.fmu.enterInitializationMode()
+                s.enter_initialization_mode()
         self._exchange()
         for s in self.slaves.values():
             with s.calling():

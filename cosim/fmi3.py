@@ -1,0 +1,171 @@
+"""FMI 3.0 co-simulation slaves for the master, beside the FMI 2.0 `master.Slave`.
+
+`Slave3` has the interface of `master.Slave` (value references by name, feedthrough,
+preallocated calls for the stepping loop, start values, logging, reset, close), driven
+through fmpy's FMU3Slave: fmi3GetFloat64/fmi3SetFloat64 with nValues, fmi3DoStep with its
+out-arguments, fmi3EnterInitializationMode with the start and stop time (FMI 3.0 has no
+fmi3SetupExperiment). `open_slave` picks the class from the modelDescription's fmiVersion,
+so the master mixes versions: an FMI 2.0 plant with an FMI 3.0 controller and the other
+way round.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from collections.abc import Callable
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi3 import (
+    FMU3Slave,
+    fmi3Boolean,
+    fmi3Float64,
+    fmi3ValueReference,
+    fmi3Warning,
+)
+
+from .master import _STATUS, LogEntry, Slave
+
+_DISCARD = 2
+
+
+def fmi_version(filename: str) -> str:
+    """The fmiVersion of an FMU ("2.0", "3.0")."""
+    return read_model_description(str(filename)).fmiVersion
+
+
+def open_slave(filename: str, instance_name: str, echo: Callable[[str], None] | None = print,
+               prefer: str = "cs") -> Slave:
+    """A Slave for an FMI 2.0 FMU (prefer: its interface when it offers both), a Slave3
+    for an FMI 3.0 one (co-simulation)."""
+    if fmi_version(filename).startswith("3"):
+        return Slave3(filename, instance_name, echo)
+    return Slave(filename, instance_name, echo, prefer)
+
+
+class Slave3(Slave):
+    """One FMI 3.0 co-simulation instance driven through fmpy's FMU3Slave."""
+
+    fmi = "3.0"
+
+    def __init__(self, filename: str, instance_name: str,
+                 echo: Callable[[str], None] | None = print):
+        self.filename = str(filename)
+        self.name = instance_name
+        self.md = read_model_description(self.filename)
+        if self.md.coSimulation is None:
+            raise ValueError(f"{filename}: the FMU has no co-simulation interface")
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.log: list[LogEntry] = []
+        self._echo = echo
+        self._dir = extract(self.filename, tempfile.mkdtemp(prefix=f"cosim_{instance_name}_"))
+        try:
+            self.fmu = FMU3Slave(
+                guid=self.md.instantiationToken,
+                unzipDirectory=self._dir,
+                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                instanceName=instance_name,
+            )
+            self.fmu.instantiate(loggingOn=True, logMessage=self._log_message)
+        except BaseException:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            raise
+        self._alive = True
+        self.initialized = False
+        self.failed = False
+        self.last_step: tuple[bool, bool, bool, float] | None = None  # fmi3DoStep's out-args
+
+    def _log_message(self, env, status, category, message) -> None:
+        # FMI 3.0's callback has no instance name: the FMUs' messages begin with it
+        entry = LogEntry(
+            self.name,
+            _STATUS[status] if 0 <= status < len(_STATUS) else str(status),
+            category.decode("utf-8", "replace") if category else "",
+            message.decode("utf-8", "replace") if message else "",
+        )
+        self.log.append(entry)
+        if self._echo is not None and status > 0:
+            self._echo(f"[{entry.status}] {entry.instance}: {entry.message}")
+
+    # --- preallocated calls for the stepping loop (as master.Slave's) ---------------------
+
+    def real_reader(self, vrs: list[int]) -> tuple[Callable[[], None], ctypes.Array]:
+        """A call that fills the returned buffer with fmi3GetFloat64 of vrs."""
+        f = self._function("fmi3GetFloat64")
+        c = self.fmu.component
+        n = len(vrs)
+        refs = (fmi3ValueReference * n)(*vrs)
+        values = (fmi3Float64 * n)()
+
+        def read() -> None:
+            status = f(c, refs, n, values, n)
+            if status > fmi3Warning:
+                self.failed = status > _DISCARD
+                raise FMICallException(function="fmi3GetFloat64", status=status)
+
+        return read, values
+
+    def real_writer(self, vrs: list[int], values: ctypes.Array) -> Callable[[], None]:
+        """A call that does fmi3SetFloat64 of vrs from the first len(vrs) entries of values."""
+        f = self._function("fmi3SetFloat64")
+        c = self.fmu.component
+        n = len(vrs)
+        refs = (fmi3ValueReference * n)(*vrs)
+
+        def write() -> None:
+            status = f(c, refs, n, values, n)
+            if status > fmi3Warning:
+                self.failed = status > _DISCARD
+                raise FMICallException(function="fmi3SetFloat64", status=status)
+
+        return write
+
+    def stepper(self) -> Callable[[float, float], None]:
+        """A call that does fmi3DoStep(t, h) with noSetFMUStatePriorToCurrentPoint true; a
+        status above fmi3Warning raises, and so does terminateSimulation with fmi3OK."""
+        f = self._function("fmi3DoStep")
+        c = self.fmu.component
+        event, terminate, early, last = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
+        refs = (ctypes.byref(event), ctypes.byref(terminate), ctypes.byref(early),
+                ctypes.byref(last))
+
+        def step(t: float, h: float) -> None:
+            status = f(c, t, h, fmi3Boolean(True), *refs)
+            if status > fmi3Warning or terminate.value:
+                self.last_step = (event.value, terminate.value, early.value, last.value)
+                self.failed = status > _DISCARD
+                raise FMICallException(function="fmi3DoStep", status=status)
+
+        return step
+
+    # --- initialization, start values ----------------------------------------------------
+
+    def setup_experiment(self, start_time: float, stop_time: float | None) -> None:
+        """FMI 3.0 has no fmi3SetupExperiment: the times go to fmi3EnterInitializationMode."""
+        self._times = (start_time, stop_time)
+
+    def enter_initialization_mode(self) -> None:
+        start, stop = getattr(self, "_times", (0.0, None))
+        self.fmu.enterInitializationMode(startTime=start, stopTime=stop)
+
+    def set_start_values(self, values: dict[str, float | int | bool]) -> None:
+        """Set parameters or inputs by name, each with the setter of its type."""
+        for name, value in values.items():
+            v = self.vars.get(name)
+            if v is None:
+                raise KeyError(f"{self.filename}: no variable named '{name}' (value {value!r})")
+            if v.type == "Float64":
+                self.fmu.setFloat64([v.valueReference], [float(value)])
+            elif v.type in ("Int32", "Enumeration"):
+                self.fmu.setInt32([v.valueReference], [int(value)])
+            elif v.type == "Boolean":
+                self.fmu.setBoolean([v.valueReference], [bool(value)])
+            else:
+                raise TypeError(f"{name}: unsupported type {v.type}")
+
+    def reset(self, echo: Callable[[str], None] | None = print) -> None:
+        """fmi3Reset: back to the state after instantiation, with an empty log."""
+        super().reset(echo)
+        self._times = (0.0, None)
