@@ -1,0 +1,667 @@
+"""The FMI 3.0 twins against their FMI 2.0 twins, and FMI 3.0's state machine on each.
+
+Twins: FingerPlant3 / BacksteppingController3 (pythonfmu3) and FingerPlantNative3 /
+BacksteppingControllerNative3 (fmi3_glue.c), from the same contract and the same model.
+The twin loops below are written here with fmpy's FMU2Slave and FMU3Slave, not with the
+master, so that the master's own FMI 3.0 path (cosim/fmi3.py) is tested against them.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+from xml.etree import ElementTree
+
+import pytest
+from contract_cases import CONTROLLER_RULE_CASES, PLANT_RULE_CASES, Case
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+from fmpy.validation import validate_fmu
+
+from cosim.fmi3 import Slave3
+from cosim.fmubuild import NATIVE_FMUS, build_native
+from cosim.fmubuild3 import (
+    FMUS3,
+    NATIVE3_FMUS,
+    build_fmu3,
+    build_native3,
+    fmi3_name,
+    model_description3,
+)
+from cosim.scenarios import run_scenario
+from fmu_src.interface import CONTROLLER_VARIABLES, PLANT_VARIABLES
+
+HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
+TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+PY_EXCEPTION = re.compile(r"\b\w*(Error|Exception|Interrupt)\(|Traceback|NoneType")
+
+
+@pytest.fixture(scope="module")
+def fmi3(fmus):
+    """Every FMI 3.0 FMU, and the FMI 2.0 twins, by modelIdentifier."""
+    out = fmus["dir"]
+    built = {"FingerPlant": fmus["plant"], "BacksteppingController": fmus["controller"]}
+    for name in FMUS3:
+        built[name] = build_fmu3(name, out)
+    if HAS_CC:
+        for name in NATIVE_FMUS:
+            built[name] = build_native(out, name=name)
+        for name in NATIVE3_FMUS:
+            built[name] = build_native3(out, name)
+    return built
+
+
+PYTHON3 = ["FingerPlant3", "BacksteppingController3"]
+NATIVE3 = ["FingerPlantNative3", "BacksteppingControllerNative3"]
+ALL3 = PYTHON3 + NATIVE3
+
+
+def _need(fmi3: dict, name: str) -> Path:
+    if name not in fmi3:
+        pytest.skip("no C compiler")
+    return fmi3[name]
+
+
+# --- modelDescriptions ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ALL3)
+def test_validate_fmu_finds_no_problem(fmi3, name):
+    assert validate_fmu(str(_need(fmi3, name))) == []
+
+
+@pytest.mark.parametrize("name", ALL3)
+def test_the_description_is_the_fmi2_twins_variable_by_variable(fmi3, name):
+    """Same names, value references, causality, variability, initial, units and display
+    units, bounds, starts, descriptions, output and initial dependencies, experiment and
+    log categories; Real/Integer as Float64/Int32; time as the independent variable."""
+    fmu = _need(fmi3, name)
+    md3 = read_model_description(str(fmu))
+    md2 = read_model_description(str(fmi3[name[:-1]]))
+    assert md3.fmiVersion == "3.0" and md3.coSimulation.modelIdentifier == name
+    v3 = {v.name: v for v in md3.modelVariables}
+    time = v3.pop("time")
+    assert (time.causality, time.variability, time.valueReference) == \
+        ("independent", "continuous", len(md2.modelVariables))
+    assert list(v3) == [v.name for v in md2.modelVariables]
+    for a in md2.modelVariables:
+        b = v3[a.name]
+        assert TYPES[a.type] == b.type, a.name
+        for attr in ("valueReference", "causality", "variability", "initial", "unit",
+                     "displayUnit", "description"):
+            assert getattr(a, attr) == getattr(b, attr), (a.name, attr)
+        for attr in ("min", "max", "start"):
+            x, y = getattr(a, attr), getattr(b, attr)
+            assert (x is None) == (y is None), (a.name, attr)
+            if x is not None and a.type == "Boolean":
+                assert str(x).lower() == str(y).lower(), a.name
+            elif x is not None:
+                assert float(x) == float(y), (a.name, attr)
+
+    def deps(unknowns):
+        return {u.variable.name: sorted(d.name for d in u.dependencies) for u in unknowns}
+
+    assert deps(md3.outputs) == deps(md2.outputs)
+    assert deps(md3.initialUnknowns) == deps(md2.initialUnknowns)
+    def unit(u):
+        base = {k: getattr(u.baseUnit, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad",
+                                                   "factor", "offset")}
+        return base, [(d.name, d.factor, d.offset) for d in u.displayUnits]
+
+    units2 = {u.name: unit(u) for u in md2.unitDefinitions}
+    units3 = {u.name: unit(u) for u in md3.unitDefinitions if u.name in units2}
+    assert units3 == units2
+    d2, d3 = md2.defaultExperiment, md3.defaultExperiment
+    assert (d3.startTime, d3.stopTime, d3.stepSize) == (d2.startTime, d2.stopTime, d2.stepSize)
+    native = name in NATIVE3
+    with zipfile.ZipFile(fmu) as z:
+        cs = ElementTree.fromstring(z.read("modelDescription.xml")).find("CoSimulation").attrib
+    assert cs["canGetAndSetFMUState"] == cs["canSerializeFMUState"] == ("false" if native else "true")
+    assert cs["hasEventMode"] == "false"
+
+
+def test_the_instantiation_token_follows_from_the_sources(fmi3, tmp_path):
+    """Two builds of the same sources: the same modelDescription (no build time)."""
+    if not HAS_CC:
+        pytest.skip("no C compiler")
+    a = build_native3(tmp_path / "a", NATIVE3[0], win64=False)
+    b = build_native3(tmp_path / "b", NATIVE3[0], win64=False)
+    read = [read_model_description(str(p)) for p in (a, b)]
+    assert read[0].instantiationToken == read[1].instantiationToken
+    assert read[0].instantiationToken != read_model_description(str(fmi3[NATIVE3[1]])).instantiationToken
+    xml = model_description3("X", PLANT_VARIABLES, "d", "{t}", "g", native=True)
+    assert xml == model_description3("X", PLANT_VARIABLES, "d", "{t}", "g", native=True)
+
+
+# --- the twins give the same answers ----------------------------------------------------------
+
+class _Fmu:
+    """A plant or controller through fmpy's FMU2Slave or FMU3Slave, for the twin loop."""
+
+    def __init__(self, path: Path, tmp: Path):
+        self.md = read_model_description(str(path))
+        self.v3 = self.md.fmiVersion == "3.0"
+        cls = FMU3Slave if self.v3 else FMU2Slave
+        self.fmu = cls(guid=self.md.instantiationToken if self.v3 else self.md.guid,
+                       unzipDirectory=extract(str(path), str(tmp)),
+                       modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="x")
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.fmu.instantiate()
+        self.get = self.fmu.getFloat64 if self.v3 else self.fmu.getReal
+        self.set = self.fmu.setFloat64 if self.v3 else self.fmu.setReal
+
+    def start(self, values: dict) -> None:
+        if not self.v3:
+            self.fmu.setupExperiment(startTime=0.0)
+        for k, value in values.items():
+            if isinstance(value, int):
+                (self.fmu.setInt32 if self.v3 else self.fmu.setInteger)([self.vr[k]], [value])
+            else:
+                self.set([self.vr[k]], [value])
+        if self.v3:
+            self.fmu.enterInitializationMode(startTime=0.0, stopTime=10.0)
+        else:
+            self.fmu.enterInitializationMode()
+
+    def step(self, t: float, h: float) -> None:
+        result = self.fmu.doStep(t, h)
+        if self.v3:
+            event, terminate, early, _ = result
+            assert not (event or terminate or early)
+
+    def free(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def _loop(plant_fmu: Path, controller_fmu: Path, scenario: str, tmp: Path,
+          steps: int = 1000) -> list[tuple[float, ...]]:
+    """Gauss-Seidel at 0.01 s (plant outputs -> controller -> E -> plant), every output."""
+    p, c = _Fmu(plant_fmu, tmp / "p"), _Fmu(controller_fmu, tmp / "c")
+    sensors = ["theta1", "omega1", "tau_a"]
+    p_out = [v.name for v in PLANT_VARIABLES if v.causality == "output"]
+    c_out = [v.name for v in CONTROLLER_VARIABLES if v.causality == "output"]
+    reference = {"step": 1, "cubic": 2}[scenario]
+    p.start({})
+    c.start({"law": 2, "reference": reference})
+    rows = []
+
+    def exchange(t: float) -> None:
+        y = p.get([p.vr[n] for n in p_out])
+        c.set([c.vr[n] for n in sensors], y[:3])
+        u = c.get([c.vr[n] for n in c_out])
+        p.set([p.vr["E"]], u[:1])
+        rows.append((t, *y, *u))
+
+    exchange(0.0)
+    p.fmu.exitInitializationMode()
+    c.fmu.exitInitializationMode()
+    for k in range(steps):
+        t = k * 0.01
+        p.step(t, 0.01)
+        c.step(t, 0.01)
+        exchange((k + 1) * 0.01)
+    p.free()
+    c.free()
+    return rows
+
+
+@pytest.mark.parametrize("scenario", ["step", "cubic"])
+@pytest.mark.parametrize("pair", [("FingerPlant", "BacksteppingController"),
+                                  ("FingerPlantNative", "BacksteppingControllerNative")],
+                         ids=["pythonfmu3", "native"])
+def test_each_fmi3_pair_equals_its_fmi2_twin_bit_for_bit(fmi3, tmp_path, scenario, pair):
+    """10 s of both scenarios, every output of both FMUs at every point: no difference at
+    all (the same model code runs the same operations; only the FMI layer differs)."""
+    plant, controller = pair
+    twin3 = [_need(fmi3, fmi3_name(n)) for n in pair]
+    a = _loop(fmi3[plant], fmi3[controller], scenario, tmp_path / "2")
+    b = _loop(*twin3, scenario, tmp_path / "3")
+    assert len(a) == len(b) == 1001
+    assert a == b
+    assert max(abs(r[1]) for r in a) > 0.5  # the loop moved the finger (1.05 rad for the step)
+
+
+@pytest.mark.parametrize("scenario", ["step", "cubic"])
+def test_the_master_runs_fmi3_and_mixed_pairs_as_the_fmi2_pair(fmi3, scenario):
+    """cosim's master on FMI 3.0 FMUs (cosim/fmi3.py) and on a mixture of versions gives
+    the FMI 2.0 pair's recording bit for bit; pythonfmu and pythonfmu3 FMUs share one
+    interpreter in this process."""
+    pairs = [("FingerPlant3", "BacksteppingController3"), ("FingerPlant", "BacksteppingController3"),
+             ("FingerPlant3", "BacksteppingController")]
+    if HAS_CC:
+        pairs += [("FingerPlantNative3", "BacksteppingControllerNative3"),
+                  ("FingerPlantNative3", "BacksteppingController"),
+                  ("FingerPlant3", "BacksteppingControllerNative")]
+    ref = run_scenario(fmi3["FingerPlant"], fmi3["BacksteppingController"], scenario, 2, echo=None)
+    assert ref.result.status == "ok"
+    for plant, controller in pairs:
+        run = run_scenario(fmi3[plant], fmi3[controller], scenario, 2, echo=None)
+        assert run.result.status == "ok", (plant, controller, run.result.message)
+        assert run.result.recorder.rows == ref.result.recorder.rows, (plant, controller)
+
+
+# --- FMI 3.0 state machine ------------------------------------------------------------------
+# This test's own statement of the FMI 3.0 co-simulation state machine (FMI 3.0, section
+# 4.2 and the function tables of 3.2): no configuration mode (no structural parameters),
+# no event mode (hasEventMode false), no clocks. FMI 3.0 has no "step failed" state: after
+# a discarded step with terminateSimulation = true the FMU is still in step mode, and these
+# FMUs then allow only what the host needs to end (get, terminate, reset).
+
+STATES = ("instantiated", "initialization mode", "step mode", "step mode after a discarded step",
+          "terminated", "error")
+_GET = {"initialization mode", "step mode", "step mode after a discarded step", "terminated",
+        "error"}
+_SET = {"instantiated", "initialization mode", "step mode"}
+FMI3_TABLE: dict[str, set[str]] = {
+    "fmi3EnterInitializationMode": {"instantiated"},
+    "fmi3ExitInitializationMode": {"initialization mode"},
+    "fmi3DoStep": {"step mode"},
+    "fmi3Terminate": {"step mode", "step mode after a discarded step"},
+    "fmi3Reset": set(STATES),
+    "fmi3GetFloat64": _GET,
+    "fmi3GetInt32": _GET,
+    "fmi3GetBoolean": _GET,
+    "fmi3SetFloat64(input)": _SET,
+    "fmi3SetFloat64(fixed parameter)": {"instantiated", "initialization mode"},
+    "fmi3SetFloat64(tunable parameter)": _SET,
+    "fmi3SetInt32(fixed parameter)": {"instantiated", "initialization mode"},
+    "fmi3SetBoolean(fixed parameter)": {"instantiated", "initialization mode"},
+    "fmi3GetFMUState": set(STATES),
+    "fmi3SetDebugLogging": set(STATES),
+    "fmi3EnterConfigurationMode": {"instantiated", "step mode"},  # with structural parameters
+    "fmi3ExitConfigurationMode": set(),  # only in configuration mode
+    "fmi3EnterEventMode": set(),  # only with event mode
+    "fmi3EnterStepMode": set(),  # only from event mode
+    "fmi3UpdateDiscreteStates": set(),
+    "fmi3GetOutputDerivatives": {"step mode", "step mode after a discarded step", "terminated",
+                                 "error"},
+    "fmi3GetDirectionalDerivative": _GET,
+}
+# allowed, but not offered by the native FMUs (their capability flags say so)
+NATIVE_REFUSED = {
+    "fmi3GetFMUState": "is not supported (canGetAndSetFMUState is false)",
+    "fmi3EnterConfigurationMode": "is not supported (the FMU has no structural parameters)",
+    "fmi3GetOutputDerivatives": "is not supported (maxOutputDerivativeOrder is 0)",
+    "fmi3GetDirectionalDerivative": "is not supported (providesDirectionalDerivatives is false)",
+}
+# pythonfmu3 answers these itself, without the slave (and without checking the state)
+PYTHONFMU3_OWN = {"fmi3SetDebugLogging", "fmi3EnterConfigurationMode", "fmi3ExitConfigurationMode",
+                  "fmi3EnterEventMode", "fmi3EnterStepMode", "fmi3UpdateDiscreteStates",
+                  "fmi3GetOutputDerivatives", "fmi3GetDirectionalDerivative"}
+
+# Per FMU: an input and a value, an output, a fixed parameter, a Boolean or Int32 variable,
+# and a tunable parameter (or None)
+KINDS = {
+    "FingerPlant3": ("E", 1.0, "theta1", "m1", ("Boolean", "start_at_equilibrium"), "theta1_limit"),
+    "BacksteppingController3": ("theta1", 0.1, "E", "lambda", ("Int32", "law"), None),
+}
+KINDS["FingerPlantNative3"] = KINDS["FingerPlant3"]
+KINDS["BacksteppingControllerNative3"] = KINDS["BacksteppingController3"]
+
+
+def _status(call: Callable[[], object]) -> int:
+    try:
+        call()
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
+def _reach(s: Slave3, state: str) -> None:
+    """Bring a fresh instance into state with allowed calls only."""
+    if state == "instantiated":
+        return
+    if state == "error":
+        s.fmu.setFloat64([s.vr("m1")], [-1.0])
+    s.fmu.enterInitializationMode(startTime=0.0)
+    if state == "initialization mode":
+        return
+    if state == "error":
+        assert _status(s.fmu.exitInitializationMode) == 3
+        return
+    s.fmu.exitInitializationMode()
+    if state == "step mode after a discarded step":
+        assert _status(lambda: s.fmu.doStep(0.0, -0.01)) == 2  # a step <= 0: discarded
+    elif state == "terminated":
+        s.fmu.terminate()
+
+
+def _calls(s: Slave3, name: str) -> dict[str, Callable[[], object]]:
+    inp, value, out, fixed, (other_type, other), tunable = KINDS[name]
+    calls = {
+        "fmi3EnterInitializationMode": lambda: s.fmu.enterInitializationMode(startTime=0.0),
+        "fmi3ExitInitializationMode": s.fmu.exitInitializationMode,
+        "fmi3DoStep": lambda: s.fmu.doStep(0.0, 0.01),
+        "fmi3Terminate": s.fmu.terminate,
+        "fmi3Reset": s.fmu.reset,
+        "fmi3GetFloat64": lambda: s.fmu.getFloat64([s.vr(out)]),
+        f"fmi3Get{other_type}": lambda: getattr(s.fmu, f"get{other_type}")([s.vr(other)]),
+        "fmi3SetFloat64(input)": lambda: s.fmu.setFloat64([s.vr(inp)], [value]),
+        "fmi3SetFloat64(fixed parameter)": lambda: s.fmu.setFloat64([s.vr(fixed)], [0.06]),
+        f"fmi3Set{other_type}(fixed parameter)":
+            lambda: getattr(s.fmu, f"set{other_type}")([s.vr(other)], [1]),
+        "fmi3GetFMUState": s.fmu.getFMUState,
+        "fmi3SetDebugLogging": lambda: s.fmu.setDebugLogging(True, []),
+        "fmi3EnterConfigurationMode": s.fmu.enterConfigurationMode,
+        "fmi3ExitConfigurationMode": s.fmu.exitConfigurationMode,
+        "fmi3EnterEventMode": s.fmu.enterEventMode,
+        "fmi3EnterStepMode": s.fmu.enterStepMode,
+        "fmi3UpdateDiscreteStates": s.fmu.updateDiscreteStates,
+        "fmi3GetOutputDerivatives": lambda: s.fmu.getOutputDerivatives([s.vr(out)], [1]),
+        "fmi3GetDirectionalDerivative":
+            lambda: s.fmu.getDirectionalDerivative([s.vr(out)], [s.vr(inp)], [1.0]),
+    }
+    if tunable:
+        calls["fmi3SetFloat64(tunable parameter)"] = lambda: s.fmu.setFloat64([s.vr(tunable)], [2.0])
+    return calls
+
+
+def _labels(name: str) -> list[str]:
+    _, _, _, _, (other_type, _), tunable = KINDS[name]
+    labels = ["fmi3EnterInitializationMode", "fmi3ExitInitializationMode", "fmi3DoStep",
+              "fmi3Terminate", "fmi3Reset", "fmi3GetFloat64", f"fmi3Get{other_type}",
+              "fmi3SetFloat64(input)", "fmi3SetFloat64(fixed parameter)",
+              f"fmi3Set{other_type}(fixed parameter)", "fmi3GetFMUState", "fmi3SetDebugLogging",
+              "fmi3EnterConfigurationMode", "fmi3ExitConfigurationMode", "fmi3EnterEventMode",
+              "fmi3EnterStepMode", "fmi3UpdateDiscreteStates", "fmi3GetOutputDerivatives",
+              "fmi3GetDirectionalDerivative"]
+    if tunable:
+        labels.append("fmi3SetFloat64(tunable parameter)")
+    if name in PYTHON3:
+        labels = [lb for lb in labels if lb not in PYTHONFMU3_OWN]
+    return labels
+
+
+def _expected_words(name: str, label: str, state: str) -> str:
+    function = label.split("(")[0]
+    if label.endswith("(fixed parameter)") and state == "step mode":
+        var = KINDS[name][3] if label.startswith("fmi3SetFloat64") else KINDS[name][4][1]
+        return f"{function}: parameter {var} is fixed: it cannot be set in state step mode"
+    return f"{function} is not allowed in state {state}"
+
+
+# An allowed call in each state, to show a refused call left the state as it was
+_STILL_THERE = {
+    "instantiated": lambda s: s.fmu.enterInitializationMode(startTime=0.0),
+    "initialization mode": lambda s: s.fmu.exitInitializationMode(),
+    "step mode": lambda s: s.fmu.doStep(0.0, 0.01),
+    "step mode after a discarded step": lambda s: s.fmu.terminate(),
+    "terminated": lambda s: s.fmu.getFloat64([0]),
+    "error": lambda s: s.fmu.reset(),
+}
+
+CASES = [(name, state, label) for name in ALL3 for state in STATES for label in _labels(name)
+         if not (state == "error" and name in PYTHON3)]  # pythonfmu3: Fatal, no error state
+
+
+@pytest.mark.parametrize(("name", "state", "label"), CASES,
+                         ids=[f"{n}-{s.replace(' ', '_')}-{lb}" for n, s, lb in CASES])
+def test_every_function_in_every_state(fmi3, name, state, label):
+    s = Slave3(str(_need(fmi3, name)), name, None)
+    try:
+        _reach(s, state)
+        before = len(s.log)
+        status = _status(_calls(s, name)[label])
+        new = [e.message for e in s.log[before:]]
+        allowed = state in FMI3_TABLE[label]
+        native = name in NATIVE3
+        if allowed and native and label in NATIVE_REFUSED:
+            assert status == 3 and any(NATIVE_REFUSED[label] in m for m in new), (status, new)
+        elif allowed:
+            assert status in (0, 1), (status, new)
+        else:
+            # fmi3Error from the native FMUs and from pythonfmu3's fmi3DoStep (a step result
+            # can carry any status); pythonfmu3 turns any other refusal into fmi3Fatal
+            assert status == (3 if native or label == "fmi3DoStep" else 4), new
+            words = _expected_words(name, label, state)
+            assert any(words in m for m in new), (words, new)
+            if native or label == "fmi3DoStep":  # nothing changed: go on as before
+                assert _status(lambda: _STILL_THERE[state](s)) in (0, 1), s.messages()
+        assert not any(PY_EXCEPTION.search(e.message) for e in s.log), [e.message for e in s.log]
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("name", ALL3)
+@pytest.mark.parametrize(("t", "h", "words"), [
+    (0.5, 0.01, "currentCommunicationPoint = 0.5 but the FMU is at t = 0.0"),
+    (0.0, 0.0, "communicationStepSize = 0.0 must be > 0"),
+    (0.0, -0.01, "communicationStepSize = -0.01 must be > 0"),
+    (0.0, math.inf, "communicationStepSize = inf must be > 0"),
+], ids=["wrong-time", "zero-step", "negative-step", "infinite-step"])
+def test_a_discarded_step_asks_to_terminate_with_the_fmi2_words(fmi3, name, t, h, words):
+    """fmi3Discard, terminateSimulation true, lastSuccessfulTime the step's start; the
+    words of the FMI 2.0 twins; fmi3DoStep is refused after it (fmi3Error)."""
+    s = Slave3(str(_need(fmi3, name)), name, None)
+    try:
+        _reach(s, "step mode")
+        s.fmu.doStep(0.0, 0.01)  # now at t = 0.01
+        step = s.stepper()
+        start = t + 0.01 if t else 0.01
+        with pytest.raises(FMICallException) as exc:
+            step(start, h)
+        assert exc.value.status == 2
+        event, terminate, early, last = s.last_step
+        # the native FMU's own clock; pythonfmu3 answers lastSuccessfulTime itself, with the
+        # currentCommunicationPoint it was given (as pythonfmu does fmi2LastSuccessfulTime)
+        assert terminate and not event and not early
+        assert last == (0.01 if name in NATIVE3 else start)
+        expected = words.replace("0.5 but", "0.51 but").replace("t = 0.0", "t = 0.01") \
+            if t else words
+        assert any(expected in e.message for e in s.log), s.messages()
+        assert _status(lambda: s.fmu.doStep(0.01, 0.01)) == 3
+        assert "fmi3DoStep is not allowed in state step mode after a discarded step" in s.log[-1].message
+        s.fmu.terminate()
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("name", ALL3)
+@pytest.mark.parametrize(("call", "words"), [
+    (lambda s: s.fmu.getFloat64([987654]), "fmi3GetFloat64: no variable has value reference 987654"),
+    (lambda s: s.fmu.setFloat64([s.vr(KINDS[s.name][2])], [1.0]), "is an output: it cannot be set"),
+    (lambda s: s.fmu.getFloat64([s.vr(KINDS[s.name][4][1])]), "is of type"),
+    (lambda s: s.fmu.setFloat64([s.vr("time")], [1.0]),
+     "fmi3SetFloat64: time is the independent variable: it cannot be set"),
+    (lambda s: s.fmu.getInt32([s.vr("time")]),
+     "fmi3GetInt32: time (value reference {time}) is of type Float64, not Int32"),
+    (lambda s: s.fmu.getInt64([s.vr(KINDS[s.name][2])]), "is of type Float64, not Int64"),
+], ids=["unknown-vr", "write-output", "wrong-type", "set-time", "time-as-int", "no-int64"])
+def test_wrong_variables_are_named_in_words(fmi3, name, call, words):
+    s = Slave3(str(_need(fmi3, name)), name, None)
+    try:
+        _reach(s, "step mode")
+        assert s.fmu.getFloat64([s.vr("time")]) == [0.0]
+        status = _status(lambda: call(s))
+        assert status == (3 if name in NATIVE3 else 4)
+        words = words.format(time=s.vr("time"))
+        assert any(words in e.message for e in s.log), s.messages()
+        assert not any(PY_EXCEPTION.search(e.message) for e in s.log), s.messages()
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("name", NATIVE3)
+def test_native_nvalues_time_and_logging_categories(fmi3, name):
+    """nValues must match the scalar value references; time reads the FMU's clock; loggingOn
+    and fmi3SetDebugLogging switch categories and an unknown one is refused."""
+    from fmpy.fmi3 import fmi3Float64, fmi3ValueReference
+
+    s = Slave3(str(_need(fmi3, name)), name, None)
+    try:
+        _reach(s, "step mode")
+        refs = (fmi3ValueReference * 2)(s.vr(KINDS[name][2]), s.vr("time"))
+        values = (fmi3Float64 * 3)()
+        assert s.fmu.dll.fmi3GetFloat64(s.fmu.component, refs, 2, values, 3) == 3
+        assert "nValues = 3, but the 2 value references name scalars: nValues must be 2" \
+            in s.log[-1].message
+        s.fmu.doStep(0.0, 0.01)
+        assert s.fmu.dll.fmi3GetFloat64(s.fmu.component, refs, 2, values, 2) == 0
+        assert values[1] == 0.01
+        s.fmu.setDebugLogging(False, [])
+        n = len(s.log)
+        assert _status(lambda: s.fmu.doStep(0.5, 0.01)) == 2
+        assert len(s.log) == n
+        s.fmu.setDebugLogging(True, ["logStatusError"])
+        assert _status(lambda: s.fmu.doStep(0.01, 0.01)) == 3
+        assert [e.category for e in s.log[n:]] == ["logStatusError"]
+        assert _status(lambda: s.fmu.setDebugLogging(True, ["logNoSuchThing"])) == 3
+        assert "unknown log category 'logNoSuchThing'" in s.log[-1].message
+    finally:
+        s.close()
+
+
+def test_native_refuses_event_mode_and_a_wrong_token(fmi3, tmp_path):
+    fmu = _need(fmi3, NATIVE3[0])
+    md = read_model_description(str(fmu))
+    messages = []
+    for token, event_mode, words in [
+        ("{wrong}", False, "the instantiation token does not match the modelDescription's"),
+        (md.instantiationToken, True, "eventModeUsed is true, but the FMU has no event mode"),
+    ]:
+        f = FMU3Slave(guid=token, unzipDirectory=extract(str(fmu), str(tmp_path / str(event_mode))),
+                      modelIdentifier=NATIVE3[0], instanceName="x")
+        with pytest.raises(Exception, match="Failed to instantiate"):
+            f.instantiate(eventModeUsed=event_mode,
+                          logMessage=lambda env, st, cat, msg: messages.append(msg.decode()))
+        assert any(words in m for m in messages), messages
+
+
+# --- bad parameters: the contract's cases, FMI 3.0 statuses, the same words ----------------
+
+def _exit_init(fmu: Path, name: str, case: Case) -> tuple[int, Slave3]:
+    s = Slave3(str(fmu), name, None)
+    s.set_start_values({case.name: case.value})
+    s.fmu.enterInitializationMode(startTime=0.0)
+    return _status(s.fmu.exitInitializationMode), s
+
+
+PARAMETER_CASES = [(n, c) for n in ALL3 for c in
+                   (PLANT_RULE_CASES if n.startswith("FingerPlant") else CONTROLLER_RULE_CASES)]
+
+
+@pytest.mark.parametrize(("name", "case"), PARAMETER_CASES,
+                         ids=[f"{n}-{c.id}" for n, c in PARAMETER_CASES])
+def test_bad_parameters_answer_with_the_fmi2_words(fmi3, name, case):
+    """fmi3Error from the native FMUs, fmi3Fatal from pythonfmu3 (a slave that raises), and
+    the words of tests/contract_cases.py, as the FMI 2.0 twins say them."""
+    status, s = _exit_init(_need(fmi3, name), name, case)
+    try:
+        if case.words is None:
+            assert status == 0, s.messages()
+            return
+        assert status == (3 if name in NATIVE3 else 4)
+        expected = f"parameter {case.name} = {case.value!r} {case.words}"
+        errors = [e.message for e in s.log if e.category == "logStatusError"]
+        assert any(expected in m for m in errors), (expected, errors)
+    finally:
+        s.close()
+
+
+# --- FMU state of the pythonfmu3 twins --------------------------------------------------------
+
+@pytest.mark.parametrize("name", PYTHON3)
+def test_fmu_state_restores_and_serializes_bit_for_bit(fmi3, name):
+    """Saved at 2 s, run to 4 s, restored, run again: the same outputs; serialized,
+    deserialized into a fresh instance, continued: the same outputs."""
+    inp, value, out = KINDS[name][:3]
+
+    def run(s: Slave3, t0: float, n: int) -> list[float]:
+        outs = []
+        for k in range(n):
+            s.fmu.setFloat64([s.vr(inp)], [value * math.sin(t0 + k * 0.01)])
+            s.fmu.doStep(t0 + k * 0.01, 0.01)
+            outs += s.fmu.getFloat64([u.variable.valueReference for u in s.md.outputs])
+        return outs
+
+    s = Slave3(str(fmi3[name]), name, None)
+    other = Slave3(str(fmi3[name]), name + "2", None)
+    try:
+        _reach(s, "step mode")
+        run(s, 0.0, 200)
+        state = s.fmu.getFMUState()
+        first = run(s, 2.0, 200)
+        s.fmu.setFMUState(state)
+        assert run(s, 2.0, 200) == first
+        s.fmu.setFMUState(state)
+        blob = s.fmu.serializeFMUState(state)
+        s.fmu.freeFMUState(state)
+        _reach(other, "step mode")
+        restored = other.fmu.deserializeFMUState(blob)
+        other.fmu.setFMUState(restored)
+        assert run(other, 2.0, 200) == first
+        other.fmu.freeFMUState(restored)
+    finally:
+        s.close()
+        other.close()
+
+
+# --- pythonfmu3's reference counts ---------------------------------------------------------------
+
+_HOST = textwrap.dedent("""
+    import sys
+    from cosim.fmi3 import Slave3
+    from fmpy.fmi1 import FMICallException
+
+    fmu, mode, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    for k in range(n):
+        s = Slave3(fmu, f"x{k}", None)
+        if mode != "instances" and k == 0 and mode == "uncompensated":
+            # the slave's package inside the FMU: take raise_in_fmu's extra references away
+            mod = next(m for name, m in sys.modules.items() if name.endswith(".contract")
+                       and name.startswith("_fingerplant3_"))
+            def plain(slave, exc):
+                raise exc
+            mod.raise_in_fmu = plain
+        if mode != "instances":
+            s.fmu.setFloat64([s.vr("m1")], [-1.0])
+            s.fmu.enterInitializationMode(startTime=0.0)
+            try:
+                s.fmu.exitInitializationMode()
+                raise SystemExit("exitInitializationMode accepted m1 = -1")
+            except FMICallException as exc:
+                assert exc.status == 4
+        else:
+            s.fmu.enterInitializationMode(startTime=0.0)
+            s.fmu.exitInitializationMode()
+            s.fmu.doStep(0.0, 0.01)
+        s.close()
+    print("done", n)
+""")
+
+
+def _host(fmu: Path, mode: str, n: int) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", _HOST, str(fmu), mode, str(n)],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_pythonfmu3_creates_instances_again_and_again(fmi3):
+    """pythonfmu 0.7.0 freed the slave module's namespace at the second instance; pythonfmu3
+    0.3.4's loader does not (its entry point takes no extra reference): 60 instances."""
+    r = _host(fmi3["FingerPlant3"], "instances", 60)
+    assert r.returncode == 0 and "done 60" in r.stdout, r.stdout + r.stderr
+
+
+def test_pythonfmu3_survives_repeated_failed_initializations(fmi3):
+    """pythonfmu3 0.3.4 releases the slave class, instance and log queue twice after an
+    exception, as pythonfmu 0.7.0 does; raise_in_fmu compensates: 60 failures in a row."""
+    r = _host(fmi3["FingerPlant3"], "compensated", 60)
+    assert r.returncode == 0 and "done 60" in r.stdout, r.stdout + r.stderr
+
+
+def test_without_the_compensation_pythonfmu3_crashes(fmi3):
+    """The fault is pythonfmu3's: with raise_in_fmu's extra references taken away, the same
+    process dies within 60 failed initializations. If a pythonfmu3 release fixes it, this
+    test fails, and raise_in_fmu must then stop compensating for pythonfmu3."""
+    r = _host(fmi3["FingerPlant3"], "uncompensated", 60)
+    assert r.returncode != 0 and "done" not in r.stdout, r.stdout + r.stderr
+
