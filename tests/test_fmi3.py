@@ -665,3 +665,47 @@ def test_without_the_compensation_pythonfmu3_crashes(fmi3):
     r = _host(fmi3["FingerPlant3"], "uncompensated", 60)
     assert r.returncode != 0 and "done" not in r.stdout, r.stdout + r.stderr
 
+
+
+# --- the native FMI 3.0 sources -------------------------------------------------------------------
+
+@pytest.mark.parametrize(("cc", "target"), [("gcc", "linux64"), ("clang", "linux64"),
+                                            ("x86_64-w64-mingw32-gcc", "win64")])
+@pytest.mark.parametrize("name", NATIVE3)
+def test_fmi3_sources_compile_without_warnings(tmp_path, cc, target, name):
+    """fmi3_glue.c, glue.c and the model files: -Wall -Wextra -pedantic -Werror."""
+    import fmpy
+
+    from cosim.fmubuild import compile_native, config_header
+    from cosim.fmubuild3 import FMI3_HEADERS, NATIVE_DIR
+
+    if shutil.which(cc) is None:
+        pytest.skip(f"{cc} is not installed (.ci/run installs it)")
+    spec = NATIVE3_FMUS[name]
+    for f in spec.sources + spec.headers:
+        shutil.copy2(NATIVE_DIR / f, tmp_path / f)
+    for h in FMI3_HEADERS:
+        shutil.copy2(Path(fmpy.__file__).parent / "c-code" / h, tmp_path / h)
+    (tmp_path / "config.h").write_text(config_header(spec.variables, "{token}", spec.data_header))
+    compile_native(tmp_path, tmp_path / ("lib.dll" if target == "win64" else "lib.so"), cc, target,
+                   spec.sources)
+
+
+def test_fmpy_compile_rebuilds_the_fmi3_binary_from_sources(fmi3, tmp_path):
+    """sources/buildDescription.xml is enough for fmpy compile (CMake); the rebuilt plant
+    gives the shipped binary's trajectory exactly."""
+    from fmpy import simulate_fmu
+
+    native = _need(fmi3, NATIVE3[0])
+    stripped = tmp_path / f"{NATIVE3[0]}.fmu"
+    with zipfile.ZipFile(native) as src, zipfile.ZipFile(stripped, "w") as dst:
+        for item in src.infolist():
+            if not item.filename.startswith("binaries/"):
+                dst.writestr(item, src.read(item.filename))
+    r = subprocess.run(["fmpy", "compile", str(stripped)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    with zipfile.ZipFile(stripped) as z:
+        assert f"binaries/x86_64-linux/{NATIVE3[0]}.so" in z.namelist()
+    a = simulate_fmu(str(stripped), start_values={"E": 1.0}, stop_time=0.5, output_interval=0.01)
+    b = simulate_fmu(str(native), start_values={"E": 1.0}, stop_time=0.5, output_interval=0.01)
+    assert list(a["theta1"]) == list(b["theta1"])
