@@ -53,13 +53,21 @@ def format_table(rows: list[tuple[str, str, Metrics | None, float]]) -> str:
     return "\n".join(lines)
 
 
-def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path) -> tuple[Path, Path]:
-    """Given FMU paths, or the default ones in build_dir, built first if missing or older
-    than the model sources."""
+def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path,
+                fmi: str = "2") -> tuple[Path, Path]:
+    """Given FMU paths, or the default ones in build_dir (FMI 2.0, or with fmi = "3" their
+    FMI 3.0 twins), built first if missing or older than the model sources."""
     from .fmubuild import build_fmu, is_current
 
+    names = ("FingerPlant", "BacksteppingController")
+    if fmi == "3":
+        from .fmubuild3 import build_fmu3 as build_fmu
+        from .fmubuild3 import fmi3_name
+        from .fmubuild3 import is_current3 as is_current
+
+        names = tuple(fmi3_name(n) for n in names)
     out = []
-    for given, name in ((plant, "FingerPlant"), (controller, "BacksteppingController")):
+    for given, name in zip((plant, controller), names):
         if given is not None:
             if not Path(given).is_file():
                 raise FileNotFoundError(f"FMU not found: {given}")
@@ -157,7 +165,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     args.step_size = args.step_size if args.step_size is not None else 0.01
     args.stop_time = args.stop_time if args.stop_time is not None else 10.0
     _check_e_max(args.e_max)
-    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     name_map = load_name_map(args.name_map)
     sets = _sets(args, plant, controller, name_map)
     out = Path(args.out)
@@ -265,7 +273,7 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         if not (value > 0 and math.isfinite(value)):
             raise ValueError(f"--{name.replace('_', '-')} = {value!r} must be > 0")
-    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     sets = _sets(args, plant, controller)
     values = merge(start_values(args.scenario, args.law, _e_max_for(args.law, args.e_max)), sets)
     path = export_ssp(plant, controller, args.out, values, args.step_size, args.stop_time)
@@ -277,7 +285,7 @@ def cmd_cross_check(args: argparse.Namespace) -> int:
     """`cosim cross-check`: FMI cross-check artefacts for both FMUs."""
     from .crosscheck import generate
 
-    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     for d in generate(plant, controller, args.out):
         print(f"wrote {d}")
     return 0
@@ -289,7 +297,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     if args.repeats < 1:
         raise ValueError(f"--repeats = {args.repeats!r} must be >= 1")
-    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     sets = _sets(args, plant, controller)
     native, native_controller = args.native, args.native_controller
     if shutil.which("cc") or shutil.which("gcc"):
@@ -348,7 +356,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 raise ValueError(f"--{name} {text!r}: every value must be a finite number "
                                  "(one outside the gain's bound makes a failed run of its own)")
             grids[name] = values
-    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir)
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     fixed = _sets(args, plant, controller)
     if args.study == "mismatch":
         specs = mismatch_specs(args.runs, args.spread, args.seed)
@@ -403,6 +411,9 @@ def _fmu_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", metavar="ROLE.NAME=VALUE",
                    help="a start value, e.g. plant.m1=0.06 or controller.lambda=5 (repeatable; "
                    "checked against the FMU's modelDescription before anything runs)")
+    p.add_argument("--fmi", choices=["2", "3"], default="2",
+                   help="FMI version of the default FMUs: 2 (FingerPlant.fmu, ...) or 3 "
+                        "(FingerPlant3.fmu, ...); given FMUs may be of either version")
 
 
 class _Help(argparse.ArgumentDefaultsHelpFormatter):

@@ -1,6 +1,6 @@
 """FMI cross-check artefacts for each FMU, laid out as the FMI cross-check rules ask:
-fmus/2.0/cs/linux64/fingerfmu/<version>/<Model>/ with <Model>.fmu, <Model>_in.csv,
-<Model>_ref.csv, <Model>_ref.opt and ReadMe.md.
+fmus/2.0/cs/linux64/fingerfmu/<version>/<Model>/ (fmus/3.0/... for FMI 3.0 FMUs) with
+<Model>.fmu, <Model>_in.csv, <Model>_ref.csv, <Model>_ref.opt and ReadMe.md.
 
 Inputs: for the plant a held-voltage profile around the voltage that holds the finger at
 rest; for the controller the sensor signals of the closed-loop 60° step (its default
@@ -24,7 +24,7 @@ VERSION = "0.1.0"
 START, STOP, STEP = 0.0, 10.0, 0.01
 README = """# {model}
 
-Exported by fingerfmu {version} (pythonfmu) from `build_fmu.py`; artefacts written by
+Exported by fingerfmu {version} ({tool}) from `build_fmu.py`; artefacts written by
 `cosim/crosscheck.py`.
 
 - {what}
@@ -79,8 +79,12 @@ def _write_csv(path: Path, data: np.ndarray) -> None:
 def generate(plant: Path, controller: Path, root: Path) -> list[Path]:
     """Write the artefacts for both FMUs under root; returns the model directories."""
     import fmpy
+    from fmpy import read_model_description
 
-    base = Path(root) / "fmus" / "2.0" / "cs" / "linux64" / "fingerfmu" / VERSION
+    # fmus/<FMI version>/cs/...: 2.0, or 3.0 for FMI 3.0 FMUs (the cross-check layout's
+    # platform names, linux64, for both)
+    fmi = read_model_description(str(plant)).fmiVersion
+    base = Path(root) / "fmus" / fmi / "cs" / "linux64" / "fingerfmu" / VERSION
     cases = [
         (plant, plant_inputs(), ["theta1", "omega1", "tau_a", "theta2", "current",
                                  "tendon_tension", "slider_x"],
@@ -101,8 +105,9 @@ def generate(plant: Path, controller: Path, root: Path) -> list[Path]:
         _write_csv(d / f"{name}_ref.csv", simulate(d / f"{name}.fmu", inputs, outputs))
         (d / f"{name}_ref.opt").write_text(
             f"StartTime,{START}\nStopTime,{STOP}\nStepSize,{STEP}\nRelTol,1e-06\n")
+        tool = read_model_description(str(fmu)).generationTool.split("(")[-1].rstrip(")")
         (d / "ReadMe.md").write_text(README.format(
-            model=name, version=VERSION, what=what, inputs=described, fmpy=fmpy.__version__,
+            model=name, version=VERSION, tool=tool, what=what, inputs=described, fmpy=fmpy.__version__,
             step=STEP, start=START, stop=STOP))
         dirs.append(d)
     return dirs

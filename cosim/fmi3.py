@@ -31,6 +31,15 @@ from .master import _STATUS, LogEntry, Slave
 _DISCARD = 2
 
 
+# SSP 1.0 knows FMI 2.0's type names: FMI 3.0's Float64 and Int32 are its Real and Integer
+_SSP_TYPES = {"Float64": "Real", "Int32": "Integer"}
+
+
+def ssp_type(fmi_type: str) -> str:
+    """The SSP 1.0 connector and parameter type of an FMI 2.0 or 3.0 variable type."""
+    return _SSP_TYPES.get(fmi_type, fmi_type)
+
+
 def fmi_version(filename: str) -> str:
     """The fmiVersion of an FMU ("2.0", "3.0")."""
     return read_model_description(str(filename)).fmiVersion

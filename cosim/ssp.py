@@ -20,6 +20,7 @@ from fmpy import read_model_description
 from fmu_src.model import REFERENCE_STEP, ReferenceSettings
 
 from .connections import CONTROLLER, LOOP, PLANT, Connection
+from .fmi3 import ssp_type
 from .master import Master, RunResult, loaded
 from .metrics import Metrics, Tracker
 from .recording import Recorder
@@ -31,7 +32,7 @@ OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 
 
 def _value(v) -> tuple[str, str]:
-    if v.type == "Real":
+    if ssp_type(v.type) == "Real":
         return "Real", repr(float(v.start))
     if v.type == "Boolean":
         return "Boolean", "true" if str(v.start).lower() in ("true", "1") else "false"
@@ -62,7 +63,7 @@ def export_ssp(plant: Path, controller: Path, out: Path, overrides: dict | None 
         for v in md.modelVariables:
             if v.causality in ("input", "output"):
                 c = SubElement(conns, "ssd:Connector", {"name": v.name, "kind": v.causality})
-                SubElement(c, f"ssc:{v.type}")
+                SubElement(c, f"ssc:{ssp_type(v.type)}")
         bindings = SubElement(SubElement(comp, "ssd:ParameterBindings"), "ssd:ParameterBinding")
         pset = SubElement(SubElement(bindings, "ssd:ParameterValues"), "ssv:ParameterSet",
                           {"version": "1.0", "name": f"{role}-parameters"})
