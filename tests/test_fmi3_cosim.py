@@ -1,0 +1,95 @@
+"""The FMI 3.0 twins through cosim's commands: `cosim run --fmi 3`, SSP export and run,
+cross-check artefacts under fmus/3.0/cs/..., each against the FMI 2.0 FMUs."""
+
+from __future__ import annotations
+
+import zipfile
+from xml.etree import ElementTree
+
+import pytest
+from fmpy.cross_check import validate_result
+from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
+from fmpy.ssp.ssd import read_ssd
+from fmpy.util import read_csv, read_ref_opt_file
+
+from cosim.cli import main
+from cosim.crosscheck import generate, simulate
+from cosim.fmubuild3 import build_all3
+from cosim.scenarios import start_values
+from cosim.ssp import SSD, export_ssp, run_ssp
+
+
+@pytest.fixture(scope="module")
+def fmi3(fmus):
+    plant3, controller3 = build_all3(fmus["dir"])
+    return {"plant": plant3, "controller": controller3, "dir": fmus["dir"]}
+
+
+def test_cosim_run_fmi3_writes_the_fmi2_csv_byte_for_byte(fmus, fmi3, tmp_path, capsys):
+    """`cosim run --fmi 3` takes FingerPlant3 and BacksteppingController3 from the build
+    folder; its CSVs and table are those of the default (FMI 2.0) run."""
+    args = ["run", "--build-dir", str(fmus["dir"]), "--no-reference"]
+    assert main([*args, "--fmi", "3", "--out", str(tmp_path / "3")]) == 0
+    table3 = capsys.readouterr().out
+    assert main([*args, "--out", str(tmp_path / "2")]) == 0
+    table2 = capsys.readouterr().out
+    for scenario in ("step", "cubic"):
+        a = (tmp_path / "2" / f"{scenario}_law2.csv").read_bytes()
+        b = (tmp_path / "3" / f"{scenario}_law2.csv").read_bytes()
+        assert a == b and len(a.splitlines()) == 1002
+    strip = [line.rsplit(maxsplit=1)[0] for line in table2.splitlines() if "cosim gauss" in line]
+    assert strip == [line.rsplit(maxsplit=1)[0] for line in table3.splitlines() if "cosim gauss" in line]
+
+
+def test_given_fmi3_fmus_run_without_the_option(fmus, fmi3, tmp_path):
+    """A mixed pair given by path: FMI 2.0 plant, FMI 3.0 controller."""
+    out = tmp_path / "mixed"
+    assert main(["run", "--scenario", "step", "--plant", str(fmus["plant"]), "--controller",
+                 str(fmi3["controller"]), "--no-reference", "--out", str(out)]) == 0
+    ref = tmp_path / "ref"
+    assert main(["run", "--scenario", "step", "--plant", str(fmus["plant"]), "--controller",
+                 str(fmus["controller"]), "--no-reference", "--out", str(ref)]) == 0
+    assert (out / "step_law2.csv").read_bytes() == (ref / "step_law2.csv").read_bytes()
+
+
+def test_ssp_with_fmi3_fmus_reads_and_runs_as_the_fmi2_package(fmus, fmi3, tmp_path):
+    values = start_values("cubic", 2, None)
+    p3 = export_ssp(fmi3["plant"], fmi3["controller"], tmp_path / "l3.ssp", values, 0.01, 2.0)
+    p2 = export_ssp(fmus["plant"], fmus["controller"], tmp_path / "l2.ssp", values, 0.01, 2.0)
+    ssd = read_ssd(str(p3))  # schema-validated
+    assert {c.name for c in ssd.system.elements} == {"plant", "controller"}
+    with zipfile.ZipFile(p3) as z:
+        root = ElementTree.fromstring(z.read("SystemStructure.ssd"))
+    types = {t.tag.split("}")[1] for c in root.iter(f"{{{SSD}}}Connector") for t in c}
+    assert types == {"Real"}  # SSP 1.0's name for Float64
+    r3, _ = run_ssp(p3, tmp_path / "o3", 0.01, 2.0, echo=None)
+    r2, _ = run_ssp(p2, tmp_path / "o2", 0.01, 2.0, echo=None)
+    assert r3.status == r2.status == "ok"
+    assert r3.recorder.rows == r2.recorder.rows and len(r3.recorder.rows) == 201
+
+
+@pytest.fixture(scope="module")
+def dirs3(fmi3, tmp_path_factory):
+    return generate(fmi3["plant"], fmi3["controller"], tmp_path_factory.mktemp("xc3"))
+
+
+def test_cross_check_artefacts_lie_under_fmi_3(dirs3):
+    assert [d.name for d in dirs3] == ["FingerPlant3", "BacksteppingController3"]
+    for d in dirs3:
+        assert d.parts[-6:-1] == ("3.0", "cs", "linux64", "fingerfmu", "0.1.0")
+        for suffix in (".fmu", "_in.csv", "_ref.csv", "_ref.opt"):
+            assert (d / f"{d.name}{suffix}").is_file()
+        assert "(pythonfmu3 " in (d / "ReadMe.md").read_text()
+
+
+@pytest.mark.parametrize("index", [0, 1], ids=["plant", "controller"])
+def test_fmi3_cross_check_validates_and_resimulates(dirs3, index):
+    d = dirs3[index]
+    assert validate_test_fmu(str(d)) == []
+    opts = read_ref_opt_file(str(d / f"{d.name}_ref.opt"))
+    ref = read_csv(str(d / f"{d.name}_ref.csv"))
+    result = simulate(d / f"{d.name}.fmu", read_csv(str(d / f"{d.name}_in.csv")),
+                      list(ref.dtype.names[1:]))
+    assert validate_result(result, ref, opts["StartTime"], opts["StopTime"]) is None
+    for name in ref.dtype.names[1:]:
+        assert max(abs(a - b) for a, b in zip(result[name], ref[name])) <= 1e-12, name
