@@ -709,3 +709,36 @@ def test_fmpy_compile_rebuilds_the_fmi3_binary_from_sources(fmi3, tmp_path):
     a = simulate_fmu(str(stripped), start_values={"E": 1.0}, stop_time=0.5, output_interval=0.01)
     b = simulate_fmu(str(native), start_values={"E": 1.0}, stop_time=0.5, output_interval=0.01)
     assert list(a["theta1"]) == list(b["theta1"])
+
+
+def _fmi3_functions() -> set[str]:
+    import fmpy
+
+    header = (Path(fmpy.__file__).parent / "c-code" / "fmi3Functions.h").read_text()
+    return set(re.findall(r"^#define (fmi3\w+)\s+fmi3FullName", header, re.M))
+
+
+@pytest.mark.parametrize("name", NATIVE3)
+def test_the_native_binaries_export_every_fmi3_function(fmi3, name, tmp_path):
+    """All 75 functions of fmi3Functions.h (a host resolves them all at load, as fmpy does);
+    the win64 DLL, linked with -static-libgcc, needs only system DLLs."""
+    fmu = _need(fmi3, name)
+    expected = _fmi3_functions()
+    assert len(expected) == 75
+    with zipfile.ZipFile(fmu) as z:
+        (tmp_path / "lib.so").write_bytes(z.read(f"binaries/x86_64-linux/{name}.so"))
+        names = z.namelist()
+    out = subprocess.run(["nm", "-D", "--defined-only", str(tmp_path / "lib.so")],
+                         capture_output=True, text=True, check=True).stdout
+    assert {ln.split()[-1] for ln in out.splitlines() if " T fmi3" in ln} == expected
+    if shutil.which("x86_64-w64-mingw32-objdump") is None:
+        return
+    with zipfile.ZipFile(fmu) as z:
+        (tmp_path / "lib.dll").write_bytes(z.read(f"binaries/x86_64-windows/{name}.dll"))
+    assert f"binaries/x86_64-windows/{name}.dll" in names
+    out = subprocess.run(["x86_64-w64-mingw32-objdump", "-p", str(tmp_path / "lib.dll")],
+                         capture_output=True, text=True, check=True).stdout
+    imported = {ln.split(":", 1)[1].strip() for ln in out.splitlines() if "DLL Name:" in ln}
+    assert imported and imported <= {"KERNEL32.dll", "msvcrt.dll"}, imported
+    exported = set(re.findall(r"\]\s+(fmi3\w+)$", out, re.M))
+    assert exported == expected, expected ^ exported
