@@ -12,6 +12,7 @@ way round.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import shutil
 import tempfile
 from collections.abc import Callable
@@ -26,18 +27,17 @@ from fmpy.fmi3 import (
     fmi3Warning,
 )
 
-from .master import _STATUS, LogEntry, Slave
+from .master import _STATUS, LogEntry, Slave, VarInfo
 
 _DISCARD = 2
-
-
-# SSP 1.0 knows FMI 2.0's type names: FMI 3.0's Float64 and Int32 are its Real and Integer
-_SSP_TYPES = {"Float64": "Real", "Int32": "Integer"}
+_FMI2_TYPES = {"Float64": "Real", "Int32": "Integer"}  # the call plan's kinds
+_FMI3_KINDS = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
 
 def ssp_type(fmi_type: str) -> str:
-    """The SSP 1.0 connector and parameter type of an FMI 2.0 or 3.0 variable type."""
-    return _SSP_TYPES.get(fmi_type, fmi_type)
+    """The SSP 1.0 connector and parameter type of an FMI 2.0 or 3.0 variable type (SSP 1.0
+    knows FMI 2.0's names: FMI 3.0's Float64 and Int32 are its Real and Integer)."""
+    return _FMI2_TYPES.get(fmi_type, fmi_type)
 
 
 def fmi_version(filename: str) -> str:
@@ -81,6 +81,8 @@ class Slave3(Slave):
         except BaseException:
             shutil.rmtree(self._dir, ignore_errors=True)
             raise
+        self.interface = "cs"  # FMI 3.0 Model Exchange is not driven here
+        self._me = None
         self._alive = True
         self.initialized = False
         self.failed = False
@@ -99,35 +101,61 @@ class Slave3(Slave):
             self._echo(f"[{entry.status}] {entry.instance}: {entry.message}")
 
     # --- preallocated calls for the stepping loop (as master.Slave's) ---------------------
+    # The master's call plan works in FMI 2.0's kinds (Real, Integer, Boolean) on staging
+    # arrays of fmi2Real, fmi2Integer and fmi2Boolean: Float64 and Int32 have the same C
+    # types and are read and written in place; fmi3Boolean (C bool) goes through a buffer.
+
+    def variable(self, name: str) -> VarInfo:
+        """As master.Slave.variable, with FMI 3.0's Float64 and Int32 under FMI 2.0's names
+        Real and Integer, so that the call plan connects variables of both versions."""
+        v = super().variable(name)
+        return dataclasses.replace(v, type=_FMI2_TYPES.get(v.type, v.type))
+
+    def reader(self, kind: str, vrs: list[int] | tuple[int, ...], values: ctypes.Array
+               ) -> Callable[[], None]:
+        """A call that fills `values` with fmi3Get<Float64|Int32|Boolean> of vrs."""
+        name = f"fmi3Get{_FMI3_KINDS[kind]}"
+        f = self._function(name)
+        c = self.fmu.component
+        n = len(vrs)
+        refs = (fmi3ValueReference * n)(*vrs)
+        buffer = (fmi3Boolean * n)() if kind == "Boolean" else values
+
+        def read() -> None:
+            status = f(c, refs, n, buffer, n)
+            if status > fmi3Warning:
+                self.failed = status > _DISCARD
+                raise FMICallException(function=name, status=status)
+            if buffer is not values:
+                for k in range(n):
+                    values[k] = int(buffer[k])
+
+        return read
 
     def real_reader(self, vrs: list[int]) -> tuple[Callable[[], None], ctypes.Array]:
         """A call that fills the returned buffer with fmi3GetFloat64 of vrs."""
-        f = self._function("fmi3GetFloat64")
+        values = (fmi3Float64 * len(vrs))()
+        return self.reader("Real", vrs, values), values
+
+    def writer(self, kind: str, vrs: list[int] | tuple[int, ...], values: ctypes.Array
+               ) -> Callable[[], None]:
+        """A call that does fmi3Set<Float64|Int32|Boolean> of vrs from the first len(vrs)
+        entries of values."""
+        name = f"fmi3Set{_FMI3_KINDS[kind]}"
+        f = self._function(name)
         c = self.fmu.component
         n = len(vrs)
         refs = (fmi3ValueReference * n)(*vrs)
-        values = (fmi3Float64 * n)()
-
-        def read() -> None:
-            status = f(c, refs, n, values, n)
-            if status > fmi3Warning:
-                self.failed = status > _DISCARD
-                raise FMICallException(function="fmi3GetFloat64", status=status)
-
-        return read, values
-
-    def real_writer(self, vrs: list[int], values: ctypes.Array) -> Callable[[], None]:
-        """A call that does fmi3SetFloat64 of vrs from the first len(vrs) entries of values."""
-        f = self._function("fmi3SetFloat64")
-        c = self.fmu.component
-        n = len(vrs)
-        refs = (fmi3ValueReference * n)(*vrs)
+        buffer = (fmi3Boolean * n)() if kind == "Boolean" else values
 
         def write() -> None:
-            status = f(c, refs, n, values, n)
+            if buffer is not values:
+                for k in range(n):
+                    buffer[k] = bool(values[k])
+            status = f(c, refs, n, buffer, n)
             if status > fmi3Warning:
                 self.failed = status > _DISCARD
-                raise FMICallException(function="fmi3SetFloat64", status=status)
+                raise FMICallException(function=name, status=status)
 
         return write
 

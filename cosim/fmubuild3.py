@@ -161,10 +161,14 @@ def build_description(model_identifier: str, sources: tuple[str, ...]) -> bytes:
 # --- native twins: the FMI 3.0 glue with the same model files ------------------------------
 
 def _fmi3_spec(spec: NativeSpec) -> NativeSpec:
+    """The FMI 3.0 twin of a native FMU: co-simulation only (the FMI 2.0 plant also offers
+    Model Exchange; its derivative variables stay in the table, as locals, because the
+    model file computes them)."""
     sources = tuple("fmi3_glue.c" if s == "fmi2_glue.c" else s for s in spec.sources)
-    return dataclasses.replace(spec, sources=sources,
-                               description=spec.description.replace(
-                                   "(native C", "(FMI 3.0, native C"))
+    description = spec.description.replace("(native C", "(FMI 3.0, native C").replace(
+        "; co-simulation and Model Exchange", "")
+    return dataclasses.replace(spec, sources=sources, description=description,
+                               model_exchange=False)
 
 
 NATIVE3_FMUS: dict[str, NativeSpec] = {fmi3_name(n): _fmi3_spec(s) for n, s in NATIVE_FMUS.items()}

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 from xml.etree import ElementTree
 
+import numpy as np
 import pytest
 from contract_cases import CONTROLLER_RULE_CASES, PLANT_RULE_CASES, Case
 from fmpy import extract, read_model_description
@@ -43,6 +44,12 @@ from fmu_src.interface import CONTROLLER_VARIABLES, PLANT_VARIABLES
 HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
 TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 PY_EXCEPTION = re.compile(r"\b\w*(Error|Exception|Interrupt)\(|Traceback|NoneType")
+
+
+def _same(a, b) -> bool:
+    """The same recorded rows, bit for bit."""
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
 
 
 @pytest.fixture(scope="module")
@@ -110,7 +117,11 @@ def test_the_description_is_the_fmi2_twins_variable_by_variable(fmi3, name):
         return {u.variable.name: sorted(d.name for d in u.dependencies) for u in unknowns}
 
     assert deps(md3.outputs) == deps(md2.outputs)
-    assert deps(md3.initialUnknowns) == deps(md2.initialUnknowns)
+    # the FMI 2.0 native plant also lists its derivatives (Model Exchange); the FMI 3.0
+    # twins are co-simulation FMUs: their initial unknowns are the outputs
+    outputs = {u.variable.name for u in md2.outputs}
+    assert deps(md3.initialUnknowns) == {k: d for k, d in deps(md2.initialUnknowns).items()
+                                         if k in outputs}
     def unit(u):
         base = {k: getattr(u.baseUnit, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad",
                                                    "factor", "offset")}
@@ -246,7 +257,7 @@ def test_the_master_runs_fmi3_and_mixed_pairs_as_the_fmi2_pair(fmi3, scenario):
     for plant, controller in pairs:
         run = run_scenario(fmi3[plant], fmi3[controller], scenario, 2, echo=None)
         assert run.result.status == "ok", (plant, controller, run.result.message)
-        assert run.result.recorder.rows == ref.result.recorder.rows, (plant, controller)
+        assert _same(run.result.recorder.rows, ref.result.recorder.rows), (plant, controller)
 
 
 # --- FMI 3.0 state machine ------------------------------------------------------------------

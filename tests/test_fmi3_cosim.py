@@ -6,6 +6,7 @@ from __future__ import annotations
 import zipfile
 from xml.etree import ElementTree
 
+import numpy as np
 import pytest
 from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
@@ -17,6 +18,12 @@ from cosim.crosscheck import generate, simulate
 from cosim.fmubuild3 import build_all3
 from cosim.scenarios import start_values
 from cosim.ssp import SSD, export_ssp, run_ssp
+
+
+def _same(a, b) -> bool:
+    """The same recorded rows, bit for bit."""
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +72,7 @@ def test_ssp_with_fmi3_fmus_reads_and_runs_as_the_fmi2_package(fmus, fmi3, tmp_p
     r3, _ = run_ssp(p3, tmp_path / "o3", 0.01, 2.0, echo=None)
     r2, _ = run_ssp(p2, tmp_path / "o2", 0.01, 2.0, echo=None)
     assert r3.status == r2.status == "ok"
-    assert r3.recorder.rows == r2.recorder.rows and len(r3.recorder.rows) == 201
+    assert _same(r3.recorder.rows, r2.recorder.rows) and len(r3.recorder.rows) == 201
 
 
 @pytest.fixture(scope="module")
