@@ -753,3 +753,31 @@ def test_the_native_binaries_export_every_fmi3_function(fmi3, name, tmp_path):
     assert imported and imported <= {"KERNEL32.dll", "msvcrt.dll"}, imported
     exported = set(re.findall(r"\]\s+(fmi3\w+)$", out, re.M))
     assert exported == expected, expected ^ exported
+
+
+@pytest.mark.parametrize("equilibrium", [True, False])
+def test_int32_and_boolean_variables_are_recorded_as_the_fmi2_pairs(fmi3, equilibrium):
+    """The master's Integer and Boolean kinds through fmi3GetInt32 and fmi3GetBoolean (C
+    bool, copied into the plan's fmi2Boolean staging array) and fmi3SetBoolean at start:
+    the typed recording of the FMI 3.0 pair equals the FMI 2.0 pair's."""
+    from cosim.connections import CONTROLLER, PLANT, loop_connections
+    from cosim.master import Master, loaded
+    from cosim.recording import Recorder
+
+    record = [(PLANT, "theta1"), (CONTROLLER, "law"), (PLANT, "start_at_equilibrium"),
+              (CONTROLLER, "reference"), (CONTROLLER, "E")]
+    columns = [f"{role}.{name}" for role, name in record]
+    start = {PLANT: {"start_at_equilibrium": equilibrium}, CONTROLLER: {"reference": 1, "law": 2}}
+    data = []
+    for plant, controller in (("FingerPlant", "BacksteppingController"),
+                              ("FingerPlant3", "BacksteppingController3")):
+        with loaded({PLANT: str(fmi3[plant]), CONTROLLER: str(fmi3[controller])}, echo=None) as s:
+            master = Master(s, loop_connections({}), 0.01, 0.0, 0.2)
+            result = master.run(record, Recorder(columns), start, output_interval=4)
+        assert result.status == "ok", result.message
+        data.append(result.recorder.data)
+    assert data[1].dtype == data[0].dtype
+    assert data[1].dtype["plant.start_at_equilibrium"] == np.bool_
+    assert (data[1]["plant.start_at_equilibrium"] == equilibrium).all()
+    assert (data[1]["controller.law"] == 2).all()
+    assert data[1].tobytes() == data[0].tobytes()
