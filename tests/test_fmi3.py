@@ -781,3 +781,23 @@ def test_int32_and_boolean_variables_are_recorded_as_the_fmi2_pairs(fmi3, equili
     assert (data[1]["plant.start_at_equilibrium"] == equilibrium).all()
     assert (data[1]["controller.law"] == 2).all()
     assert data[1].tobytes() == data[0].tobytes()
+
+
+@pytest.mark.parametrize("name", ALL3)
+def test_start_time_reaches_the_native_twins_not_pythonfmu3s(fmi3, name):
+    """fmi3EnterInitializationMode(startTime = 5): the native twins start their clock there;
+    pythonfmu3 0.3.4 does not pass startTime to the slave, which starts at 0 and says so at
+    the first step (the README states this)."""
+    s = Slave3(str(_need(fmi3, name)), name, None)
+    try:
+        s.fmu.enterInitializationMode(startTime=5.0)
+        s.fmu.exitInitializationMode()
+        status = _status(lambda: s.fmu.doStep(5.0, 0.01))
+        if name in NATIVE3:
+            assert status == 0 and s.fmu.getFloat64([s.vr("time")]) == [5.01]
+        else:
+            assert status == 2
+            assert any("currentCommunicationPoint = 5.0 but the FMU is at t = 0.0" in e.message
+                       for e in s.log), s.messages()
+    finally:
+        s.close()
