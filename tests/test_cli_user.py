@@ -215,11 +215,14 @@ def test_ctrl_c_handler_does_not_raise_inside_the_loop():
     become fmi2Fatal); a second Ctrl-C raises as usual."""
     from cosim.interrupt import INTERRUPTED, deferred_sigint
 
-    with deferred_sigint():
-        signal.raise_signal(signal.SIGINT)
-        assert INTERRUPTED.is_set()
-        with pytest.raises(KeyboardInterrupt):
+    try:
+        with deferred_sigint():
             signal.raise_signal(signal.SIGINT)
+            assert INTERRUPTED.is_set()
+            with pytest.raises(KeyboardInterrupt):
+                signal.raise_signal(signal.SIGINT)
+    finally:
+        INTERRUPTED.clear()  # the flag is process-wide: later runs in this process go on
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     assert not INTERRUPTED.is_set()  # honoured within the block only: later runs start afresh
 
