@@ -9,6 +9,7 @@ master, so that the master's own FMI 3.0 path (cosim/fmi3.py) is tested against 
 from __future__ import annotations
 
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -801,3 +802,81 @@ def test_start_time_reaches_the_native_twins_not_pythonfmu3s(fmi3, name):
                        for e in s.log), s.messages()
     finally:
         s.close()
+
+
+# --- a C host with no Python: loop_host3.c, on Linux and under Wine --------------------------
+
+HOST_DIR = Path(__file__).parent / "host"
+WINE = shutil.which("wine64") or next(
+    (p for p in ("/usr/lib/wine/wine64",) if Path(p).is_file()), None)
+
+
+def _host_args(fmus: list[Path], tmp: Path, prefix: str = "") -> list[str]:
+    args = []
+    mds = [read_model_description(str(f)) for f in fmus]
+    for fmu, md, which in zip(fmus, mds, ("plant", "controller")):
+        d = extract(str(fmu), str(tmp / which))
+        token = md.instantiationToken if md.fmiVersion == "3.0" else md.guid
+        args += [prefix + str(d), md.coSimulation.modelIdentifier, token]
+    args.append("1000")
+    for md in mds:
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        args += [str(vr[n]) for n in ("theta1", "omega1", "tau_a", "E")]
+    return args
+
+
+def _host(source: str, tmp: Path, win: bool = False) -> Path:
+    import fmpy
+
+    headers = Path(fmpy.__file__).parent / "c-code"
+    if win:
+        exe = tmp / f"{source}.exe"
+        subprocess.run(["x86_64-w64-mingw32-gcc", "-std=c99", "-O1", "-static", f"-I{headers}",
+                        "-o", str(exe), str(HOST_DIR / f"{source}.c")], check=True)
+        return exe
+    cc = shutil.which("cc") or shutil.which("gcc")
+    exe = tmp / source
+    subprocess.run([cc, "-std=c99", "-O1", f"-I{headers}", "-o", str(exe),
+                    str(HOST_DIR / f"{source}.c"), "-ldl"], check=True)
+    return exe
+
+
+def test_a_c_host_runs_the_fmi3_native_pair_as_the_fmi2_one(fmi3, tmp_path):
+    """loop_host3.c (fmi3 calls, nValues, fmi3DoStep's out-arguments checked at every step)
+    on the FMI 3.0 native pair prints what loop_host.c prints for the FMI 2.0 pair, with no
+    Python in the process."""
+    pair3 = [_need(fmi3, n) for n in NATIVE3]
+    pair2 = [fmi3["FingerPlantNative"], fmi3["BacksteppingControllerNative"]]
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "LD_PRELOAD"))}
+    r3 = subprocess.run([str(_host("loop_host3", tmp_path)), *_host_args(pair3, tmp_path / "3")],
+                        capture_output=True, text=True, timeout=120, env=env)
+    r2 = subprocess.run([str(_host("loop_host", tmp_path)), *_host_args(pair2, tmp_path / "2")],
+                        capture_output=True, text=True, timeout=120, env=env)
+    assert r3.returncode == 0 and r2.returncode == 0, r3.stderr + r2.stderr
+    lines = r3.stdout.splitlines()
+    assert lines[0] == "python: absent" and len(lines) == 1002
+    assert r3.stdout == r2.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("x86_64-w64-mingw32-gcc") is None or WINE is None,
+                    reason="mingw-w64 or wine64 not installed (.ci/run installs both)")
+def test_the_fmi3_win64_binaries_run_the_loop_under_wine(fmi3, tmp_path):
+    pair3 = [_need(fmi3, n) for n in NATIVE3]
+    linux = subprocess.run([str(_host("loop_host3", tmp_path)), *_host_args(pair3, tmp_path / "l")],
+                           capture_output=True, text=True, timeout=120, check=True)
+    env = dict(os.environ, WINEDEBUG="-all", WINEPREFIX=str(tmp_path / "wineprefix"))
+    win = subprocess.run([WINE, str(_host("loop_host3", tmp_path, win=True)),
+                          *_host_args(pair3, tmp_path / "w", "Z:")],
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert win.returncode == 0, win.stderr[-2000:]
+
+    def rows(out: str) -> list[list[float]]:
+        return [[float(v) for v in ln.split()[1:]] for ln in out.splitlines()[1:]]
+
+    assert win.stdout.splitlines()[0] == "python: absent"
+    lrows, wrows = rows(linux.stdout), rows(win.stdout)
+    assert len(wrows) == len(lrows) == 1001
+    # the Windows C runtime's sin, cos, exp and pow may round differently in the last bit
+    worst = max(abs(a - b) for ra, rb in zip(lrows, wrows) for a, b in zip(ra, rb))
+    assert worst <= 1e-12, worst
