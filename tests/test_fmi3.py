@@ -86,6 +86,18 @@ def test_validate_fmu_finds_no_problem(fmi3, name):
     assert validate_fmu(str(_need(fmi3, name))) == []
 
 
+@pytest.mark.skipif(shutil.which("fmutool") is None, reason="fmu-manipulation-toolbox not installed")
+@pytest.mark.parametrize("name", ALL3)
+def test_fmutool_finds_them_compliant_with_fmi3(fmi3, name):
+    """The FMU Manipulation Toolbox's schema and semantic checks against FMI 3.0."""
+    r = subprocess.run(["fmutool", "-input", str(_need(fmi3, name)), "-check"],
+                       capture_output=True, text=True, timeout=120)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    assert "compliant with FMI-3.0" in out and "No semantic error against the FMI-3 standard" in out
+    assert "ERROR" not in out
+
+
 @pytest.mark.parametrize("name", ALL3)
 def test_the_description_is_the_fmi2_twins_variable_by_variable(fmi3, name):
     """Same names, value references, causality, variability, initial, units and display
