@@ -837,7 +837,7 @@ def _host_args(fmus: list[Path], tmp: Path, prefix: str = "") -> list[str]:
     return args
 
 
-def _host(source: str, tmp: Path, win: bool = False) -> Path:
+def _c_host(source: str, tmp: Path, win: bool = False) -> Path:
     import fmpy
 
     headers = Path(fmpy.__file__).parent / "c-code"
@@ -860,9 +860,9 @@ def test_a_c_host_runs_the_fmi3_native_pair_as_the_fmi2_one(fmi3, tmp_path):
     pair3 = [_need(fmi3, n) for n in NATIVE3]
     pair2 = [fmi3["FingerPlantNative"], fmi3["BacksteppingControllerNative"]]
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "LD_PRELOAD"))}
-    r3 = subprocess.run([str(_host("loop_host3", tmp_path)), *_host_args(pair3, tmp_path / "3")],
+    r3 = subprocess.run([str(_c_host("loop_host3", tmp_path)), *_host_args(pair3, tmp_path / "3")],
                         capture_output=True, text=True, timeout=120, env=env)
-    r2 = subprocess.run([str(_host("loop_host", tmp_path)), *_host_args(pair2, tmp_path / "2")],
+    r2 = subprocess.run([str(_c_host("loop_host", tmp_path)), *_host_args(pair2, tmp_path / "2")],
                         capture_output=True, text=True, timeout=120, env=env)
     assert r3.returncode == 0 and r2.returncode == 0, r3.stderr + r2.stderr
     lines = r3.stdout.splitlines()
@@ -875,10 +875,10 @@ def test_a_c_host_runs_the_fmi3_native_pair_as_the_fmi2_one(fmi3, tmp_path):
                     reason="mingw-w64 or wine64 not installed (.ci/run installs both)")
 def test_the_fmi3_win64_binaries_run_the_loop_under_wine(fmi3, tmp_path):
     pair3 = [_need(fmi3, n) for n in NATIVE3]
-    linux = subprocess.run([str(_host("loop_host3", tmp_path)), *_host_args(pair3, tmp_path / "l")],
+    linux = subprocess.run([str(_c_host("loop_host3", tmp_path)), *_host_args(pair3, tmp_path / "l")],
                            capture_output=True, text=True, timeout=120, check=True)
     env = dict(os.environ, WINEDEBUG="-all", WINEPREFIX=str(tmp_path / "wineprefix"))
-    win = subprocess.run([WINE, str(_host("loop_host3", tmp_path, win=True)),
+    win = subprocess.run([WINE, str(_c_host("loop_host3", tmp_path, win=True)),
                           *_host_args(pair3, tmp_path / "w", "Z:")],
                          capture_output=True, text=True, timeout=300, env=env)
     assert win.returncode == 0, win.stderr[-2000:]
