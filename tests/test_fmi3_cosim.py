@@ -3,11 +3,15 @@ cross-check artefacts under fmus/3.0/cs/..., each against the FMI 2.0 FMUs."""
 
 from __future__ import annotations
 
+import shutil
+import sys
 import zipfile
+from pathlib import Path
 from xml.etree import ElementTree
 
 import numpy as np
 import pytest
+from fmpy import read_model_description
 from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 from fmpy.ssp.ssd import read_ssd
@@ -100,3 +104,25 @@ def test_fmi3_cross_check_validates_and_resimulates(dirs3, index):
     assert validate_result(result, ref, opts["StartTime"], opts["StopTime"]) is None
     for name in ref.dtype.names[1:]:
         assert max(abs(a - b) for a, b in zip(result[name], ref[name])) <= 1e-12, name
+
+
+def test_build_fmu_builds_every_fmu_of_both_versions(tmp_path, capsys):
+    """`python build_fmu.py --out DIR`: the two pythonfmu FMUs, their pythonfmu3 twins and,
+    with a C compiler, the four native FMUs, all in DIR; `--fmi 3` builds only FMI 3.0."""
+    sys.path.insert(0, str(Path(__file__).parents[1]))
+    try:
+        import build_fmu
+    finally:
+        sys.path.pop(0)
+    python = ["FingerPlant", "BacksteppingController"]
+    native = ["FingerPlantNative", "BacksteppingControllerNative"]
+    names = python + (native if shutil.which("cc") or shutil.which("gcc") else [])
+    assert build_fmu.main(["--out", str(tmp_path / "all")]) == 0
+    built = sorted(p.stem for p in (tmp_path / "all").glob("*.fmu"))
+    assert built == sorted(names + [n + "3" for n in names])
+    for n in names:
+        assert read_model_description(str(tmp_path / "all" / f"{n}.fmu")).fmiVersion == "2.0"
+        assert read_model_description(str(tmp_path / "all" / f"{n}3.fmu")).fmiVersion == "3.0"
+    assert build_fmu.main(["--out", str(tmp_path / "3"), "--fmi", "3", "--no-native"]) == 0
+    assert sorted(p.stem for p in (tmp_path / "3").glob("*.fmu")) == sorted(n + "3" for n in python)
+    assert "built" in capsys.readouterr().out
