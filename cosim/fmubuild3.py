@@ -234,7 +234,7 @@ def build_natives3(out_dir: Path, cc: str | None = None) -> list[Path]:
 # --- pythonfmu3 twins: the same contract logic under the FMI 3.0 API ---------------------
 
 SOURCE_FILES3 = ("__init__.py", "model.py", "interface.py", "contract.py", "slaves3.py",
-                 "pythonfmu_fixes.py")
+                 "pythonfmu_fixes.py", "pythonfmu3_fixes.py")
 FMUS3 = {fmi3_name(name): spec for name, spec in FMUS.items()}
 
 # The script pythonfmu3 loads. pythonfmu3 finds the slave class by a regular expression on

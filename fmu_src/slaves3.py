@@ -27,6 +27,7 @@ from .contract import (
     not_allowed,
 )
 from .interface import DEFAULT_EXPERIMENT, Var
+from .pythonfmu3_fixes import HostLog3
 
 _TYPES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
 TIME = "time"  # FMI 3.0's independent variable
@@ -40,6 +41,8 @@ class _Contract3Slave(ContractLogic, Fmi3Slave):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
+        # the host's logger, for the messages queued before a method raises (raise_in_fmu)
+        self.host_log = HostLog3(kwargs.get("logger"))
         self.default_experiment = DefaultExperiment(*DEFAULT_EXPERIMENT)
         time = Float64(TIME, causality=Fmi3Causality.independent,
                        variability=Fmi3Variability.continuous, description="simulation time",

@@ -8,6 +8,7 @@ master, so that the master's own FMI 3.0 path (cosim/fmi3.py) is tested against 
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -632,21 +633,37 @@ def test_fmu_state_restores_and_serializes_bit_for_bit(fmi3, name):
 # --- pythonfmu3's reference counts ---------------------------------------------------------------
 
 _HOST = textwrap.dedent("""
-    import sys
+    import ctypes, gc, json, sys
     from cosim.fmi3 import Slave3
     from fmpy.fmi1 import FMICallException
 
     fmu, mode, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+
+    def slave_class():
+        # the class pythonfmu3 instantiates: the entry point's, deriving from slaves3's
+        return next(m.FingerPlant3 for name, m in sys.modules.items()
+                    if name.startswith("_fingerplant3_") and name.endswith("_slave"))
+
+    refs = []
     for k in range(n):
         s = Slave3(fmu, f"x{k}", None)
-        if mode != "instances" and k == 0 and mode == "uncompensated":
-            # the slave's package inside the FMU: take raise_in_fmu's extra references away
+        if k == 0 and mode == "uncompensated":
+            # the slave's package inside the FMU: take raise_in_fmu's extra reference to the
+            # class away (those to the instance and its queue stay: without them the process
+            # dies of their double release before the counts can be read)
             mod = next(m for name, m in sys.modules.items() if name.endswith(".contract")
                        and name.startswith("_fingerplant3_"))
-            def plain(slave, exc):
+            def uncompensated(slave, exc):
+                slave.host_log.deliver(slave.log_queue)
+                for obj in (slave, slave.log_queue):
+                    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
                 raise exc
-            mod.raise_in_fmu = plain
-        if mode != "instances":
+            mod.raise_in_fmu = uncompensated
+        if mode == "instances":
+            s.fmu.enterInitializationMode(startTime=0.0)
+            s.fmu.exitInitializationMode()
+            s.fmu.doStep(0.0, 0.01)
+        else:
             s.fmu.setFloat64([s.vr("m1")], [-1.0])
             s.fmu.enterInitializationMode(startTime=0.0)
             try:
@@ -654,41 +671,56 @@ _HOST = textwrap.dedent("""
                 raise SystemExit("exitInitializationMode accepted m1 = -1")
             except FMICallException as exc:
                 assert exc.status == 4
-        else:
-            s.fmu.enterInitializationMode(startTime=0.0)
-            s.fmu.exitInitializationMode()
-            s.fmu.doStep(0.0, 0.01)
+            assert any("parameter m1 = -1.0 must be > 0" in e.message for e in s.log), s.log
         s.close()
-    print("done", n)
+        gc.collect()  # instances in reference cycles hold the class until collected
+        refs.append(sys.getrefcount(slave_class()))
+    print(json.dumps(refs))
 """)
 
 
-def _host(fmu: Path, mode: str, n: int) -> subprocess.CompletedProcess:
+def _run_host(fmu: Path, mode: str, n: int) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", _HOST, str(fmu), mode, str(n)],
                           capture_output=True, text=True, timeout=300)
 
 
+def _host(fmu: Path, mode: str, n: int) -> list[int]:
+    """The slave class's reference count after each of n instances (mode "instances") or
+    failed initializations ("compensated", "uncompensated") in a fresh process."""
+    r = _run_host(fmu, mode, n)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return json.loads(r.stdout.splitlines()[-1])
+
+
 def test_pythonfmu3_creates_instances_again_and_again(fmi3):
     """pythonfmu 0.7.0 freed the slave module's namespace at the second instance; pythonfmu3
-    0.3.4's loader does not (its entry point takes no extra reference): 60 instances."""
-    r = _host(fmi3["FingerPlant3"], "instances", 60)
-    assert r.returncode == 0 and "done 60" in r.stdout, r.stdout + r.stderr
+    0.3.4's loader does not (the entry point takes no extra reference): 60 instances, and
+    the slave class's reference count is the same after each."""
+    refs = _host(fmi3["FingerPlant3"], "instances", 60)
+    assert len(refs) == 60 and len(set(refs[1:])) == 1, refs
 
 
 def test_pythonfmu3_survives_repeated_failed_initializations(fmi3):
-    """pythonfmu3 0.3.4 releases the slave class, instance and log queue twice after an
-    exception, as pythonfmu 0.7.0 does; raise_in_fmu compensates: 60 failures in a row."""
-    r = _host(fmi3["FingerPlant3"], "compensated", 60)
-    assert r.returncode == 0 and "done 60" in r.stdout, r.stdout + r.stderr
+    """60 failed initializations in a row, each message in the log, the class's reference
+    count the same after each: raise_in_fmu's extra references balance pythonfmu3's."""
+    refs = _host(fmi3["FingerPlant3"], "compensated", 60)
+    assert len(refs) == 60 and len(set(refs[1:])) == 1, refs
 
 
-def test_without_the_compensation_pythonfmu3_crashes(fmi3):
-    """The fault is pythonfmu3's: with raise_in_fmu's extra references taken away, the same
-    process dies within 60 failed initializations. If a pythonfmu3 release fixes it, this
-    test fails, and raise_in_fmu must then stop compensating for pythonfmu3."""
-    r = _host(fmi3["FingerPlant3"], "uncompensated", 60)
-    assert r.returncode != 0 and "done" not in r.stdout, r.stdout + r.stderr
-
+def test_without_the_compensation_pythonfmu3_loses_a_reference_per_failure(fmi3):
+    """The fault is pythonfmu3 0.3.4's, as pythonfmu 0.7.0's: with raise_in_fmu's extra
+    reference to the class taken away, every failed initialization releases the slave
+    class once more than it took it (the process would die once the count reaches zero).
+    If a pythonfmu3 release fixes it, this test fails, and raise_in_fmu must then stop
+    compensating for pythonfmu3."""
+    compensated = _host(fmi3["FingerPlant3"], "compensated", 1)
+    once = _run_host(fmi3["FingerPlant3"], "uncompensated", 1)
+    if once.returncode == 0:  # Python 3.11 here: one failure shows the lost reference
+        assert json.loads(once.stdout.splitlines()[-1]) == [compensated[0] - 1], once.stdout
+    # the class has few references: within a few failures it is freed and the process dies
+    # (on Python 3.13 here at the first one, when the instance is collected)
+    r = _run_host(fmi3["FingerPlant3"], "uncompensated", 6)
+    assert r.returncode != 0, r.stdout
 
 
 # --- the native FMI 3.0 sources -------------------------------------------------------------------
