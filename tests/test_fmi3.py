@@ -924,3 +924,24 @@ def test_the_fmi3_win64_binaries_run_the_loop_under_wine(fmi3, tmp_path):
     # the Windows C runtime's sin, cos, exp and pow may round differently in the last bit
     worst = max(abs(a - b) for ra, rb in zip(lrows, wrows) for a, b in zip(ra, rb))
     assert worst <= 1e-12, worst
+
+
+@pytest.mark.parametrize(("categories", "delivered"), [
+    ([], True), (["logStatusError"], True), (["logStatusWarning"], False)])
+def test_pythonfmu3_messages_before_a_raise_are_filtered_as_its_own(fmi3, categories, delivered):
+    """The refusal's words reach the host (pythonfmu3_fixes.HostLog3 on x86-64 Linux, the
+    wrapper elsewhere) under the category filter that fmi3SetDebugLogging set, as
+    pythonfmu3's own logger filters: all when none is named."""
+    s = Slave3(str(fmi3["FingerPlant3"]), "p", None)
+    try:
+        if categories:
+            s.fmu.setDebugLogging(True, categories)
+        s.fmu.setFloat64([s.vr("m1")], [-1.0])
+        s.fmu.enterInitializationMode(startTime=0.0)
+        assert _status(s.fmu.exitInitializationMode) == 4
+        words = [e for e in s.log if "parameter m1 = -1.0 must be > 0" in e.message
+                 and e.category == "logStatusError"]  # (pythonfmu3's own Fatal has category "")
+        assert bool(words) is delivered, s.messages()
+        assert not any(PY_EXCEPTION.search(e.message) for e in s.log), s.messages()
+    finally:
+        s.close()
