@@ -130,7 +130,13 @@ def test_the_description_is_the_fmi2_twins_variable_by_variable(fmi3, name):
     def deps(unknowns):
         return {u.variable.name: sorted(d.name for d in u.dependencies) for u in unknowns}
 
-    assert deps(md3.outputs) == deps(md2.outputs)
+    # co-simulation: an output's dependencies are the inputs it depends on at an instant
+    # (the FMI 2.0 native plant also lists, for its Model Exchange interface, the continuous
+    # states its outputs are made from; its FMI 3.0 twin has no Model Exchange)
+    inputs = {v.name for v in md2.modelVariables if v.causality == "input"}
+    assert deps(md3.outputs) == {k: [d for d in ds if d in inputs]
+                                 for k, ds in deps(md2.outputs).items()}
+    assert deps(md3.outputs) == deps(md2.outputs) or md2.modelExchange is not None
     # the FMI 2.0 native plant also lists its derivatives (Model Exchange); the FMI 3.0
     # twins are co-simulation FMUs: their initial unknowns are the outputs
     outputs = {u.variable.name for u in md2.outputs}
