@@ -126,3 +126,16 @@ def test_build_fmu_builds_every_fmu_of_both_versions(tmp_path, capsys):
     assert build_fmu.main(["--out", str(tmp_path / "3"), "--fmi", "3", "--no-native"]) == 0
     assert sorted(p.stem for p in (tmp_path / "3").glob("*.fmu")) == sorted(n + "3" for n in python)
     assert "built" in capsys.readouterr().out
+
+
+def test_a_discarded_step_ends_the_fmi3_run_as_the_fmi2_one(fmus, fmi3, tmp_path):
+    """Law 1 as written diverges within 0.06 s: the FMI 3.0 plant discards the step
+    (fmi3Discard, terminateSimulation), the master stops with the FMU's words and keeps the
+    rows reached, the same file as with the FMI 2.0 pair, exit status 1."""
+    args = ["run", "--scenario", "step", "--law", "1", "--no-reference",
+            "--build-dir", str(fmus["dir"])]
+    assert main([*args, "--fmi", "3", "--out", str(tmp_path / "3")]) == 1
+    assert main([*args, "--out", str(tmp_path / "2")]) == 1
+    a = (tmp_path / "2" / "step_law1.csv").read_bytes()
+    assert a == (tmp_path / "3" / "step_law1.csv").read_bytes()
+    assert 3 < len(a.splitlines()) < 10
