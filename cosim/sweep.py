@@ -438,7 +438,19 @@ def _collect(client, futures: dict, where: str, progress: bool, worker_timeout: 
                 if fut not in pending:
                     continue
                 try:
-                    row = fut.result()
+                    # a row held by a worker that died since is computed again, which never
+                    # ends with no worker left: wait for it as long as for a worker
+                    row = fut.result(timeout=max(5.0, worker_timeout))
+                except TIMEOUTS:
+                    try:
+                        alive = len(client.nthreads())
+                    except (OSError, *TIMEOUTS) as exc:
+                        raise lost(f"lost {where} ({type(exc).__name__}: {exc})") from exc
+                    if alive:  # it is being computed again: wait for it as for any run
+                        fut.add_done_callback(finished.put)
+                        continue
+                    # its result went with its worker, and no worker is left to compute it
+                    row = _failed_row(futures[fut], f"no worker on {where} for {worker_timeout:g} s")
                 except CancelledError as exc:
                     if client.status != "running":
                         raise lost(f"lost {where} ({type(exc).__name__}: {exc})") from exc
