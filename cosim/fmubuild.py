@@ -245,9 +245,10 @@ def build_fmu(model_name: str, out_dir: Path) -> Path:
     return target
 
 
-def is_current(fmu: Path, model_name: str) -> bool:
-    """True when the FMU at fmu holds the model sources as they are now."""
-    prefix = f"resources/_{model_name.lower()}_{source_digest()}/"
+def is_current(fmu: Path, model_name: str, digest: str | None = None) -> bool:
+    """True when the pythonfmu FMU at fmu holds the model sources as they are now (digest:
+    of the sources it is built from, source_digest() by default)."""
+    prefix = f"resources/_{model_name.lower()}_{digest or source_digest()}/"
     try:
         with zipfile.ZipFile(fmu) as z:
             return any(n.startswith(prefix) for n in z.namelist())

@@ -42,6 +42,7 @@ from .fmubuild import (
     _replace_in_zip,
     compile_native,
     config_header,
+    is_current,
     native_digest,
     stable_guid,
 )
@@ -300,12 +301,7 @@ def build_fmu3(model_name: str, out_dir: Path) -> Path:
 
 def is_current3(fmu: Path, model_name: str) -> bool:
     """True when the pythonfmu3 FMU at fmu holds the model sources as they are now."""
-    prefix = f"resources/_{model_name.lower()}_{source_digest3()}/"
-    try:
-        with zipfile.ZipFile(fmu) as z:
-            return any(n.startswith(prefix) for n in z.namelist())
-    except (OSError, zipfile.BadZipFile):
-        return False
+    return is_current(fmu, model_name, source_digest3())
 
 
 def build_all3(out_dir: Path) -> list[Path]:
