@@ -27,7 +27,7 @@ from fmpy.fmi3 import (
     fmi3Warning,
 )
 
-from .master import _STATUS, LogEntry, Slave, VarInfo
+from .master import LogEntry, Slave, VarInfo
 
 _DISCARD = 2
 _FMI2_TYPES = {"Float64": "Real", "Int32": "Integer"}  # the call plan's kinds
@@ -90,15 +90,7 @@ class Slave3(Slave):
 
     def _log_message(self, env, status, category, message) -> None:
         # FMI 3.0's callback has no instance name: the FMUs' messages begin with it
-        entry = LogEntry(
-            self.name,
-            _STATUS[status] if 0 <= status < len(_STATUS) else str(status),
-            category.decode("utf-8", "replace") if category else "",
-            message.decode("utf-8", "replace") if message else "",
-        )
-        self.log.append(entry)
-        if self._echo is not None and status > 0:
-            self._echo(f"[{entry.status}] {entry.instance}: {entry.message}")
+        self._record_log(self.name, status, category, message)
 
     # --- preallocated calls for the stepping loop (as master.Slave's) ---------------------
     # The master's call plan works in FMI 2.0's kinds (Real, Integer, Boolean) on staging

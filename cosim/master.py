@@ -304,8 +304,14 @@ class Slave:
         self.failed = False  # a call returned fmi2Error or fmi2Fatal: no fmi2Terminate
 
     def _logger(self, component, instance, status, category, message) -> None:
+        self._record_log(instance.decode("utf-8", "replace") if instance else self.name,
+                         status, category, message)
+
+    def _record_log(self, instance: str, status: int, category: bytes | None,
+                    message: bytes | None) -> None:
+        """Keep one message of the FMU (and echo it when it is not OK)."""
         entry = LogEntry(
-            instance.decode("utf-8", "replace") if instance else self.name,
+            instance,
             _STATUS[status] if 0 <= status < len(_STATUS) else str(status),
             category.decode("utf-8", "replace") if category else "",
             message.decode("utf-8", "replace") if message else "",
