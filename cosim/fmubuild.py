@@ -178,10 +178,10 @@ def model_description(
     })
     mv = SubElement(root, "ModelVariables")
     index = {v.name: i + 1 for i, v in enumerate(variables)}
-    for vr, v in enumerate(variables):
+    for i, v in enumerate(variables):
         attrs = {
             "name": v.name,
-            "valueReference": str(vr),
+            "valueReference": str(interface.value_reference(i)),
             "description": v.full_description,
             "causality": v.causality,
             "variability": v.fmi_variability,
@@ -292,7 +292,7 @@ class NativeSpec:
     model_exchange: bool = False  # offers Model Exchange beside co-simulation
 
 
-_COMMON_HEADERS = ("model.h", "glue.h", "finger_model.h", "finger_parameters.h")
+_COMMON_HEADERS = ("model.h", "glue.h", "visibility.h", "finger_model.h", "finger_parameters.h")
 NATIVE_FMUS: dict[str, NativeSpec] = {
     "FingerPlantNative": NativeSpec(
         interface.PLANT_VARIABLES + interface.PLANT_DERIVATIVES,
@@ -311,11 +311,11 @@ NATIVE_FMUS: dict[str, NativeSpec] = {
 TRIVIAL_NATIVE: dict[str, NativeSpec] = {
     "TrivialPlantNative": NativeSpec(interface.PLANT_VARIABLES, "no equations (benchmark floor)",
                                      ("fmi2_glue.c", "glue.c", "trivial_model.c"),
-                                     ("model.h", "glue.h", "trivial_model.h"), "trivial_model.h"),
+                                     ("model.h", "glue.h", "visibility.h", "trivial_model.h"), "trivial_model.h"),
     "TrivialControllerNative": NativeSpec(interface.CONTROLLER_VARIABLES,
                                           "no equations (benchmark floor)",
                                           ("fmi2_glue.c", "glue.c", "trivial_model.c"),
-                                          ("model.h", "glue.h", "trivial_model.h"), "trivial_model.h"),
+                                          ("model.h", "glue.h", "visibility.h", "trivial_model.h"), "trivial_model.h"),
 }
 NATIVE_NAME = "FingerPlantNative"
 NATIVE_CONTROLLER_NAME = "BacksteppingControllerNative"
@@ -385,7 +385,7 @@ def config_header(variables: tuple[Var, ...], guid: str, data_header: str,
         "#include <math.h>",
         f'#define MODEL_GUID "{guid}"',
         f'#define MODEL_DATA_HEADER "{data_header}"',
-        f"#define N_VARS {len(variables)}",
+        f"#define N_VARS {len(variables) + 1} /* the table's rows: value references 1..N_VARS-1 */",
         f"#define MAX_SUBSTEP {model.MAX_SUBSTEP!r}",
         f"#define MAX_SUBSTEPS {model.MAX_SUBSTEPS}",
         f"#define N_LOG_CATEGORIES {len(cats)}",
@@ -393,7 +393,11 @@ def config_header(variables: tuple[Var, ...], guid: str, data_header: str,
         f"#define LOG_CATEGORY_LIST {_c_string(', '.join(cats))}",
     ]
     assert cats[-1] == "logAll"
-    lines += [f"#define VR_{_c_ident(v.name)} {i}" for i, v in enumerate(variables)]
+    # value reference = 1-based position (interface.value_reference); row 0 of the table is
+    # a placeholder that no value reference names
+    assert interface.value_reference(0) == 1
+    lines += [f"#define VR_{_c_ident(v.name)} {interface.value_reference(i)}"
+              for i, v in enumerate(variables)]
     ders = [v for v in variables if v.derivative_of is not None]
     lines.append(f"#define HAS_MODEL_EXCHANGE {1 if model_exchange else 0}")
     lines.append(f"#define N_STATES {len(ders)}")
@@ -405,6 +409,7 @@ def config_header(variables: tuple[Var, ...], guid: str, data_header: str,
             repr(interface.STATE_NOMINALS[d.derivative_of]) for d in ders) + "}")
     lines.append("/* the variable table, by value reference (VarInfo of model.h) */")
     lines.append("#define VAR_TABLE { \\")
+    lines.append('    {"", 0, 0, 0, 0.0, NAN, NAN, 0, "", ""}, /* value reference 0: none */ \\')
     lines += [row(v) + ", \\" for v in variables]
     lines.append("}")
     lines.append("#endif")
@@ -426,8 +431,13 @@ def native_digest(spec: NativeSpec) -> str:
 def compile_native(src: Path, out: Path, cc: str, target: str = "linux64",
                    sources: tuple[str, ...] = NATIVE_SOURCES) -> None:
     """Compile the sources in src into the shared library out (warnings are errors). The
-    win64 DLL links libgcc statically, so that it needs only system DLLs."""
-    extra = ["-shared"] + (["-fPIC"] if target == "linux64" else ["-static-libgcc"])
+    win64 DLL links libgcc statically, so that it needs only system DLLs. Only the FMI
+    functions are exported: on Linux every other symbol is hidden (visibility.h, and
+    -fvisibility=hidden here), and -Bsymbolic binds the library's own calls of its FMI
+    functions to themselves, whatever the host process has loaded before it; a DLL
+    exports only its dllexport functions."""
+    extra = ["-shared"] + (["-fPIC", "-fvisibility=hidden", "-Wl,-Bsymbolic"] if target == "linux64"
+                           else ["-static-libgcc"])
     libs = ["-lm"] if target == "linux64" else []
     proc = subprocess.run([cc, *extra, *C_FLAGS, "-Werror", f"-I{src}", "-o", str(out),
                            *[str(src / n) for n in sources], *libs], capture_output=True, text=True)

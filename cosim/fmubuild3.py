@@ -50,7 +50,7 @@ from .fmubuild import (
     stable_guid,
 )
 
-TIME = "time"  # the independent variable, value reference len(variables)
+TIME = "time"  # the independent variable, last: value reference len(variables) + 1
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 LOG_CATEGORIES3 = {name: text.replace("fmi2", "fmi3") for name, text in LOG_CATEGORIES.items()}
@@ -124,15 +124,11 @@ def model_description3(
         "startTime": repr(start), "stopTime": repr(stop), "stepSize": repr(step),
     })
     mv = SubElement(root, "ModelVariables")
-    vr_of = {v.name: vr for vr, v in enumerate(variables)}
-    # FMI 3.0 declares the independent variable; its value reference follows the contract's
-    SubElement(mv, "Float64", {"name": TIME, "valueReference": str(len(variables)),
-                               "description": "simulation time", "causality": "independent",
-                               "variability": "continuous", "unit": "s"})
-    for vr, v in enumerate(variables):
+    vr_of = {v.name: interface.value_reference(i) for i, v in enumerate(variables)}
+    for v in variables:
         attrs = {
             "name": v.name,
-            "valueReference": str(vr),
+            "valueReference": str(vr_of[v.name]),
             "description": v.full_description,
             "causality": v.causality,
             "variability": v.fmi_variability,
@@ -154,6 +150,11 @@ def model_description3(
         if v.start is not None:
             attrs["start"] = _fmt3(v.start)
         SubElement(mv, FMI3_TYPES[v.type], attrs)
+    # FMI 3.0 declares the independent variable: last, so that its value reference too is
+    # its position (interface.value_reference)
+    SubElement(mv, "Float64", {"name": TIME, "valueReference": str(interface.value_reference(len(variables))),
+                               "description": "simulation time", "causality": "independent",
+                               "variability": "continuous", "unit": "s"})
     ms = SubElement(root, "ModelStructure")
     outputs, derivatives, initial = model_structure(variables, model_exchange)
     for tag, unknowns in (("Output", outputs), ("ContinuousStateDerivative", derivatives),

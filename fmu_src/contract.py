@@ -137,6 +137,17 @@ class ContractLogic:
         """The pythonfmu variable object for contract variable v; subclasses."""
         raise NotImplementedError
 
+    def register_variable(self, var, *args, **kwargs) -> None:
+        """pythonfmu's register_variable, with value references from 1: each is the
+        variable's 1-based position (interface.value_reference), as in the native twins.
+        pythonfmu numbers a variable len(self.vars): a placeholder entry makes that the
+        count so far + 1, and goes again."""
+        self.vars[-1] = None
+        try:
+            super().register_variable(var, *args, **kwargs)
+        finally:
+            del self.vars[-1]
+
     def to_xml(self, model_options: dict[str, str] | None = None):
         """pythonfmu's build reads start values through the getters before any FMI call
         (the build then replaces the modelDescription it writes)."""

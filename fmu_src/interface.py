@@ -2,8 +2,8 @@
 
 One description of every FMI variable: name, type, causality, variability, start value,
 unit, description and dependencies. The slave classes register their variables from it
-(in this order, so value references are the list index) and the build writes the
-modelDescription.xml from it, so the two cannot drift apart.
+(in this order: value references are the list index + 1, see value_reference) and the build
+writes the modelDescription.xml from it, so the two cannot drift apart.
 """
 
 from __future__ import annotations
@@ -25,6 +25,15 @@ from .model import (
 )
 
 DEG = 180.0 / math.pi  # deg per rad
+
+
+def value_reference(index: int) -> int:
+    """The value reference of the variable at index of a variable list: its 1-based position
+    in ModelVariables, in every FMU of both versions (FMI 3.0's `time` comes last, so it too).
+    OMSimulator reads FMI 3.0's dependency lists, which hold value references, as 1-based
+    positions, as FMI 2.0's are: with value reference = position both readings agree."""
+    return index + 1
+
 
 # Unit name -> (SI base-unit exponents, display units as (name, factor)).
 UNITS: dict[str, tuple[dict[str, int], tuple[tuple[str, float], ...]]] = {

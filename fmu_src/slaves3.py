@@ -48,7 +48,7 @@ class _Contract3Slave(ContractLogic, Fmi3Slave):
                        variability=Fmi3Variability.continuous, description="simulation time",
                        getter=lambda: self.time)
         self.register_variable(time)
-        self.time_vr = time.value_reference  # len(self.variables), as the native twin's
+        self.time_vr = time.value_reference  # len(self.variables) + 1, as the native twin's
         self._get["Real"][self.time_vr] = time.getter
 
     def make_variable(self, v: Var, getter, setter):

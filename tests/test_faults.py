@@ -241,7 +241,7 @@ def test_c_host_loads_and_unloads_repeatedly_and_exits_cleanly(fmus, tmp_path, w
     d = extract(str(fmus[which]), str(tmp_path / which))
     args = [str(host), d, md.coSimulation.modelIdentifier, md.guid, "3", "50"]
     if which == "plant":
-        args += ["0", "0.3"]  # E
+        args += [str(next(v.valueReference for v in md.modelVariables if v.name == "E")), "0.3"]
     env = doctor_environment(fmus["dir"])
     assert "LD_PRELOAD" in env and "PYTHONHOME" in env
     outputs = []

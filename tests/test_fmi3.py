@@ -126,8 +126,9 @@ def test_the_description_is_the_fmi2_twins_variable_by_variable(fmi3, name):
     assert md3.fmiVersion == "3.0" and md3.coSimulation.modelIdentifier == name
     v3 = {v.name: v for v in md3.modelVariables}
     time = v3.pop("time")
+    assert md3.modelVariables[-1] is time  # last: its value reference is its position
     assert (time.causality, time.variability, time.valueReference) == \
-        ("independent", "continuous", len(md2.modelVariables))
+        ("independent", "continuous", len(md2.modelVariables) + 1)
     assert list(v3) == [v.name for v in md2.modelVariables]
     for a in md2.modelVariables:
         b = v3[a.name]
@@ -441,7 +442,7 @@ _STILL_THERE = {
     "initialization mode": lambda s: s.fmu.exitInitializationMode(),
     "step mode": lambda s: s.fmu.doStep(0.0, 0.01),
     "step mode after a discarded step": lambda s: s.fmu.terminate(),
-    "terminated": lambda s: s.fmu.getFloat64([0]),
+    "terminated": lambda s: s.fmu.getFloat64([1]),
     "error": lambda s: s.fmu.reset(),
 }
 

@@ -180,7 +180,7 @@ _STILL_THERE = {
     "initialization mode": lambda s: s.fmu.exitInitializationMode(),
     "step complete": lambda s: s.fmu.doStep(0.0, 0.01),
     "step failed": lambda s: s.fmu.terminate(),
-    "terminated": lambda s: s.fmu.getReal([0]),
+    "terminated": lambda s: s.fmu.getReal([1]),
     "error": lambda s: s.fmu.reset(),
 }
 

@@ -30,10 +30,12 @@ def _plant(**params):
 
 
 def test_value_references_follow_the_contract_order():
-    assert [v.name for v in FingerPlant(instance_name="p").vars.values()] == \
-        [v.name for v in PLANT_VARIABLES]
-    assert [v.name for v in BacksteppingController(instance_name="c").vars.values()] == \
-        [v.name for v in CONTROLLER_VARIABLES]
+    """Value reference = 1-based position in the contract's list, as in the native twins."""
+    for cls, variables in ((FingerPlant, PLANT_VARIABLES), (BacksteppingController, CONTROLLER_VARIABLES)):
+        registered = cls(instance_name="s").vars
+        assert [v.name for v in registered.values()] == [v.name for v in variables]
+        assert list(registered) == [v.value_reference for v in registered.values()] == \
+            list(range(1, len(variables) + 1))
 
 
 def test_plant_starts_at_static_equilibrium_and_stays():

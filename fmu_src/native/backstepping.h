@@ -3,7 +3,9 @@
  * same order, so the native controller gives the Python controller's numbers to the bit. */
 #ifndef BACKSTEPPING_H
 #define BACKSTEPPING_H
+#include "visibility.h"
 #include "finger_model.h"
+INTERNAL_BEGIN
 
 enum { LAW_PAPER = 1, LAW_SAMPLED = 2 };                            /* model.Law */
 enum { REFERENCE_EXTERNAL = 0, REFERENCE_STEP = 1, REFERENCE_CUBIC = 2 }; /* model.ReferenceKind */
@@ -46,4 +48,5 @@ double demanded_voltage(int law, const ReducedModel *m, const ControllerGains *g
                         const double x[3], BacksteppingTerms bt, const ReferenceSettings *s,
                         double t, Reference ref);
 double limit_voltage(double E, double E_max);
+INTERNAL_END
 #endif

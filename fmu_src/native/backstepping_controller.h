@@ -1,7 +1,9 @@
 /* The controller's own data in a ModelInstance (model.h) */
 #ifndef BACKSTEPPING_CONTROLLER_H
 #define BACKSTEPPING_CONTROLLER_H
+#include "visibility.h"
 #include "backstepping.h"
+INTERNAL_BEGIN
 
 typedef struct {
     ReducedModel model; /* the controller's own copy of the plant */
@@ -12,4 +14,5 @@ typedef struct {
     int saturated;   /* E is at the limit now (one warning per episode) */
     int warned_step; /* a step other than Ts was warned about */
 } ModelData;
+INTERNAL_END
 #endif

@@ -8,6 +8,8 @@
  */
 #ifndef FINGER_MODEL_H
 #define FINGER_MODEL_H
+#include "visibility.h"
+INTERNAL_BEGIN
 
 /* Parameters in FingerParameters' field order (fmu_src/model.py) */
 typedef struct {
@@ -51,4 +53,5 @@ void integrator_step(HeldVoltageIntegrator *it, double x[3], double E, double h)
  * than one substep */
 int integrator_voltage_gain(HeldVoltageIntegrator *it, const double x[3], double h, double out[2]);
 
+INTERNAL_END
 #endif

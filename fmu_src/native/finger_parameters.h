@@ -3,7 +3,9 @@
  * value references). */
 #ifndef FINGER_PARAMETERS_H
 #define FINGER_PARAMETERS_H
+#include "visibility.h"
 #include "finger_model.h"
+INTERNAL_BEGIN
 
 static FingerParameters finger_parameters(const double *r) {
     FingerParameters p;
@@ -26,4 +28,5 @@ static FingerParameters finger_parameters(const double *r) {
     p.Kb = r[VR_Kb];
     return p;
 }
+INTERNAL_END
 #endif

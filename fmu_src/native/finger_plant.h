@@ -1,7 +1,9 @@
 /* The plant's own data in a ModelInstance (model.h) */
 #ifndef FINGER_PLANT_H
 #define FINGER_PLANT_H
+#include "visibility.h"
 #include "finger_model.h"
+INTERNAL_BEGIN
 
 typedef struct {
     ReducedModel model;
@@ -10,4 +12,5 @@ typedef struct {
     int initialized; /* x and model are set (after fmi2ExitInitializationMode) */
     int slack;       /* the tendon is slack now (one warning per episode) */
 } ModelData;
+INTERNAL_END
 #endif

@@ -155,7 +155,7 @@ void reset_values(ModelInstance *inst) {
 }
 
 int check_vr(ModelInstance *inst, const char *function, unsigned vr, char t) {
-    if (vr >= N_VARS) {
+    if (vr == 0 || vr >= N_VARS) { /* row 0 of the table is a placeholder */
         log_message(inst, Error, "%s: %s: no variable has value reference %u", inst->name, function, vr);
         return 1;
     }

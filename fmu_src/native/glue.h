@@ -7,10 +7,12 @@
  */
 #ifndef GLUE_H
 #define GLUE_H
+#include "visibility.h"
 
 #include <stddef.h>
 
 #include "model.h"
+INTERNAL_BEGIN
 
 #define ME_MODES (EventMode | ContinuousTimeMode) /* Model Exchange's states (FMI 2.0 and 3.0) */
 
@@ -60,4 +62,5 @@ Status get_event_indicators(ModelInstance *inst, const char *function, size_t nz
  * diverged), else 0 */
 int completed_integrator_step(ModelInstance *inst);
 
+INTERNAL_END
 #endif

@@ -7,11 +7,13 @@
  */
 #ifndef MODEL_H
 #define MODEL_H
+#include "visibility.h"
 
 #include <stddef.h>
 
 #include "config.h" /* written by the build: variables, GUID, the model's data header */
 #include MODEL_DATA_HEADER
+INTERNAL_BEGIN
 
 /* Statuses, numbered as fmi2Status and fmi3Status */
 typedef enum { OK = 0, Warning = 1, Discard = 2, Error = 3, Fatal = 4 } Status;
@@ -103,4 +105,5 @@ void model_get_derivatives(ModelInstance *inst, double dx[]);
 Status model_completed_integrator_step(ModelInstance *inst);
 #endif
 
+INTERNAL_END
 #endif

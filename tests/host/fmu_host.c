@@ -3,7 +3,7 @@
  *
  * usage: fmu_host UNZIPDIR MODEL_IDENTIFIER GUID CYCLES STEPS [VR VALUE]...
  * Each cycle: dlopen, instantiate, setup, initialize, set the given reals, STEPS steps
- * of 0.01 s, print the reals of value references 0..3, terminate, free, dlclose.
+ * of 0.01 s, print the reals of value references 1..4, terminate, free, dlclose.
  * Exit status 0 only if every call returned fmi2OK (warnings are printed, not fatal).
  */
 #include <dlfcn.h>
@@ -64,7 +64,7 @@ int main(int argc, char **argv) {
         }
         CHECK(fmi2ExitInitializationMode(comp));
         for (int k = 0; k < steps; k++) CHECK(fmi2DoStep(comp, k * 0.01, 0.01, fmi2True));
-        fmi2ValueReference vrs[4] = {0, 1, 2, 3};
+        fmi2ValueReference vrs[4] = {1, 2, 3, 4}; /* the first four variables */
         fmi2Real out[4];
         CHECK(fmi2GetReal(comp, vrs, 4, out));
         printf("cycle %d: %.17g %.17g %.17g %.17g\n", c, out[0], out[1], out[2], out[3]);
