@@ -140,8 +140,8 @@ def model_description(
             "completedIntegratorStepNotNeeded": "false",  # it warns of a slack tendon there
             "canBeInstantiatedOnlyOncePerProcess": "false",
             "canNotUseMemoryManagementFunctions": "true",
-            "canGetAndSetFMUstate": "false",
-            "canSerializeFMUstate": "false",
+            "canGetAndSetFMUstate": "true",
+            "canSerializeFMUstate": "true",
         })
         files = SubElement(me, "SourceFiles")
         for name in source_files:
@@ -153,9 +153,9 @@ def model_description(
         "canInterpolateInputs": "false",
         "canBeInstantiatedOnlyOncePerProcess": "false",
         "canNotUseMemoryManagementFunctions": "true",
-        # the pythonfmu slaves save and restore all they depend on; the C plant does not
-        "canGetAndSetFMUstate": "false" if source_files else "true",
-        "canSerializeFMUstate": "false" if source_files else "true",
+        # the pythonfmu slaves and the native glue (glue.c) save and restore all they depend on
+        "canGetAndSetFMUstate": "true",
+        "canSerializeFMUstate": "true",
     })
     if source_files:
         files = SubElement(cs, "SourceFiles")

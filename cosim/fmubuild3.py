@@ -79,8 +79,8 @@ def model_description3(
     """modelDescription.xml for one FMU of the contract (FMI 3.0 co-simulation, and Model
     Exchange beside it when model_exchange: the variables then include the derivatives).
 
-    native: a C FMU (no execution tool, no FMU state); else a pythonfmu3 FMU, which saves
-    and restores and serializes its state.
+    native: a C FMU (no execution tool); else a pythonfmu3 FMU. Both save, restore and
+    serialize their FMU state.
     """
     root = Element("fmiModelDescription", {
         "fmiVersion": "3.0",
@@ -95,8 +95,8 @@ def model_description3(
             "modelIdentifier": model_name,
             "needsExecutionTool": "false",
             "canBeInstantiatedOnlyOncePerProcess": "false",
-            "canGetAndSetFMUState": "false",
-            "canSerializeFMUState": "false",
+            "canGetAndSetFMUState": "true",
+            "canSerializeFMUState": "true",
             "needsCompletedIntegratorStep": "true",  # it warns of a slack tendon there
             "providesEvaluateDiscreteStates": "false",
         })
@@ -104,8 +104,8 @@ def model_description3(
         "modelIdentifier": model_name,
         "needsExecutionTool": "false" if native else "true",
         "canBeInstantiatedOnlyOncePerProcess": "false",
-        "canGetAndSetFMUState": "false" if native else "true",
-        "canSerializeFMUState": "false" if native else "true",
+        "canGetAndSetFMUState": "true",  # pythonfmu3 and the native glue (glue.c) alike
+        "canSerializeFMUState": "true",
         "canHandleVariableCommunicationStepSize": "true",
         "hasEventMode": "false",
     })

@@ -29,6 +29,11 @@ static void setup(ModelInstance *inst, ModelData *d) {
     sampled_law_init(&d->law, &d->model, &d->gains);
 }
 
+void model_relink(ModelData *d) {
+    d->law.model = &d->model;
+    d->law.integrator.model = &d->model;
+}
+
 void model_reset(ModelInstance *inst) {
     inst->data.initialized = 0;
     inst->data.saturated = 0;

@@ -20,6 +20,8 @@ static void build(const ModelInstance *inst, ReducedModel *m, double x[3]) {
     x[2] = inst->i[VR_start_at_equilibrium] ? equilibrium_torque(m, th0) : 0.0;
 }
 
+void model_relink(ModelData *d) { d->integrator.model = &d->model; }
+
 void model_reset(ModelInstance *inst) {
     inst->data.initialized = 0;
     inst->data.slack = 0;

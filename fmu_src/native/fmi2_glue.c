@@ -139,6 +139,7 @@ static void host_logger(void *env, const char *instance, Status status, const ch
 void fmi2FreeInstance(fmi2Component c) {
     ModelInstance *inst = (ModelInstance *)c;
     if (!inst) return;
+    free_all_fmu_states(inst);
     free(inst->env);
     free(inst->name);
     free(inst);
@@ -257,7 +258,35 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2OK;
 }
 
-/* ---- what this FMU does not offer (canGetAndSetFMUstate etc. are false) ---------------------- */
+/* ---- FMU state (the bodies are glue.c's, shared with FMI 3.0) ------------------------------ */
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    BEGIN(fmi2GetFMUstate, MASK_fmi2FMUstate);
+    return (fmi2Status)get_fmu_state(inst, "fmi2GetFMUstate", s);
+}
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
+    BEGIN(fmi2SetFMUstate, MASK_fmi2FMUstate);
+    return (fmi2Status)set_fmu_state(inst, "fmi2SetFMUstate", s);
+}
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    BEGIN(fmi2FreeFMUstate, MASK_fmi2FMUstate);
+    return (fmi2Status)free_fmu_state(inst, "fmi2FreeFMUstate", s);
+}
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
+    BEGIN(fmi2SerializedFMUstateSize, MASK_fmi2FMUstate);
+    return (fmi2Status)serialized_fmu_state_size(inst, "fmi2SerializedFMUstateSize", s, n);
+}
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
+    BEGIN(fmi2SerializeFMUstate, MASK_fmi2FMUstate);
+    return (fmi2Status)serialize_fmu_state(inst, "fmi2SerializeFMUstate", s, (unsigned char *)b, n);
+}
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
+    BEGIN(fmi2DeSerializeFMUstate, MASK_fmi2FMUstate);
+    return (fmi2Status)deserialize_fmu_state(inst, "fmi2DeSerializeFMUstate", (const unsigned char *)b,
+                                             n, s);
+}
+
+/* ---- what this FMU does not offer (its capability flags say so) ------------------------------ */
 
 #define UNSUPPORTED(F, MASK, WHY)                                                    \
     ModelInstance *inst = (ModelInstance *)c;                                        \
@@ -265,35 +294,6 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     if (!allowed_state(inst, #F, MASK)) return fmi2Error;                            \
     REFUSE("%s: %s is not supported (%s)", inst->name, #F, WHY)
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
-    UNSUPPORTED(fmi2GetFMUstate, MASK_fmi2FMUstate, "canGetAndSetFMUstate is false");
-}
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
-    (void)s;
-    UNSUPPORTED(fmi2SetFMUstate, MASK_fmi2FMUstate, "canGetAndSetFMUstate is false");
-}
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
-    UNSUPPORTED(fmi2FreeFMUstate, MASK_fmi2FMUstate, "canGetAndSetFMUstate is false");
-}
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
-    (void)s;
-    (void)n;
-    UNSUPPORTED(fmi2SerializedFMUstateSize, MASK_fmi2FMUstate, "canSerializeFMUstate is false");
-}
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
-    (void)s;
-    (void)b;
-    (void)n;
-    UNSUPPORTED(fmi2SerializeFMUstate, MASK_fmi2FMUstate, "canSerializeFMUstate is false");
-}
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
-    (void)b;
-    (void)n;
-    (void)s;
-    UNSUPPORTED(fmi2DeSerializeFMUstate, MASK_fmi2FMUstate, "canSerializeFMUstate is false");
-}
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
                                         fmi2Real dz[]) {
@@ -366,7 +366,7 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boo
     BEGIN(fmi2GetBooleanStatus, MASK_fmi2GetStatus);
     if (k != fmi2Terminated)
         REFUSE("%s: fmi2GetBooleanStatus: status kind %d has no Boolean value", inst->name, (int)k);
-    /* after a discarded step the FMU cannot go on (it has no FMU state to go back to) */
+    /* after a discarded step the FMU cannot go on (unless the host sets an earlier FMU state) */
     *v = inst->state == StepFailed || inst->state == Terminated ? fmi2True : fmi2False;
     return fmi2OK;
 }

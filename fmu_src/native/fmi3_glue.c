@@ -10,9 +10,9 @@
  * (checks, bounds, words, stepping, the Model Exchange functions' bodies) is in glue.c.
  *
  * FMI 3.0 has no "step failed" state: a discarded step leaves the FMU in step mode with
- * terminateSimulation = true. As this FMU has no FMU state to go back to, that sub-state
- * ("step mode after a discarded step") allows what FMI 2.0's step failed allows: getting
- * values, fmi3Terminate, fmi3Reset and fmi3FreeInstance.
+ * terminateSimulation = true. That sub-state ("step mode after a discarded step") allows
+ * what FMI 2.0's step failed allows: getting values, FMU state (a host may go back to an
+ * earlier one), fmi3Terminate, fmi3Reset and fmi3FreeInstance.
  */
 #include <math.h>
 #include <stdio.h>
@@ -242,6 +242,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token
 void fmi3FreeInstance(fmi3Instance c) {
     ModelInstance *inst = (ModelInstance *)c;
     if (!inst) return;
+    free_all_fmu_states(inst);
     free(inst->env);
     free(inst->name);
     free(inst);
@@ -433,6 +434,33 @@ fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
     return fmi3OK;
 }
 
+/* ---- FMU state (the bodies are glue.c's, shared with FMI 2.0) ------------------------------ */
+
+fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *s) {
+    BEGIN(fmi3GetFMUState, MASK_fmi3FMUState);
+    return (fmi3Status)get_fmu_state(inst, "fmi3GetFMUState", s);
+}
+fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState s) {
+    BEGIN(fmi3SetFMUState, MASK_fmi3FMUState);
+    return (fmi3Status)set_fmu_state(inst, "fmi3SetFMUState", s);
+}
+fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s) {
+    BEGIN(fmi3FreeFMUState, MASK_fmi3FMUState);
+    return (fmi3Status)free_fmu_state(inst, "fmi3FreeFMUState", s);
+}
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState s, size_t *n) {
+    BEGIN(fmi3SerializedFMUStateSize, MASK_fmi3FMUState);
+    return (fmi3Status)serialized_fmu_state_size(inst, "fmi3SerializedFMUStateSize", s, n);
+}
+fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState s, fmi3Byte b[], size_t n) {
+    BEGIN(fmi3SerializeFMUState, MASK_fmi3FMUState);
+    return (fmi3Status)serialize_fmu_state(inst, "fmi3SerializeFMUState", s, b, n);
+}
+fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte b[], size_t n, fmi3FMUState *s) {
+    BEGIN(fmi3DeserializeFMUState, MASK_fmi3FMUState);
+    return (fmi3Status)deserialize_fmu_state(inst, "fmi3DeserializeFMUState", b, n, s);
+}
+
 /* ---- what this FMU does not offer (its capability flags say so) ------------------------------ */
 
 #define UNSUPPORTED(F, MASK, WHY)                                                    \
@@ -457,35 +485,6 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference depend
     (void)kinds;
     (void)n;
     UNSUPPORTED(fmi3GetVariableDependencies, MASK_fmi3Dependencies, "providesPerElementDependencies is false");
-}
-fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *s) {
-    (void)s;
-    UNSUPPORTED(fmi3GetFMUState, MASK_fmi3FMUState, "canGetAndSetFMUState is false");
-}
-fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState s) {
-    (void)s;
-    UNSUPPORTED(fmi3SetFMUState, MASK_fmi3FMUState, "canGetAndSetFMUState is false");
-}
-fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s) {
-    (void)s;
-    UNSUPPORTED(fmi3FreeFMUState, MASK_fmi3FMUState, "canGetAndSetFMUState is false");
-}
-fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState s, size_t *n) {
-    (void)s;
-    (void)n;
-    UNSUPPORTED(fmi3SerializedFMUStateSize, MASK_fmi3FMUState, "canSerializeFMUState is false");
-}
-fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState s, fmi3Byte b[], size_t n) {
-    (void)s;
-    (void)b;
-    (void)n;
-    UNSUPPORTED(fmi3SerializeFMUState, MASK_fmi3FMUState, "canSerializeFMUState is false");
-}
-fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte b[], size_t n, fmi3FMUState *s) {
-    (void)b;
-    (void)n;
-    (void)s;
-    UNSUPPORTED(fmi3DeserializeFMUState, MASK_fmi3FMUState, "canSerializeFMUState is false");
 }
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
                                         const fmi3ValueReference k[], size_t nk, const fmi3Float64 seed[],
@@ -715,7 +714,7 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
     if (!allowed_state(inst, "fmi3DoStep", MASK_fmi3DoStep)) return fmi3Error;
     Status status = do_step(inst, t, h);
     if (lastSuccessfulTime) *lastSuccessfulTime = inst->time; /* t + h, or t after a discard */
-    /* after a discarded step the FMU cannot go on (it has no FMU state to go back to) */
+    /* after a discarded step the FMU cannot go on (unless the host sets an earlier FMU state) */
     if (terminateSimulation) *terminateSimulation = status == Discard ? fmi3True : fmi3False;
     return (fmi3Status)status;
 }

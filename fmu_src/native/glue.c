@@ -27,10 +27,14 @@ static int category_of(Status s) {
     }
 }
 
+/* A message of status Warning, Discard, Error or Fatal always reaches the host, whatever
+ * loggingOn and the categories say (as the Reference FMUs); the others (status OK: what the
+ * FMU did) only in an enabled category */
 void log_message(ModelInstance *inst, Status status, const char *fmt, ...) {
     int cat = category_of(status);
     if (!inst->logger) return;
-    if (!(inst->log_enabled & (1u << cat)) && !(inst->log_enabled & (1u << LOG_ALL))) return;
+    if (status == OK && !(inst->log_enabled & (1u << cat)) && !(inst->log_enabled & (1u << LOG_ALL)))
+        return;
     char buf[1024];
     va_list ap;
     va_start(ap, fmt);
@@ -362,4 +366,349 @@ int completed_integrator_step(ModelInstance *inst) {
     (void)inst;
     return 0;
 #endif
+}
+
+/* ---- FMU state --------------------------------------------------------------------------------
+ * A state is a copy of all that defines the instance's future: the values, the clock, the
+ * state machine's state, the dirty flag, the last step's status, the interface and the
+ * model's data (whose pointers point into the data itself: model_relink points them at the
+ * instance's own after a copy). Not in it: the instance name, the logger, the log
+ * categories (the host's settings).
+ *
+ * Each state is kept in a list of its instance: a pointer is used only when it is found
+ * there, so a host that passes something else (fmusim passes the state itself to
+ * fmi2FreeFMUstate, not its address) is refused in words, never dereferenced blindly.
+ *
+ * Serialized: magic "FMUSTATE", format version, layout code, the GUID (instantiation
+ * token) of the FMU that made it, the payload's length, the payload (the Snapshot's bytes)
+ * and a CRC-32 of all before it; integers little-endian, 4 bytes. The payload holds the
+ * model data's pointers as they were (their values are never used: set relinks them). */
+
+typedef struct {
+    double r[N_VARS];
+    int i[N_VARS];
+    double time;
+    int state; /* ModelState */
+    int dirty;
+    int last_step;
+    int model_exchange;
+    ModelData data;
+} Snapshot;
+
+#define STATE_MAGIC 0x46535441u /* "FSTA": the first member of every FMU state of this glue */
+
+typedef struct FMUStateBox {
+    unsigned magic;
+    const ModelInstance *owner;
+    struct FMUStateBox *next; /* the owner's list */
+    Snapshot snap;
+} FMUStateBox;
+
+static const unsigned char SER_MAGIC[8] = {'F', 'M', 'U', 'S', 'T', 'A', 'T', 'E'};
+enum { SER_VERSION = 1, SER_FIXED = 8 + 4 + 4 + 4 + 4 + 4 }; /* magic, version, layout, lengths, crc */
+
+/* The box in inst's list whose address is p, or NULL (p is compared, never read) */
+static FMUStateBox *find_state(const ModelInstance *inst, const void *p) {
+    FMUStateBox *b;
+    if (!p) return NULL;
+    for (b = (FMUStateBox *)inst->states; b; b = b->next)
+        if ((const void *)b == p) return b;
+    return NULL;
+}
+
+static void take_snapshot(const ModelInstance *inst, Snapshot *s) {
+    memcpy(s->r, inst->r, sizeof s->r);
+    memcpy(s->i, inst->i, sizeof s->i);
+    s->time = inst->time;
+    s->state = (int)inst->state;
+    s->dirty = inst->dirty;
+    s->last_step = inst->last_step;
+    s->model_exchange = inst->model_exchange;
+    memcpy(&s->data, &inst->data, sizeof s->data);
+}
+
+static void restore_snapshot(ModelInstance *inst, const Snapshot *s) {
+    memcpy(inst->r, s->r, sizeof inst->r);
+    memcpy(inst->i, s->i, sizeof inst->i);
+    inst->time = s->time;
+    inst->state = (ModelState)s->state;
+    inst->dirty = s->dirty;
+    inst->last_step = s->last_step;
+    memcpy(&inst->data, &s->data, sizeof inst->data);
+    model_relink(&inst->data);
+}
+
+/* A new state in inst's list (zeroed), or NULL when out of memory */
+static FMUStateBox *new_state(ModelInstance *inst) {
+    FMUStateBox *b = calloc(1, sizeof(FMUStateBox));
+    if (!b) return NULL;
+    b->magic = STATE_MAGIC;
+    b->owner = inst;
+    b->next = (FMUStateBox *)inst->states;
+    inst->states = b;
+    return b;
+}
+
+/* *state on input: NULL (a new state is made) or a state of inst (overwritten); else NULL
+ * and a message */
+static FMUStateBox *state_to_write(ModelInstance *inst, const char *function, void **state) {
+    FMUStateBox *b;
+    if (!state) {
+        log_message(inst, Error, "%s: %s: FMUstate is NULL (the address of an FMU state variable is "
+                    "needed)", inst->name, function);
+        return NULL;
+    }
+    if (!*state) {
+        b = new_state(inst);
+        if (!b) log_message(inst, Error, "%s: %s: out of memory", inst->name, function);
+        return b;
+    }
+    b = find_state(inst, *state);
+    if (!b)
+        log_message(inst, Error, "%s: %s: *FMUstate is neither NULL nor an FMU state of this instance",
+                    inst->name, function);
+    return b;
+}
+
+static FMUStateBox *state_to_read(ModelInstance *inst, const char *function, const void *state) {
+    FMUStateBox *b = find_state(inst, state);
+    if (!b)
+        log_message(inst, Error, "%s: %s: %s", inst->name, function,
+                    state ? "the FMUstate is not an FMU state of this instance"
+                          : "the FMUstate is NULL");
+    return b;
+}
+
+Status get_fmu_state(ModelInstance *inst, const char *function, void **state) {
+    FMUStateBox *b = state_to_write(inst, function, state);
+    if (!b) return Error;
+    take_snapshot(inst, &b->snap);
+    *state = b;
+    return OK;
+}
+
+Status set_fmu_state(ModelInstance *inst, const char *function, void *state) {
+    char a[32];
+    FMUStateBox *b = state_to_read(inst, function, state);
+    if (!b) return Error;
+    restore_snapshot(inst, &b->snap);
+    log_message(inst, OK, "%s: %s: back to t = %s (state %s)", inst->name, function,
+                repr_double(inst->time, a), state_name(inst->state));
+    return OK;
+}
+
+Status free_fmu_state(ModelInstance *inst, const char *function, void **state) {
+    FMUStateBox **link, *b;
+    if (!state) return OK; /* nothing to free */
+    if (find_state(inst, state)) { /* the state itself, not its address: fmusim does this */
+        log_message(inst, Error, "%s: %s: given an FMU state where the address of one (fmi*FMUState*) "
+                    "belongs: not freed (it is freed with the instance)", inst->name, function);
+        return Error;
+    }
+    if (!*state) return OK;
+    for (link = (FMUStateBox **)&inst->states; (b = *link) != NULL; link = &b->next) {
+        if ((void *)b == *state) {
+            *link = b->next;
+            b->magic = 0;
+            free(b);
+            *state = NULL;
+            return OK;
+        }
+    }
+    log_message(inst, Error, "%s: %s: *FMUstate is not an FMU state of this instance: not freed",
+                inst->name, function);
+    return Error;
+}
+
+void free_all_fmu_states(ModelInstance *inst) {
+    FMUStateBox *b = (FMUStateBox *)inst->states, *next;
+    for (; b; b = next) {
+        next = b->next;
+        b->magic = 0;
+        free(b);
+    }
+    inst->states = NULL;
+}
+
+/* CRC-32 (IEEE 802.3, as zlib's crc32) of n bytes, continuing crc */
+static unsigned long crc32_update(unsigned long crc, const unsigned char *p, size_t n) {
+    crc = ~crc & 0xFFFFFFFFul;
+    while (n--) {
+        crc ^= *p++;
+        for (int k = 0; k < 8; k++) crc = (crc >> 1) ^ (0xEDB88320ul & (0ul - (crc & 1ul)));
+    }
+    return ~crc & 0xFFFFFFFFul;
+}
+
+/* What the payload's bytes mean on this build: its sizes and byte order (FNV-1a) */
+static unsigned long layout_code(void) {
+    const unsigned one = 1u;
+    const unsigned long parts[] = {sizeof(Snapshot), sizeof(ModelData), sizeof(double), sizeof(int),
+                                   sizeof(void *), N_VARS, *(const unsigned char *)&one};
+    unsigned long h = 2166136261ul;
+    for (size_t k = 0; k < sizeof parts / sizeof parts[0]; k++) {
+        for (int j = 0; j < 4; j++) {
+            h ^= (parts[k] >> (8 * j)) & 0xFFul;
+            h = (h * 16777619ul) & 0xFFFFFFFFul;
+        }
+    }
+    return h;
+}
+
+static void put_u32(unsigned char *p, unsigned long v) {
+    for (int j = 0; j < 4; j++) p[j] = (unsigned char)((v >> (8 * j)) & 0xFFu);
+}
+
+static unsigned long get_u32(const unsigned char *p) {
+    unsigned long v = 0;
+    for (int j = 3; j >= 0; j--) v = (v << 8) | p[j];
+    return v;
+}
+
+static size_t guid_length(void) { return sizeof MODEL_GUID - 1; }
+
+static size_t serialized_size(void) { return SER_FIXED + guid_length() + sizeof(Snapshot); }
+
+Status serialized_fmu_state_size(ModelInstance *inst, const char *function, void *state, size_t *n) {
+    if (!state_to_read(inst, function, state)) return Error;
+    if (!n) {
+        log_message(inst, Error, "%s: %s: size is NULL", inst->name, function);
+        return Error;
+    }
+    *n = serialized_size();
+    return OK;
+}
+
+Status serialize_fmu_state(ModelInstance *inst, const char *function, void *state, unsigned char bytes[],
+                           size_t n) {
+    const FMUStateBox *b = state_to_read(inst, function, state);
+    size_t need = serialized_size(), g = guid_length(), at = 0;
+    if (!b) return Error;
+    if (!bytes || n < need) {
+        log_message(inst, Error, "%s: %s: the buffer has %lu bytes, the FMU state needs %lu "
+                    "(SerializedFMUstateSize)", inst->name, function, (unsigned long)(bytes ? n : 0),
+                    (unsigned long)need);
+        return Error;
+    }
+    memcpy(bytes, SER_MAGIC, 8);
+    at = 8;
+    put_u32(bytes + at, SER_VERSION);
+    put_u32(bytes + at + 4, layout_code());
+    put_u32(bytes + at + 8, (unsigned long)g);
+    at += 12;
+    memcpy(bytes + at, MODEL_GUID, g);
+    at += g;
+    put_u32(bytes + at, (unsigned long)sizeof(Snapshot));
+    at += 4;
+    memcpy(bytes + at, &b->snap, sizeof(Snapshot));
+    at += sizeof(Snapshot);
+    put_u32(bytes + at, crc32_update(0, bytes, at));
+    return OK;
+}
+
+/* A GUID read from bytes, for a message: at most 64 characters, non-printable ones as '?' */
+static const char *guid_text(const unsigned char *p, size_t len, char buf[72]) {
+    size_t k, m = len > 64 ? 64 : len;
+    for (k = 0; k < m; k++) buf[k] = p[k] >= 32 && p[k] < 127 ? (char)p[k] : '?';
+    if (len > m) buf[k++] = '.', buf[k++] = '.', buf[k++] = '.';
+    buf[k] = '\0';
+    return buf;
+}
+
+/* What is wrong with a deserialized snapshot, or NULL */
+static const char *snapshot_problem(const ModelInstance *inst, const Snapshot *s) {
+    const int states = Instantiated | InitializationMode | StepComplete | StepFailed | Terminated |
+                       ErrorState | EventMode | ContinuousTimeMode;
+    if (s->state <= 0 || (s->state & (s->state - 1)) != 0 || !(s->state & states))
+        return "its state machine state is not one of the FMU's";
+    if (s->model_exchange != inst->model_exchange)
+        return s->model_exchange ? "it is of a Model Exchange instance, this one is for co-simulation"
+                                 : "it is of a co-simulation instance, this one is for Model Exchange";
+    if ((s->state & (EventMode | ContinuousTimeMode)) && !s->model_exchange)
+        return "a co-simulation instance in a Model Exchange state";
+    if ((s->state & (StepComplete | StepFailed)) && s->model_exchange)
+        return "a Model Exchange instance in a co-simulation state";
+    if (s->dirty != 0 && s->dirty != 1) return "its dirty flag is neither 0 nor 1";
+    if (s->last_step < OK || s->last_step > Fatal) return "its last step status is not a status";
+    return NULL;
+}
+
+Status deserialize_fmu_state(ModelInstance *inst, const char *function, const unsigned char bytes[],
+                             size_t n, void **state) {
+    char a[72];
+    unsigned long nb = (unsigned long)n, expected = (unsigned long)serialized_size();
+    size_t g, plen, total;
+    if (!state) {
+        log_message(inst, Error, "%s: %s: FMUstate is NULL (the address of an FMU state variable is "
+                    "needed)", inst->name, function);
+        return Error;
+    }
+    if (!bytes && n > 0) {
+        log_message(inst, Error, "%s: %s: serializedState is NULL", inst->name, function);
+        return Error;
+    }
+    if (n < 8 || memcmp(bytes, SER_MAGIC, 8) != 0) {
+        log_message(inst, Error, "%s: %s: the %lu bytes are not an FMU state of this FMU (bad magic)",
+                    inst->name, function, nb);
+        return Error;
+    }
+    if (n < SER_FIXED) {
+        log_message(inst, Error, "%s: %s: truncated: size %lu, expected %lu", inst->name, function, nb,
+                    expected);
+        return Error;
+    }
+    g = (size_t)get_u32(bytes + 16);
+    plen = g <= n - SER_FIXED ? (size_t)get_u32(bytes + 20 + g) : 0;
+    if (g > n - SER_FIXED || plen > n - SER_FIXED - g) {
+        log_message(inst, Error, "%s: %s: truncated: size %lu, expected %lu", inst->name, function, nb,
+                    expected);
+        return Error;
+    }
+    total = SER_FIXED + g + plen;
+    if (total != n) {
+        log_message(inst, Error, "%s: %s: %lu bytes after the FMU state: size %lu, expected %lu",
+                    inst->name, function, (unsigned long)(n - total), nb, (unsigned long)total);
+        return Error;
+    }
+    if (crc32_update(0, bytes, n - 4) != get_u32(bytes + n - 4)) {
+        log_message(inst, Error, "%s: %s: checksum mismatch: the %lu bytes were changed after "
+                    "serialization", inst->name, function, nb);
+        return Error;
+    }
+    if (get_u32(bytes + 8) != SER_VERSION) {
+        log_message(inst, Error, "%s: %s: format version %lu, this FMU reads version %d", inst->name,
+                    function, get_u32(bytes + 8), SER_VERSION);
+        return Error;
+    }
+    if (g != guid_length() || memcmp(bytes + 20, MODEL_GUID, g) != 0) {
+        log_message(inst, Error, "%s: %s: made by FMU %s, this is %s", inst->name, function,
+                    guid_text(bytes + 20, g, a), MODEL_GUID);
+        return Error;
+    }
+    if (get_u32(bytes + 12) != layout_code()) {
+        log_message(inst, Error, "%s: %s: made by a build of this FMU with another data layout "
+                    "(layout %08lx, this build %08lx)", inst->name, function, get_u32(bytes + 12),
+                    layout_code());
+        return Error;
+    }
+    if (plen != sizeof(Snapshot)) {
+        log_message(inst, Error, "%s: %s: payload size %lu, expected %lu", inst->name, function,
+                    (unsigned long)plen, (unsigned long)sizeof(Snapshot));
+        return Error;
+    }
+    Snapshot snap;
+    memcpy(&snap, bytes + 24 + g, sizeof snap);
+    const char *problem = snapshot_problem(inst, &snap);
+    if (problem) {
+        log_message(inst, Error, "%s: %s: not a state this instance can take: %s", inst->name, function,
+                    problem);
+        return Error;
+    }
+    FMUStateBox *b = state_to_write(inst, function, state);
+    if (!b) return Error;
+    b->snap = snap;
+    *state = b;
+    log_message(inst, OK, "%s: %s: an FMU state of t = %s (state %s) read from %lu bytes", inst->name,
+                function, repr_double(snap.time, a), state_name((ModelState)snap.state), nb);
+    return OK;
 }

@@ -62,5 +62,23 @@ Status get_event_indicators(ModelInstance *inst, const char *function, size_t nz
  * diverged), else 0 */
 int completed_integrator_step(ModelInstance *inst);
 
+/* ---- FMU state (canGetAndSetFMUstate, canSerializeFMUstate): the same in both versions;
+ * a state is void * (fmi2FMUstate, fmi3FMUState), function: the caller's name. Allowed
+ * where the glue's masks say; a pointer that is not one of inst's states is refused. */
+/* *state NULL: a new state; else one of inst's states, overwritten */
+Status get_fmu_state(ModelInstance *inst, const char *function, void **state);
+/* Everything back as it was when the state was taken, the state machine's state too */
+Status set_fmu_state(ModelInstance *inst, const char *function, void *state);
+/* state or *state NULL: nothing to do; else *state freed and set to NULL */
+Status free_fmu_state(ModelInstance *inst, const char *function, void **state);
+Status serialized_fmu_state_size(ModelInstance *inst, const char *function, void *state, size_t *n);
+Status serialize_fmu_state(ModelInstance *inst, const char *function, void *state, unsigned char bytes[],
+                           size_t n);
+/* Bytes of serialize_fmu_state (of this FMU, this build, unchanged) into a state, as get */
+Status deserialize_fmu_state(ModelInstance *inst, const char *function, const unsigned char bytes[],
+                             size_t n, void **state);
+/* Every state of inst (fmi*FreeInstance) */
+void free_all_fmu_states(ModelInstance *inst);
+
 INTERNAL_END
 #endif

@@ -67,6 +67,7 @@ typedef struct ModelInstance {
     char *name;
     LogFunction logger;
     void *env;
+    void *states;     /* the FMU states taken of this instance, a list (glue.c) */
     ModelData data;
 } ModelInstance;
 
@@ -94,6 +95,8 @@ void calculate_values(ModelInstance *inst);
  * and inputs already checked. On OK the glue moves the clock to t + h; on Discard the
  * model has changed nothing. */
 Status model_do_step(ModelInstance *inst, double t, double h);
+/* After d was copied in from an FMU state: point d's pointers at d's own members */
+void model_relink(ModelData *d);
 
 
 #if N_STATES > 0
