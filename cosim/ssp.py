@@ -3,7 +3,15 @@
 The package holds SystemStructure.ssd and both FMUs under resources/: components with
 their connectors, the four connections of DESIGN §3, parameter bindings with every
 parameter's value, and a DefaultExperiment whose fixed step (0.01 s) is given by the
-Open Simulation Platform annotation that libcosim reads.
+Open Simulation Platform annotation that libcosim and ecos read (and again by the system's
+OpenModelica annotation, which OMSimulator's C++ importer needs).
+
+Each component's bindings are one ParameterSet, and both sets carry the same name,
+PARAMETER_SET: ecos merges the sets of all components by name and applies one name at
+initialization (`EcosSimulation.init(parameter_set=PARAMETER_SET)`), so that one name
+sets the whole scenario; libcosim and OMSimulator apply every component's bindings
+anyway. Readers differ in what else they take from the package (docs/hosts.md, "The SSP
+package in other readers").
 """
 
 from __future__ import annotations
@@ -29,6 +37,9 @@ SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+# the name of both components' ParameterSets: one name for the whole scenario (ecos)
+PARAMETER_SET = "FingerLoop"
 
 
 def _value(v) -> tuple[str, str]:
@@ -47,7 +58,8 @@ def export_ssp(plant: Path, controller: Path, out: Path, overrides: dict | None 
         if not (value > 0 and math.isfinite(value)):
             raise ValueError(f"{name} = {value!r} must be > 0")
     root = Element("ssd:SystemStructureDescription", {
-        "xmlns:ssd": SSD, "xmlns:ssc": SSC, "xmlns:ssv": SSV, "xmlns:osp": OSP, "version": "1.0",
+        "xmlns:ssd": SSD, "xmlns:ssc": SSC, "xmlns:ssv": SSV, "xmlns:osp": OSP, "xmlns:oms": OMS,
+        "version": "1.0",
         "name": "FingerLoop"})
     system = SubElement(root, "ssd:System", {
         "name": "FingerLoop",
@@ -66,7 +78,7 @@ def export_ssp(plant: Path, controller: Path, out: Path, overrides: dict | None 
                 SubElement(c, f"ssc:{ssp_type(v.type)}")
         bindings = SubElement(SubElement(comp, "ssd:ParameterBindings"), "ssd:ParameterBinding")
         pset = SubElement(SubElement(bindings, "ssd:ParameterValues"), "ssv:ParameterSet",
-                          {"version": "1.0", "name": f"{role}-parameters"})
+                          {"version": "1.0", "name": PARAMETER_SET})
         params = SubElement(pset, "ssv:Parameters")
         for v in md.modelVariables:
             if v.causality != "parameter":
@@ -82,6 +94,12 @@ def export_ssp(plant: Path, controller: Path, out: Path, overrides: dict | None 
     for (src, sv), (dst, dv) in LOOP:
         SubElement(connections, "ssd:Connection", {
             "startElement": src, "startConnector": sv, "endElement": dst, "endConnector": dv})
+    # OMSimulator's C++ importer (its command-line tool, oms_importFile) needs the system's
+    # type and step here and refuses the package without it; its Python API ignores it
+    oms = SubElement(SubElement(SubElement(system, "ssd:Annotations"), "ssc:Annotation",
+                                {"type": "org.openmodelica"}), "oms:Annotations")
+    SubElement(SubElement(oms, "oms:SimulationInformation"), "oms:FixedStepMaster", {
+        "description": "oms-ma", "stepSize": repr(float(step_size))})
     exp = SubElement(root, "ssd:DefaultExperiment", {"startTime": "0.0",
                                                      "stopTime": repr(float(stop_time))})
     ann = SubElement(SubElement(exp, "ssd:Annotations"), "ssc:Annotation",
@@ -116,6 +134,33 @@ def package_experiment(ssp: Path) -> tuple[float, float, float]:
     return start, stop, step
 
 
+def package_parameters(ssp: Path) -> dict[str, dict[str, float | int | bool]]:
+    """The parameter values bound in an SSP package, {component: {name: value}}, typed by
+    their ssv element (Real: float, Integer: int, Boolean: bool from "true"/"false"/"1"/"0")."""
+    from xml.etree import ElementTree
+
+    with zipfile.ZipFile(ssp) as z:
+        root = ElementTree.fromstring(z.read("SystemStructure.ssd"))
+    out: dict[str, dict[str, float | int | bool]] = {}
+    for comp in root.iter(f"{{{SSD}}}Component"):
+        values = out.setdefault(comp.get("name"), {})
+        for p in comp.iter(f"{{{SSV}}}Parameter"):
+            for kind, convert in (("Real", float), ("Integer", int), ("Boolean", _boolean)):
+                e = p.find(f"{{{SSV}}}{kind}")
+                if e is not None:
+                    values[p.get("name")] = convert(e.get("value"))
+                    break
+    return out
+
+
+def _boolean(text: str) -> bool:
+    if text.strip() in ("true", "1"):
+        return True
+    if text.strip() in ("false", "0"):
+        return False
+    raise ValueError(f"Boolean value {text!r} must be true, false, 1 or 0")
+
+
 def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float | None = None,
             stop_time: float | None = None, echo=print) -> tuple[RunResult, Metrics | None]:
     """Run a system from an SSP package with our master (dependency-ordered), by the
@@ -130,11 +175,7 @@ def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float | None = No
     with tempfile.TemporaryDirectory(prefix="cosim_ssp_") as tmp:
         with zipfile.ZipFile(ssp) as z:
             z.extractall(tmp)
-        values = {
-            comp.name: {p.name: p.value for b in comp.parameterBindings
-                        for pset in b.parameterValues for p in pset.parameters}
-            for comp in system.elements
-        }
+        values = package_parameters(ssp)  # typed: fmpy's reader gives the texts
         fmus = {comp.name: str(Path(tmp) / comp.source) for comp in system.elements}
         with loaded(fmus, echo) as slaves:
             conns = [Connection(c.startElement, c.startConnector, c.endElement, c.endConnector)
