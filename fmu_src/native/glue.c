@@ -497,27 +497,37 @@ Status set_fmu_state(ModelInstance *inst, const char *function, void *state) {
     return OK;
 }
 
+/* Take b out of inst's list and free it */
+static void drop_state(ModelInstance *inst, FMUStateBox *b) {
+    FMUStateBox **link = (FMUStateBox **)&inst->states;
+    while (*link != b) link = &(*link)->next;
+    *link = b->next;
+    b->magic = 0;
+    free(b);
+}
+
 Status free_fmu_state(ModelInstance *inst, const char *function, void **state) {
-    FMUStateBox **link, *b;
+    FMUStateBox *b;
     if (!state) return OK; /* nothing to free */
-    if (find_state(inst, state)) { /* the state itself, not its address: fmusim does this */
-        log_message(inst, Error, "%s: %s: given an FMU state where the address of one (fmi*FMUState*) "
-                    "belongs: not freed (it is freed with the instance)", inst->name, function);
-        return Error;
+    b = find_state(inst, state);
+    if (b) { /* the state itself where its address belongs: fmusim passes it so. Freed with
+              * OK (fmusim stops on any other status), said where loggingOn allows */
+        drop_state(inst, b);
+        log_message(inst, OK, "%s: %s: given an FMU state itself where the address of one belongs "
+                    "(FMI: a pointer to the state variable): freed, but the host's variable could not "
+                    "be set to NULL", inst->name, function);
+        return OK;
     }
     if (!*state) return OK;
-    for (link = (FMUStateBox **)&inst->states; (b = *link) != NULL; link = &b->next) {
-        if ((void *)b == *state) {
-            *link = b->next;
-            b->magic = 0;
-            free(b);
-            *state = NULL;
-            return OK;
-        }
+    b = find_state(inst, *state);
+    if (!b) {
+        log_message(inst, Error, "%s: %s: *FMUstate is not an FMU state of this instance: not freed",
+                    inst->name, function);
+        return Error;
     }
-    log_message(inst, Error, "%s: %s: *FMUstate is not an FMU state of this instance: not freed",
-                inst->name, function);
-    return Error;
+    drop_state(inst, b);
+    *state = NULL;
+    return OK;
 }
 
 void free_all_fmu_states(ModelInstance *inst) {

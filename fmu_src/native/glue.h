@@ -69,7 +69,8 @@ int completed_integrator_step(ModelInstance *inst);
 Status get_fmu_state(ModelInstance *inst, const char *function, void **state);
 /* Everything back as it was when the state was taken, the state machine's state too */
 Status set_fmu_state(ModelInstance *inst, const char *function, void *state);
-/* state or *state NULL: nothing to do; else *state freed and set to NULL */
+/* state or *state NULL: nothing to do; else *state freed and set to NULL (state itself one of
+ * inst's states, as fmusim passes it: freed too) */
 Status free_fmu_state(ModelInstance *inst, const char *function, void **state);
 Status serialized_fmu_state_size(ModelInstance *inst, const char *function, void *state, size_t *n);
 Status serialize_fmu_state(ModelInstance *inst, const char *function, void *state, unsigned char bytes[],
