@@ -10,8 +10,16 @@ registration, parameter checks, the communication-step bookkeeping and logging.
 
 from __future__ import annotations
 
+import gc
+import hashlib
+import json
 import math
+import struct
+import uuid
+import weakref
+import zlib
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import NoReturn
 
 from . import model
@@ -66,6 +74,107 @@ ALLOWED: dict[str, frozenset[str]] = {
 }
 
 
+# --- the FMU's identity and its serialized FMU states ---------------------------------------
+#
+# The bytes of fmi2SerializeFMUstate / fmi3SerializeFMUState, laid out as the native twins lay
+# theirs out (fmu_src/native/glue.c), all integers unsigned 32-bit little-endian:
+#   magic "FMUSTATE" | format version | payload code | GUID length | GUID (UTF-8) |
+#   payload length | payload | CRC-32 (zlib.crc32) of every byte before it
+# The GUID is the FMU's as its modelDescription has it (fmu_guid); the payload code says what
+# the payload is (here UTF-8 JSON of _get_fmu_state's dict; the native twins put a code of
+# their C data layout there). Deserialization checks, in this order: magic, length (cut
+# short or bytes after the state), checksum, format version, GUID (another FMU's state),
+# payload code, payload.
+STATE_MAGIC = b"FMUSTATE"
+STATE_FORMAT_VERSION = 1
+STATE_PAYLOAD_CODE = zlib.crc32(b"fingerfmu pythonfmu state: JSON of the state dict")
+_U32 = struct.Struct("<I")
+_STATE_FIXED = 8 + 4 * 5  # magic; version, payload code, GUID length, payload length, CRC
+_STATE_KEY = "__fmu__"  # the FMU's GUID, in the state dict itself (in-memory states too)
+_REFUSED_KEY = "__refused__"  # a state dict of refused bytes: why
+_LIVE: weakref.WeakSet = weakref.WeakSet()  # the slave objects of this FMU in the process
+_IDENTITY: dict[str, str] = {}
+
+
+def stable_guid(model_name: str, digest: str) -> str:
+    """The GUID cosim.fmubuild.stable_guid gives an FMU built from sources of that digest."""
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"fingerfmu:{model_name}:{digest}")) + "}"
+
+
+def fmu_guid(model_name: str) -> str:
+    """The FMU's GUID (FMI 2.0) or instantiation token (FMI 3.0), as its modelDescription
+    has it. The build (cosim.fmubuild, cosim.fmubuild3) ships these sources as the package
+    `_<modelname>_<digest>` and writes stable_guid(modelIdentifier, digest): the slave reads
+    the digest back from its own package name. Outside an FMU (this module imported as
+    fmu_src.contract) there is no GUID: the identity is then the modelIdentifier and a
+    digest of the sources beside this file."""
+    known = _IDENTITY.get(model_name)
+    if known is not None:
+        return known
+    package = __name__.rpartition(".")[0]
+    prefix = f"_{model_name.lower()}_"
+    if package.startswith(prefix) and len(package) > len(prefix):
+        identity = stable_guid(model_name, package[len(prefix):])
+    else:
+        h = hashlib.sha256()
+        for path in sorted(Path(__file__).parent.glob("*.py")):
+            h.update(path.name.encode() + b"\0" + path.read_bytes())
+        identity = f"{model_name} (sources {h.hexdigest()[:16]})"
+    _IDENTITY[model_name] = identity
+    return identity
+
+
+def state_to_bytes(guid: str, state: dict) -> bytes:
+    """The serialized form of an FMU state dict of the FMU with that GUID."""
+    g = guid.encode("utf-8")
+    payload = json.dumps(state, separators=(",", ":")).encode("utf-8")
+    head = (STATE_MAGIC + _U32.pack(STATE_FORMAT_VERSION) + _U32.pack(STATE_PAYLOAD_CODE)
+            + _U32.pack(len(g)) + g + _U32.pack(len(payload)) + payload)
+    return head + _U32.pack(zlib.crc32(head))
+
+
+def _text(raw: bytes) -> str:
+    """Bytes read from a state, for a message: printable ASCII, at most 64 characters."""
+    text = "".join(chr(b) if 32 <= b < 127 else "?" for b in raw[:64])
+    return text + ("..." if len(raw) > 64 else "")
+
+
+def state_problem(guid: str, data: bytes) -> tuple[str | None, dict | None]:
+    """(what is wrong with data as a serialized state of the FMU with that GUID, None) or
+    (None, the state dict). Checks before decoding anything."""
+    n = len(data)
+    if n < 8 or data[:8] != STATE_MAGIC:
+        return f"the {n} bytes are not an FMU state of this FMU (bad magic)", None
+    if n < _STATE_FIXED:
+        return f"truncated: size {n}, at least {_STATE_FIXED} expected", None
+    glen = _U32.unpack_from(data, 16)[0]
+    if glen > n - _STATE_FIXED:
+        return f"truncated: size {n}, at least {_STATE_FIXED + glen} expected (cut short)", None
+    plen = _U32.unpack_from(data, 20 + glen)[0]
+    if plen > n - _STATE_FIXED - glen:
+        return f"truncated: size {n}, expected {_STATE_FIXED + glen + plen} (cut short)", None
+    total = _STATE_FIXED + glen + plen
+    if total != n:
+        return f"{n - total} bytes after the FMU state: size {n}, expected {total}", None
+    if zlib.crc32(data[:-4]) != _U32.unpack_from(data, n - 4)[0]:
+        return f"checksum mismatch: the {n} bytes were changed after serialization", None
+    version = _U32.unpack_from(data, 8)[0]
+    if version != STATE_FORMAT_VERSION:
+        return f"format version {version}, this FMU reads version {STATE_FORMAT_VERSION}", None
+    made_by = data[20:20 + glen]
+    if made_by != guid.encode("utf-8"):
+        return f"made by another FMU ({_text(made_by)}), this is {guid}", None
+    if _U32.unpack_from(data, 12)[0] != STATE_PAYLOAD_CODE:
+        return "made by a build of this FMU with another payload format", None
+    try:
+        state = json.loads(data[24 + glen:24 + glen + plen].decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:  # cannot be after the checksum, but say so
+        return f"the payload is not a state of this FMU ({exc})", None
+    if not isinstance(state, dict) or state.get(_STATE_KEY) != guid:
+        return "the payload is not a state of this FMU", None
+    return None, state
+
+
 def not_allowed(function: str, state: str) -> str:
     """The words for a call made in a state where FMI forbids it."""
     return f"{function} is not allowed in state {state}"
@@ -107,6 +216,9 @@ class ContractLogic:
             self.modelName = self.model_name
         self.time = 0.0  # s, the slave's current communication point
         self.fmi_state = INSTANTIATED
+        self._start_given = False  # setup_experiment gave a start time (pythonfmu3 never calls it)
+        self._awaiting_start = False  # initialized without a start time, no step made yet
+        _LIVE.add(self)  # for the class methods the wrappers call (FMU state bytes)
         self._dirty = True  # an input, parameter or the time changed since outputs were made
         self._outputs: dict[str, float] = {}  # all outputs, made when first read after a change
         self._real_out: dict[int, str] = {}  # value reference -> name, Real outputs
@@ -181,6 +293,7 @@ class ContractLogic:
         if not math.isfinite(start_time):
             self.reject(f"{self.fmi.prefix}SetupExperiment: startTime = {start_time!r} is not finite")
         self.time = float(start_time)
+        self._start_given = True
         self._dirty = True
 
     def enter_initialization_mode(self) -> None:
@@ -208,6 +321,7 @@ class ContractLogic:
             self.fmi_state = FATAL
             self.reject(str(exc))
         self.fmi_state = STEP_COMPLETE
+        self._awaiting_start = not self._start_given
 
     def initialize(self) -> None:
         """Check what the bounds cannot (ValueError) and build the model; subclasses."""
@@ -217,10 +331,25 @@ class ContractLogic:
             # pythonfmu's least severe non-OK answer for a step is Discard
             self.error(f"{self.instance_name}: {self.not_allowed('DoStep')}")
             return False
+        if self._awaiting_start:
+            self._take_start_time(current_time)
         ok = self.check_step(current_time, step_size) and self.check_inputs(current_time) \
             and self.step(current_time, step_size)
         self.fmi_state = STEP_COMPLETE if ok else STEP_FAILED
         return ok
+
+    def _take_start_time(self, current_time: float) -> None:
+        """The first step after initialization when no start time was given (pythonfmu3 0.3.4
+        does not pass fmi3EnterInitializationMode's startTime to the slave): its
+        currentCommunicationPoint is the start time. Only that step, only a finite time."""
+        self._awaiting_start = False
+        if not math.isfinite(current_time) or current_time == self.time:
+            return
+        self.log(f"{self.instance_name}: no start time was given to the FMU: the first "
+                 f"{self.fmi.prefix}DoStep's currentCommunicationPoint = {current_time!r} is taken "
+                 f"as the start time", self.status.ok)
+        self.time = float(current_time)
+        self._dirty = True
 
     def step(self, current_time: float, step_size: float) -> bool:
         """One communication step from current_time, arguments and inputs checked."""
@@ -338,20 +467,46 @@ class ContractLogic:
     # --- FMU state (Get/Set FMU state, serialization) --------------------------------------
 
     # Attributes beyond the FMI variables that a step depends on; subclasses extend it.
-    state_attributes: tuple[str, ...] = ("time", "fmi_state")
+    state_attributes: tuple[str, ...] = ("time", "fmi_state", "_start_given", "_awaiting_start")
+
+    @classmethod
+    def fmu_guid(cls) -> str:
+        """The FMU's GUID / instantiation token as its modelDescription has it (contract.fmu_guid)."""
+        return fmu_guid(cls.model_name)
+
+    @classmethod
+    def _function_name(cls, name: str) -> str:
+        """An FMU-state function's name in this FMI version ("DeserializeFMUState")."""
+        if cls.fmi.prefix == "fmi2":
+            name = name.replace("FMUState", "FMUstate").replace("Deserialize", "DeSerialize")
+        return cls.fmi.prefix + name
 
     def _get_fmu_state(self) -> dict:
-        """Everything a later step depends on: inputs, parameters and internal state."""
+        """Everything a later step depends on: inputs, parameters and internal state, and
+        the FMU's GUID."""
         self._require("GetFMUState")
         state = {v.name: getattr(self, _attr(v.name)) for v in self.variables
                  if v.causality != "output"}
         for name in self.state_attributes:
             value = getattr(self, name)
             state["_" + name] = list(value) if isinstance(value, tuple) else value
+        state[_STATE_KEY] = self.fmu_guid()
         return state
 
     def _set_fmu_state(self, state: dict) -> None:
         self._require("SetFMUState")
+        function = self._function_name("SetFMUState")
+        if not isinstance(state, dict):
+            self.reject(f"{function}: the FMU state given is not one of this FMU")
+        refused = state.get(_REFUSED_KEY)
+        if refused is not None:
+            self.reject(f"{function}: the FMU state given was refused by "
+                        f"{self._function_name('DeserializeFMUState')}: {refused}")
+        if state.get(_STATE_KEY) != self.fmu_guid():
+            made_by = state.get(_STATE_KEY)
+            self.reject(f"{function}: the FMU state given is of another FMU "
+                        f"({made_by if isinstance(made_by, str) else 'unknown'}), this is "
+                        f"{self.fmu_guid()}")
         for v in self.variables:
             if v.causality != "output":
                 setattr(self, _attr(v.name), state[v.name])
@@ -359,6 +514,44 @@ class ContractLogic:
             value = state["_" + name]
             setattr(self, name, tuple(value) if isinstance(value, list) else value)
         self.restored()
+        self.log(f"{self.instance_name}: {function}: the FMU state of t = {self.time!r} restored "
+                 f"(state {self.fmi.states[self.fmi_state]})", self.status.ok)
+
+    # pythonfmu 0.7.0 and pythonfmu3 0.3.4 call these two on the slave class, not on an
+    # instance (PySlaveInstance: PyObject_CallMethod(pClass_, ...)).
+
+    @classmethod
+    def _fmu_state_to_bytes(cls, state: dict) -> bytes:
+        if not isinstance(state, dict) or state.get(_REFUSED_KEY) is not None:
+            raise FMICallRejected(f"{cls._function_name('SerializeFMUState')}: the FMU state "
+                                  f"given is not one of {cls.model_name}")
+        return state_to_bytes(cls.fmu_guid(), state)
+
+    @classmethod
+    def _fmu_state_from_bytes(cls, data: bytes) -> dict:
+        """The state dict of bytes of _fmu_state_to_bytes, checked before anything is decoded
+        (state_problem). Bytes that are not a state of this FMU are refused with words: the
+        wrapper calls this on the class, not on the instance the host called, so the words
+        go to that instance's log when it is the only slave of this FMU in the process (it
+        must then be the caller): logged as an error, then raised (the wrapper answers
+        Fatal). With several, which one called cannot be known here, and raising would
+        release the caller's references twice (raise_in_fmu compensates for a known slave
+        only): the bytes then give a refused state, which fmi*SetFMUState refuses with the
+        words, on the instance it is given to."""
+        problem, state = state_problem(cls.fmu_guid(), bytes(data))
+        if problem is None:
+            return state
+        function = cls._function_name("DeserializeFMUState")
+        callers = [s for s in _LIVE if isinstance(s, cls)]
+        if len(callers) > 1:
+            gc.collect()  # slaves the wrapper has released, still alive in reference cycles
+            callers = [s for s in _LIVE if isinstance(s, cls)]
+        if len(callers) == 1:
+            slave = callers[0]
+            message = f"{slave.instance_name}: {function}: {problem}"
+            slave.error(message)
+            raise_in_fmu(slave, FMICallRejected(message))
+        return {_REFUSED_KEY: problem}
 
     def restored(self) -> None:
         """Rebuild what follows from parameters after a state was set."""
@@ -371,6 +564,26 @@ class ContractLogic:
     def error(self, msg: str) -> None:
         """Log msg with Error status (category logStatusError)."""
         self.log(msg, self.status.error)
+
+    # pythonfmu3's log() marks a message as debug (sent only with logging on); pythonfmu's
+    # has no such flag (its wrapper sends nothing with logging off)
+    debug_flag: dict = {}
+
+    def log(self, msg: str, status=None, category: str | None = None) -> None:
+        """Queue msg for the host, as pythonfmu's log does. A message with status OK is
+        debug logging: the wrapper sends it only as loggingOn and the categories of
+        fmi*SetDebugLogging say. Warnings, discards and errors always reach the host: they
+        are handed to its logger at once (HostLog.deliver, with the messages queued before
+        them), whatever loggingOn and the categories say; where the host's logger cannot be
+        reached, they stay queued for the wrapper, which filters them as it does."""
+        status = self.status.ok if status is None else status
+        if int(status) < int(self.status.warning):
+            super().log(msg, status, category, **self.debug_flag)
+            return
+        super().log(msg, status, category)
+        host_log = getattr(self, "host_log", None)
+        if host_log is not None:
+            host_log.deliver(self.log_queue)
 
     def check_step(self, current_time: float, step_size: float) -> bool:
         """Reject a wrong communication point or a step <= 0, logging both values."""

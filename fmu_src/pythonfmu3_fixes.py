@@ -29,6 +29,8 @@ _SETTINGS = 0x10  # std::shared_ptr<Settings> m_settings: Settings *, control bl
 _CATEGORIES = 0x08
 _STRING_BYTES = 32  # sizeof(std::string)
 WRAPPER_VERSION = "0.3.4"  # the pythonfmu3 version whose wrapper has that layout
+ALWAYS_SENT = 1  # fmi3Warning: messages of this status and above reach the host whatever
+# loggingOn and the categories say
 
 # fmi3LogMessageCallback(instanceEnvironment, status, category, message), called with the
 # GIL held as the wrapper calls it
@@ -83,9 +85,12 @@ class HostLog3:
         return self._address is not None
 
     def deliver(self, queue: list) -> bool:
-        """Hand every message of a pythonfmu3 log queue to the host, as the wrapper does
-        (same status, category, filter and order), and empty the queue. Returns False,
-        leaving the queue as it is, when the host is not reachable."""
+        """Hand every message of a pythonfmu3 log queue to the host, in order, with the
+        wrapper's status and category, and empty the queue. Messages with status OK are
+        filtered as the wrapper filters them (a debug one only with logging on; any only in
+        the categories fmi3SetDebugLogging named, if any); warnings, discards and errors are
+        always handed over (the wrapper would drop them outside the named categories).
+        Returns False, leaving the queue as it is, when the host is not reachable."""
         if self._address is None:
             return False
         categories = _categories_at(_pointer_at(self._address + _SETTINGS))
@@ -98,10 +103,10 @@ class HostLog3:
         log = _CALLBACK_TYPE(_pointer_at(self._address + _CALLBACK))
         environment = _pointer_at(self._address + _ENVIRONMENT)
         for m in messages:
-            if m.debug and not debug_logging:  # the wrapper's DebugLog
-                continue
             category = (m.category or "").encode("utf-8", "backslashreplace")
-            if categories and category not in categories:
+            if int(m.status) < ALWAYS_SENT and (
+                    (m.debug and not debug_logging)  # the wrapper's DebugLog
+                    or (categories and category not in categories)):
                 continue
             log(environment, int(m.status), category, str(m.msg).encode("utf-8", "backslashreplace"))
         return True

@@ -17,10 +17,11 @@ the instance and the queue (cleanPyObject), all with the exception still set:
 - The three references are released twice: once there and once when the instance is freed.
 
 `raise_in_fmu` therefore first hands every queued message to the host itself, through the
-same host callback and with the same filtering as the wrapper's logger, while no exception
-is pending; the queue is empty when the wrapper flushes it, so the wrapper calls the host
-only for its own fatal message, after it has fetched and cleared the exception (which that
-message now quotes). Then it takes one more reference to each of the three objects and
+same host callback, while no exception is pending (filtered as the wrapper's logger
+filters, except that warnings and errors always go: see HostLog.deliver); the queue is
+empty when the wrapper flushes it, so the wrapper calls the host only for its own fatal
+message, after it has fetched and cleared the exception (which that message now quotes).
+Then it takes one more reference to each of the three objects and
 raises. The host sees the same statuses and messages on every Python version.
 
 The host callback is reached through the wrapper's logger object, whose address pythonfmu
@@ -45,6 +46,8 @@ _CALLBACKS = 0x48  # const fmi2CallbackFunctions *f_ (the host's callbacks)
 _STRING_BYTES = 32  # sizeof(std::string)
 _LOCAL_CAPACITY = 15  # libstdc++ keeps strings this short in the local buffer
 WRAPPER_VERSION = "0.7.0"  # the pythonfmu version whose wrapper has that layout
+ALWAYS_SENT = 1  # fmi2Warning: messages of this status and above reach the host whatever
+# loggingOn and the categories say
 
 
 class _CallbackFunctions(ctypes.Structure):
@@ -125,22 +128,26 @@ class HostLog:
         return [_std_string(p) for p in range(begin, end, _STRING_BYTES)]
 
     def deliver(self, queue: list) -> bool:
-        """Hand every message of a pythonfmu log queue to the host, as the wrapper does after
-        a slave method returns (same status, category, filtering and order), and empty the
-        queue. Returns False, leaving the queue as it is, when the host is not reachable."""
+        """Hand every message of a pythonfmu log queue to the host, in order, with the
+        wrapper's status and category, and empty the queue. Messages with status OK are
+        filtered as the wrapper filters them (nothing with loggingOn false; with it, only
+        the categories fmi2SetDebugLogging named, if any); warnings, discards and errors
+        are always handed over (the wrapper would drop them with logging off).
+        Returns False, leaving the queue as it is, when the host is not reachable."""
         if self._address is None:
             return False
         messages = list(queue)
         del queue[:]  # the same list object: the wrapper holds it
-        categories = self._categories()
-        if categories is None or not messages:
+        if not messages:
             return True
+        categories = self._categories()
         callbacks = _CallbackFunctions.from_address(_pointer_at(self._address + _CALLBACKS))
         log = _LOGGER_TYPE(callbacks.logger)
         name = _std_string(self._address + _NAME)
         for m in messages:
             category = (m.category or "").encode("utf-8", "backslashreplace")
-            if categories and category not in categories:
+            if int(m.status) < ALWAYS_SENT and (
+                    categories is None or (categories and category not in categories)):
                 continue
             log(callbacks.componentEnvironment, name, int(m.status), category or None,
                 str(m.msg).encode("utf-8", "backslashreplace"))

@@ -38,6 +38,7 @@ class _Contract3Slave(ContractLogic, Fmi3Slave):
 
     fmi = FMI3
     status = Fmi3Status
+    debug_flag = {"debug": True}  # status OK messages: sent by the wrapper with logging on only
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)

@@ -851,21 +851,23 @@ def test_int32_and_boolean_variables_are_recorded_as_the_fmi2_pairs(fmi3, equili
 
 
 @pytest.mark.parametrize("name", ALL3)
-def test_start_time_reaches_the_native_twins_not_pythonfmu3s(fmi3, name):
+def test_start_time_reaches_the_native_twins_and_the_first_step_starts_pythonfmu3s(fmi3, name):
     """fmi3EnterInitializationMode(startTime = 5): the native twins start their clock there;
-    pythonfmu3 0.3.4 does not pass startTime to the slave, which starts at 0 and says so at
-    the first step (the README states this)."""
+    pythonfmu3 0.3.4 does not pass startTime to the slave, which takes the first step's
+    currentCommunicationPoint as its start time (docs/hosts.md) and says so in a debug
+    message."""
     s = Slave3(str(_need(fmi3, name)), name, None)
     try:
         s.fmu.enterInitializationMode(startTime=5.0)
         s.fmu.exitInitializationMode()
-        status = _status(lambda: s.fmu.doStep(5.0, 0.01))
-        if name in NATIVE3:
-            assert status == 0 and s.fmu.getFloat64([s.vr("time")]) == [5.01]
-        else:
-            assert status == 2
-            assert any("currentCommunicationPoint = 5.0 but the FMU is at t = 0.0" in e.message
-                       for e in s.log), s.messages()
+        assert _status(lambda: s.fmu.doStep(5.0, 0.01)) == 0, s.messages()
+        assert s.fmu.getFloat64([s.vr("time")]) == [5.01]
+        if name not in NATIVE3:
+            assert any("currentCommunicationPoint = 5.0 is taken as the start time" in e.message
+                       and e.status == "OK" for e in s.log), s.messages()
+        # only the first step: a wrong point afterwards is still discarded with both values
+        assert _status(lambda: s.fmu.doStep(7.0, 0.01)) == 2
+        assert "currentCommunicationPoint = 7.0" in s.log[-1].message
     finally:
         s.close()
 
@@ -949,11 +951,12 @@ def test_the_fmi3_win64_binaries_run_the_loop_under_wine(fmi3, tmp_path):
 
 
 @pytest.mark.parametrize(("categories", "delivered"), [
-    ([], True), (["logStatusError"], True), (["logStatusWarning"], False)])
-def test_pythonfmu3_messages_before_a_raise_are_filtered_as_its_own(fmi3, categories, delivered):
+    ([], True), (["logStatusError"], True), (["logStatusWarning"], True)])
+def test_pythonfmu3_messages_before_a_raise_reach_the_host_whatever_the_categories(
+        fmi3, categories, delivered):
     """The refusal's words reach the host (pythonfmu3_fixes.HostLog3 on x86-64 Linux, the
-    wrapper elsewhere) under the category filter that fmi3SetDebugLogging set, as
-    pythonfmu3's own logger filters: all when none is named."""
+    wrapper elsewhere) whatever categories fmi3SetDebugLogging named: errors and warnings
+    always go (the categories filter only the status OK messages)."""
     s = Slave3(str(fmi3["FingerPlant3"]), "p", None)
     try:
         if categories:
