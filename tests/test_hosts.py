@@ -22,9 +22,9 @@ docs/hosts.md, "Independent hosts", gives what each test measured.
 from __future__ import annotations
 
 import importlib.util
-import re
 import json
 import math
+import re
 import shutil
 import sys
 from pathlib import Path

@@ -19,7 +19,7 @@ import sys
 
 def main(argv: list[str]) -> int:
     plant, controller, reference, result = argv[0], argv[1], int(argv[2]), argv[3]
-    from OMSimulator import CRef, SSP
+    from OMSimulator import SSP, CRef
 
     try:
         m = SSP()
