@@ -166,6 +166,24 @@ def test_both_parameter_sets_carry_one_name_and_the_scenario(cases):
     assert package_experiment(case.ssp) == (0.0, STEPS * H, H)
 
 
+def test_run_ssp_sets_a_boolean_parameter_to_false(fmus, tmp_path):
+    """cosim's own reader takes the bindings typed: `start_at_equilibrium = false` in the
+    package is false in the plant (it was true when the text went through bool())."""
+    from cosim.ssp import run_ssp
+
+    off = {"plant": {"start_at_equilibrium": False}}
+    values = start_values("cubic", 2, None, off)
+    ssp = export_ssp(fmus["plant"], fmus["controller"], tmp_path / "off.ssp", values, H, 0.5)
+    assert package_parameters(ssp)["plant"]["start_at_equilibrium"] is False
+    result, _ = run_ssp(ssp, echo=None)
+    theirs = result.recorder.column("plant.theta1")
+    direct = run_scenario(fmus["plant"], fmus["controller"], "cubic", 2, H, 0.5,
+                          extra_start_values=off, echo=None).result.recorder.column("plant.theta1")
+    default = run_scenario(fmus["plant"], fmus["controller"], "cubic", 2, H, 0.5,
+                           echo=None).result.recorder.column("plant.theta1")
+    assert theirs == direct and theirs != default
+
+
 # ---- OMSimulator
 
 
