@@ -216,14 +216,14 @@ def _oms_points(time: np.ndarray, theta1: np.ndarray) -> np.ndarray:
     return theta1
 
 
-def _skip_fmi3_in_omsimulator(case: _Case) -> None:
+def _skip_fmi3_in_omsimulator(kind: str) -> None:
     """OMSimulator (3.0.0-110) reads an FMI 3.0 Output with `dependencies=""` (depends on
     no input) as depending on every input: it finds an algebraic loop of size 4 (the
     plant's theta1, omega1, tau_a and the controller's E; "Alg. loop (size 4/10)"), asks
     the plant for directional derivatives it does not provide, and fails to initialize,
     leaving its model behind so that the next import in the process fails too. It also
     reads FMI 3.0 dependencies as 1-based positions, not value references."""
-    if case.fmi == "3.0":
+    if kind.endswith("3"):  # before building the pair
         pytest.skip("OMSimulator 3.0.0-110 reads the FMI 3.0 plant's outputs, declared to "
                     "depend on no input, as depending on all: an algebraic loop it cannot "
                     "solve without directional derivatives (initialization fails)")
@@ -236,8 +236,8 @@ def test_omsimulator_python_import_runs_the_package_as_our_gauss_seidel_master(
     its step size from the caller (it ignores the package's step annotations and would take
     1e-3 s). In this process, so the pythonfmu FMUs embed this process's own Python."""
     oms = _import("OMSimulator", "OMSimulator's Python API (the wheel in /work/shared/hosts)")
+    _skip_fmi3_in_omsimulator(kind)
     case = cases[kind]
-    _skip_fmi3_in_omsimulator(case)
     monkeypatch.chdir(tmp_path)
     result = tmp_path / "result.mat"
     with _ReleasePythonFMUs():
