@@ -542,10 +542,9 @@ class ContractLogic:
         if problem is None:
             return state
         function = cls._function_name("DeserializeFMUState")
-        callers = [s for s in _LIVE if isinstance(s, cls)]
-        if len(callers) > 1:
+        if sum(isinstance(s, cls) for s in _LIVE) > 1:
             gc.collect()  # slaves the wrapper has released, still alive in reference cycles
-            callers = [s for s in _LIVE if isinstance(s, cls)]
+        callers = [s for s in _LIVE if isinstance(s, cls)]
         if len(callers) == 1:
             slave = callers[0]
             message = f"{slave.instance_name}: {function}: {problem}"
