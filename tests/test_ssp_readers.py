@@ -217,16 +217,15 @@ def _oms_points(time: np.ndarray, theta1: np.ndarray) -> np.ndarray:
 
 
 def _skip_fmi3_in_omsimulator(kind: str) -> None:
-    """OMSimulator (3.0.0-110) reads an FMI 3.0 Output with `dependencies=""` (depends on
-    no input) as depending on every input: it finds an algebraic loop of size 4 (the
-    plant's theta1, omega1, tau_a and the controller's E; "Alg. loop (size 4/10)"), asks
-    the plant for directional derivatives it does not provide, and fails to initialize,
-    leaving its model behind so that the next import in the process fails too. It also
-    reads FMI 3.0 dependencies as 1-based positions, not value references."""
+    """OMSimulator (acb56d9d) builds an algebraic loop at initialization with an FMI 3.0
+    plant (the plant's E and the controller's three inputs: "Alg. loop (size 4/10)"); with
+    an FMI 3.0 controller too, its KINSOL asks for directional derivatives our FMUs do not
+    offer, initialization fails, and it leaves its model behind (the next import in the
+    process fails) or crashes (docs/hosts.md, "Independent hosts")."""
     if kind.endswith("3"):  # before building the pair
-        pytest.skip("OMSimulator 3.0.0-110 reads the FMI 3.0 plant's outputs, declared to "
-                    "depend on no input, as depending on all: an algebraic loop it cannot "
-                    "solve without directional derivatives (initialization fails)")
+        pytest.skip("OMSimulator fails to initialize FMI 3.0-only pairs: an algebraic loop "
+                    "with the FMI 3.0 plant, unsolvable without directional derivatives "
+                    "(docs/hosts.md, Independent hosts)")
 
 
 @pytest.mark.parametrize("kind", KINDS)
