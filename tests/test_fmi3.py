@@ -168,10 +168,14 @@ def test_the_description_is_the_fmi2_twins_variable_by_variable(fmi3, name):
     assert units3 == units2
     d2, d3 = md2.defaultExperiment, md3.defaultExperiment
     assert (d3.startTime, d3.stopTime, d3.stepSize) == (d2.startTime, d2.stopTime, d2.stepSize)
-    native = name in NATIVE3
     with zipfile.ZipFile(fmu) as z:
-        cs = ElementTree.fromstring(z.read("modelDescription.xml")).find("CoSimulation").attrib
-    assert cs["canGetAndSetFMUState"] == cs["canSerializeFMUState"] == ("false" if native else "true")
+        root = ElementTree.fromstring(z.read("modelDescription.xml"))
+    cs = root.find("CoSimulation").attrib
+    assert cs["canGetAndSetFMUState"] == cs["canSerializeFMUState"] == "true"  # native ones too
+    me = root.find("ModelExchange")
+    assert (me is not None) == (name == "FingerPlantNative3")
+    if me is not None:
+        assert me.attrib["canGetAndSetFMUState"] == me.attrib["canSerializeFMUState"] == "true"
     assert cs["hasEventMode"] == "false"
 
 
@@ -333,9 +337,9 @@ FMI3_TABLE: dict[str, set[str]] = {
                                  "error"},
     "fmi3GetDirectionalDerivative": _GET,
 }
-# allowed, but not offered by the native FMUs (their capability flags say so)
+# allowed, but not offered by the native FMUs (their capability flags say so; FMU state
+# they offer: tests/test_native_fmu_state.py)
 NATIVE_REFUSED = {
-    "fmi3GetFMUState": "is not supported (canGetAndSetFMUState is false)",
     "fmi3EnterConfigurationMode": "is not supported (the FMU has no structural parameters)",
     "fmi3GetOutputDerivatives": "is not supported (maxOutputDerivativeOrder is 0)",
     "fmi3GetDirectionalDerivative": "is not supported (providesDirectionalDerivatives is false)",
@@ -556,11 +560,18 @@ def test_native_nvalues_time_and_logging_categories(fmi3, name):
         assert values[1] == 0.01
         s.fmu.setDebugLogging(False, [])
         n = len(s.log)
-        assert _status(lambda: s.fmu.doStep(0.5, 0.01)) == 2
+        state = s.fmu.getFMUState()
+        s.fmu.setFMUState(state)  # says what it did, in logAll: off
         assert len(s.log) == n
-        s.fmu.setDebugLogging(True, ["logStatusError"])
-        assert _status(lambda: s.fmu.doStep(0.01, 0.01)) == 3
+        assert _status(lambda: s.fmu.doStep(0.5, 0.01)) == 2  # errors: said whatever is off
         assert [e.category for e in s.log[n:]] == ["logStatusError"]
+        s.fmu.setDebugLogging(True, ["logAll"])
+        s.fmu.setFMUState(state)  # back before the discarded step
+        assert [(e.status, e.category) for e in s.log[n + 1:]] == [("OK", "logAll")]
+        s.fmu.setDebugLogging(True, ["logStatusError"])
+        assert _status(lambda: s.fmu.doStep(0.5, 0.01)) == 2
+        assert _status(lambda: s.fmu.doStep(0.01, 0.01)) == 3
+        assert [e.category for e in s.log[n + 2:]] == ["logStatusError"] * 2
         assert _status(lambda: s.fmu.setDebugLogging(True, ["logNoSuchThing"])) == 3
         assert "unknown log category 'logNoSuchThing'" in s.log[-1].message
     finally:

@@ -54,9 +54,9 @@ FMI2_TABLE: dict[str, set[str]] = {  # FMI 2.0, section 4.2.4
     "fmi2CancelStep": set(),  # only while an asynchronous step is pending: never here
 }
 # Allowed, but not offered by the native FMU (its capability flags say so): fmi2Error with
-# the reason; and status kinds that have no value of that type
+# the reason; and status kinds that have no value of that type (FMU state it offers:
+# tests/test_native_fmu_state.py)
 NATIVE_REFUSED = {
-    "fmi2GetFMUstate": "is not supported (canGetAndSetFMUstate is false)",
     "fmi2GetDirectionalDerivative": "is not supported (providesDirectionalDerivative is false)",
     "fmi2SetRealInputDerivatives": "is not supported (canInterpolateInputs is false)",
     "fmi2GetRealOutputDerivatives": "is not supported (maxOutputDerivativeOrder is 0)",
@@ -338,18 +338,27 @@ def test_fmpy_simulate_after_a_discard_keeps_its_rows(fmus, native, tmp_path, ki
 
 
 def test_native_logging_categories_are_honoured(native):
-    """loggingOn and fmi2SetDebugLogging switch categories; an unknown one is refused."""
+    """Errors and warnings reach the host whatever fmi2SetDebugLogging says; the categories
+    switch the other messages (status OK: logAll); an unknown one is refused."""
     s = Slave(str(native), "native", None)
     try:
         s.fmu.setDebugLogging(False, [])  # everything off
         s.fmu.setupExperiment(startTime=0.0)
         s.fmu.enterInitializationMode()
         s.fmu.exitInitializationMode()
-        assert _status(lambda: s.fmu.doStep(0.5, 0.01)) == 2
+        state = s.fmu.getFMUstate()
+        s.fmu.setFMUstate(state)  # says what it did, in logAll: off
         assert s.log == []
+        assert _status(lambda: s.fmu.doStep(0.5, 0.01)) == 2
+        assert [e.category for e in s.log] == ["logStatusError"]  # still said
         s.fmu.setDebugLogging(True, ["logStatusError"])
-        assert _status(lambda: s.fmu.doStep(0.0, 0.01)) == 3
+        s.fmu.setFMUstate(state)
         assert [e.category for e in s.log] == ["logStatusError"]
+        s.fmu.setDebugLogging(True, ["logAll"])
+        s.fmu.setFMUstate(state)
+        assert [(e.status, e.category) for e in s.log[1:]] == [("OK", "logAll")]
+        assert _status(lambda: s.fmu.doStep(0.5, 0.01)) == 2
+        assert s.log[-1].category == "logStatusError"
         assert _status(lambda: s.fmu.setDebugLogging(True, ["logNoSuchThing"])) == 3
         assert "unknown log category 'logNoSuchThing'" in s.log[-1].message
     finally:
