@@ -304,29 +304,21 @@ def test_compliance_checker_sees_the_plant_discard_a_step(name, built, fmucheck,
 
 # --- OMSimulator ----------------------------------------------------------------------------
 
-# OMSimulator acb56d9d (the wheel in the hosts folder) builds an algebraic loop through an
-# FMI 3.0 plant at initialization (--dumpAlgLoops: "Alg. loop (size 4/10)" with the plant's
-# E and the controller's three inputs), as if the plant's outputs depended on E there
-# (its FMI 3.0 reader finds none of the <InitialUnknown> dependencies and falls back to
-# "every initial unknown depends on every input"; the same plant as FMI 2.0 gives no
-# loop). With an FMI 2.0 controller it iterates the loop to the right values; with an
-# FMI 3.0 controller its KINSOL asks the plant for directional derivatives, which neither
-# FMU offers (providesDirectionalDerivatives is false), initialization fails, it calls
-# fmi3Terminate in initialization mode (refused by the FMU) and the process dies (SIGSEGV).
-_HOST_LOOP = pytest.mark.xfail(
-    strict=True, reason="OMSimulator acb56d9d: algebraic loop through the FMI 3.0 plant at "
-    "initialization, KINSOL needs directional derivatives (see the comment above PAIRS)")
+# OMSimulator acb56d9d (the wheel in the hosts folder) takes every initial unknown of an
+# FMI 3.0 FMU to depend on every input, so with an FMI 3.0 plant it sees an algebraic loop at
+# initialization; oms_loop.py has it solve that loop by fixed-point iteration (its default,
+# KINSOL, needs directional derivatives). See hosts_support/oms_loop.py and docs/hosts.md.
 PAIRS = [
     ("FingerPlant", "BacksteppingController"),
-    pytest.param(("FingerPlant3", "BacksteppingController3"), marks=_HOST_LOOP),
+    ("FingerPlant3", "BacksteppingController3"),
     ("FingerPlantNative", "BacksteppingControllerNative"),
-    pytest.param(("FingerPlantNative3", "BacksteppingControllerNative3"), marks=_HOST_LOOP),
+    ("FingerPlantNative3", "BacksteppingControllerNative3"),
     ("FingerPlant", "BacksteppingController3"),
     ("FingerPlant3", "BacksteppingController"),
     ("FingerPlantNative", "BacksteppingControllerNative3"),
     ("FingerPlantNative3", "BacksteppingControllerNative"),
 ]
-_PAIR_IDS = ["-".join(p.values[0] if hasattr(p, "values") else p) for p in PAIRS]
+_PAIR_IDS = ["-".join(p) for p in PAIRS]
 OMS_LOOP = Path(__file__).parent / "hosts_support" / "oms_loop.py"
 
 

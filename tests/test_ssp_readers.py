@@ -216,16 +216,13 @@ def _oms_points(time: np.ndarray, theta1: np.ndarray) -> np.ndarray:
     return theta1
 
 
-def _skip_fmi3_in_omsimulator(kind: str) -> None:
-    """OMSimulator (acb56d9d) builds an algebraic loop at initialization with an FMI 3.0
-    plant (the plant's E and the controller's three inputs: "Alg. loop (size 4/10)"); with
-    an FMI 3.0 controller too, its KINSOL asks for directional derivatives our FMUs do not
-    offer, initialization fails, and it leaves its model behind (the next import in the
-    process fails) or crashes (docs/hosts.md, "Independent hosts")."""
-    if kind.endswith("3"):  # before building the pair
-        pytest.skip("OMSimulator fails to initialize FMI 3.0-only pairs: an algebraic loop "
-                    "with the FMI 3.0 plant, unsolvable without directional derivatives "
-                    "(docs/hosts.md, Independent hosts)")
+# OMSimulator (acb56d9d) takes every initial unknown of an FMI 3.0 FMU to depend on every
+# input, so with an FMI 3.0 plant it sees an algebraic loop at initialization; its default
+# loop solver (KINSOL) needs directional derivatives, which these FMUs do not offer. A
+# fixed-point iteration converges at once (the plant's outputs do not depend on E):
+# docs/hosts.md, "Independent hosts". The option is the process's; it changes nothing
+# where there is no loop.
+OMS_OPTION = "--algLoopSolver=fixedpoint"
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -235,24 +232,28 @@ def test_omsimulator_python_import_runs_the_package_as_our_gauss_seidel_master(
     its step size from the caller (it ignores the package's step annotations and would take
     1e-3 s). In this process, so the pythonfmu FMUs embed this process's own Python."""
     oms = _import("OMSimulator", "OMSimulator's Python API (the wheel in /work/shared/hosts)")
-    _skip_fmi3_in_omsimulator(kind)
+    from OMSimulator.capi import Capi
+
     case = cases[kind]
     monkeypatch.chdir(tmp_path)
     result = tmp_path / "result.mat"
     with _ReleasePythonFMUs():
+        Capi.setCommandLineOption(OMS_OPTION)
         model = oms.SSP(str(case.ssp))
         run = model.instantiate()
-        run.setResultFile(str(result))
-        run.setStopTime(STEPS * H)
-        run.setFixedStepSize(H)
-        run.initialize()
-        run.simulate()
-        run.terminate()
-        run.delete()
+        try:  # a model left behind breaks the next import in this process
+            run.setResultFile(str(result))
+            run.setStopTime(STEPS * H)
+            run.setFixedStepSize(H)
+            run.initialize()
+            run.simulate()
+            run.terminate()
+        finally:
+            run.delete()
     _check_trajectory(case, _oms_points(*_read_oms_mat(result)), "gauss-seidel")
 
 
-@pytest.mark.parametrize("kind", KINDS2)
+@pytest.mark.parametrize("kind", KINDS)
 def test_omsimulator_cpp_importer_runs_the_package_at_its_own_step(cases, kind, tmp_path,
                                                                    monkeypatch):
     """libOMSimulator's `oms_importFile`, the call its command-line tool makes for an SSP:
@@ -261,6 +262,8 @@ def test_omsimulator_cpp_importer_runs_the_package_at_its_own_step(cases, kind, 
     oms = _import("OMSimulator", "OMSimulator's C library comes with its Python wheel")
     case = cases[kind]
     lib = ctypes.CDLL(str(Path(oms.__file__).parent / "libOMSimulator.so"))
+    lib.oms_setCommandLineOption.argtypes = [ctypes.c_char_p]
+    assert lib.oms_setCommandLineOption(OMS_OPTION.encode()) == 0
     lib.oms_importFile.argtypes = [ctypes.c_char_p, ctypes.POINTER(ctypes.c_char_p)]
     lib.oms_setResultFile.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_int]
     lib.oms_setStopTime.argtypes = [ctypes.c_char_p, ctypes.c_double]

@@ -9,6 +9,17 @@ controller's inputs of the same names, the controller's E to the plant's E; the
 controller's parameter `reference` set to REFERENCE (its code: 1 step, 2 cubic);
 0..10 s at a fixed step of 0.01 s. Prints one JSON line {"status": "ok"} or
 {"status": "failed", "error": ...}; exit status 0 only when the run went through.
+
+Two settings of the host, both explained in docs/hosts.md ("Independent hosts"):
+- `--algLoopSolver=fixedpoint`: this OMSimulator reads none of an FMI 3.0 FMU's
+  InitialUnknown dependencies and takes every initial unknown to depend on every input,
+  so with an FMI 3.0 plant it sees a loop plant.E -> plant outputs -> controller -> E at
+  initialization. Its default loop solver (KINSOL) needs directional derivatives, which
+  these FMUs do not offer; a fixed-point iteration converges at once (the plant's outputs
+  do not depend on E) and gives the values of the loop-free ordering.
+- the model is deleted whatever happened: else OMSimulator deletes it from an exit handler
+  that runs after this Python has finalized, and calls fmi3Terminate of a pythonfmu3 FMU
+  into the finalized interpreter (SIGSEGV).
 """
 
 from __future__ import annotations
@@ -20,7 +31,10 @@ import sys
 def main(argv: list[str]) -> int:
     plant, controller, reference, result = argv[0], argv[1], int(argv[2]), argv[3]
     from OMSimulator import SSP, CRef
+    from OMSimulator.capi import Capi
 
+    Capi.setCommandLineOption("--algLoopSolver=fixedpoint")
+    im = None
     try:
         m = SSP()
         m.addResource(plant, new_name="resources/plant.fmu")
@@ -38,10 +52,12 @@ def main(argv: list[str]) -> int:
         im.initialize()
         im.simulate()
         im.terminate()
-        im.delete()
     except Exception as exc:  # noqa: BLE001 - reported to the test, which fails with it
         print(json.dumps({"status": "failed", "error": f"{type(exc).__name__}: {exc}"}))
         return 1
+    finally:
+        if im is not None:
+            im.delete()
     print(json.dumps({"status": "ok"}))
     return 0
 
