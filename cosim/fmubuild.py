@@ -308,14 +308,15 @@ NATIVE_FMUS: dict[str, NativeSpec] = {
         "backstepping_controller.h"),
 }
 # The FMI call floor of a native pair for the benchmark: the glue with no equations
+_TRIVIAL_HEADERS = ("model.h", "glue.h", "visibility.h", "trivial_model.h")
 TRIVIAL_NATIVE: dict[str, NativeSpec] = {
     "TrivialPlantNative": NativeSpec(interface.PLANT_VARIABLES, "no equations (benchmark floor)",
                                      ("fmi2_glue.c", "glue.c", "trivial_model.c"),
-                                     ("model.h", "glue.h", "visibility.h", "trivial_model.h"), "trivial_model.h"),
+                                     _TRIVIAL_HEADERS, "trivial_model.h"),
     "TrivialControllerNative": NativeSpec(interface.CONTROLLER_VARIABLES,
                                           "no equations (benchmark floor)",
                                           ("fmi2_glue.c", "glue.c", "trivial_model.c"),
-                                          ("model.h", "glue.h", "visibility.h", "trivial_model.h"), "trivial_model.h"),
+                                          _TRIVIAL_HEADERS, "trivial_model.h"),
 }
 NATIVE_NAME = "FingerPlantNative"
 NATIVE_CONTROLLER_NAME = "BacksteppingControllerNative"

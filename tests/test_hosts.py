@@ -1,9 +1,10 @@
 """Every FMU in FMI hosts that nobody in this project wrote: fmusim (the FMI project's
 reference importer), the FMU Compliance Checker and OMSimulator.
 
-The hosts are found through the environment variable FMU_HOSTS (CI sets it to
-../shared/hosts when that folder exists; see its README.md); without it every test here
-skips, saying so. The pythonfmu/pythonfmu3 FMUs run in the C hosts with `cosim doctor`'s
+The hosts are found through the environment variable FMU_HOSTS, a folder holding `fmusim`,
+`fmuCheck.linux64` and the OMSimulator wheel (installed into the test environment), which
+.ci/run sets when the machine has such a folder; without it every test here skips, saying
+so. The pythonfmu/pythonfmu3 FMUs run in the C hosts with `cosim doctor`'s
 settings (PYTHONHOME, PYTHONPATH, LD_PRELOAD of libpython); the native ones with nothing.
 
 - fmusim: co-simulation of all eight FMUs for 10 s at 0.01 s, with an input file (the

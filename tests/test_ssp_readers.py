@@ -231,7 +231,7 @@ def test_omsimulator_python_import_runs_the_package_as_our_gauss_seidel_master(
     """`SSP("loop.ssp")`: the package's components, connections and parameters as written;
     its step size from the caller (it ignores the package's step annotations and would take
     1e-3 s). In this process, so the pythonfmu FMUs embed this process's own Python."""
-    oms = _import("OMSimulator", "OMSimulator's Python API (the wheel in /work/shared/hosts)")
+    oms = _import("OMSimulator", "OMSimulator's Python API (.ci/run installs its wheel)")
     from OMSimulator.capi import Capi
 
     case = cases[kind]

@@ -2,7 +2,7 @@
 how to read what they write, and fmpy's reference run of one FMU on the same input.
 
 The hosts (fmusim, the FMU Compliance Checker, OMSimulator) are not part of this project;
-they are found through the environment variable FMU_HOSTS (CI: ../shared/hosts).
+they are found through the environment variable FMU_HOSTS (set by .ci/run).
 """
 
 from __future__ import annotations
