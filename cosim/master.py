@@ -12,10 +12,13 @@ one step of delay through a direct-feedthrough FMU.
 from __future__ import annotations
 
 import ctypes
+import itertools
 import math
 import shutil
 import tempfile
+import threading
 import time as _time
+import weakref
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -315,9 +318,11 @@ class Slave:
         self.failed = False  # a call returned fmi2Error or fmi2Fatal: no fmi2Terminate
 
     def _instantiate(self) -> None:
-        """fmi2Instantiate with logging on, the log kept by _logger."""
+        """fmi2Instantiate with logging on, the log kept by _logger: the instance's
+        componentEnvironment names this slave to the process's one FMI 2.0 logger."""
         self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
+        self._callbacks.logger = _fmi2_logger()
+        self._log_key = self._callbacks.componentEnvironment = _register_log_target(self)
         from fmpy.fmi2 import calloc, free
 
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -514,6 +519,7 @@ class Slave:
                 free(self.fmu.component)
             except (FMICallException, OSError):
                 pass
+            _forget_log_target(getattr(self, "_log_key", 0))
             release_embedded_python(self.fmu.dll)
             self.fmu.freeLibrary()
             shutil.rmtree(self._dir, ignore_errors=True)
@@ -526,6 +532,45 @@ def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print, pre
     prefer: the interface of an FMU that offers both ("cs" or "me")."""
     with SlaveCache().loaded(fmus, echo, prefer) as slaves:  # a cache that keeps nothing
         yield slaves
+
+
+# FMI 2.0 messages carry printf arguments, which ctypes cannot pass to Python: fmpy's
+# logger proxy (fmpy.logging.addLoggerProxy) formats them in C, but it keeps one logger for
+# the whole process, the last one given to it. So every FMI 2.0 slave gives the same one,
+# _route_fmi2_log, and its instance's componentEnvironment, a number of its own, says
+# whose message it is: a message lands in its own slave's log, and none reaches a slave
+# that is gone (whose callback would no longer exist).
+_LOG_TARGETS: dict[int, weakref.ref] = {}
+_LOG_TARGET_IDS = itertools.count(1)
+_LOG_TARGETS_LOCK = threading.Lock()
+_FMI2_LOGGER: list = []  # the one ctypes callback, made on first use, kept for the process
+
+
+def _route_fmi2_log(env, instance, status, category, message) -> None:
+    with _LOG_TARGETS_LOCK:
+        ref = _LOG_TARGETS.get(env or 0)
+    slave = ref() if ref is not None else None
+    if slave is not None:
+        slave._logger(env, instance, status, category, message)
+
+
+def _fmi2_logger():
+    if not _FMI2_LOGGER:
+        _FMI2_LOGGER.append(fmi2CallbackLoggerTYPE(_route_fmi2_log))
+    return _FMI2_LOGGER[0]
+
+
+def _register_log_target(slave: Slave) -> int:
+    """A componentEnvironment for slave: its messages go to its log while it lives."""
+    with _LOG_TARGETS_LOCK:
+        key = next(_LOG_TARGET_IDS)
+        _LOG_TARGETS[key] = weakref.ref(slave, lambda _ref, key=key: _forget_log_target(key))
+    return key
+
+
+def _forget_log_target(key: int) -> None:
+    with _LOG_TARGETS_LOCK:
+        _LOG_TARGETS.pop(key, None)
 
 
 class SlaveCache:

@@ -332,3 +332,46 @@ def test_a_process_that_ran_pythonfmu_fmus_exits_without_touching_freed_memory(f
     assert "ERROR SUMMARY" in text  # valgrind ran the child to its end
     at = text.find("finalizePythonInterpreter")
     assert at < 0, text[max(0, at - 2000):at + 2000]
+
+
+_TWO_SLAVES = r"""
+import json, sys
+from fmpy.fmi1 import FMICallException
+from cosim.master import Slave
+plant, ctrl = Slave(sys.argv[1], "plant", None), Slave(sys.argv[2], "controller", None)
+plant.set_start_values({"m1": -1.0})
+plant.fmu.setupExperiment(startTime=0.0)
+plant.fmu.enterInitializationMode()
+try:
+    plant.fmu.exitInitializationMode()
+except FMICallException:
+    pass
+logs = {"plant": [e.message for e in plant.log], "controller": [e.message for e in ctrl.log]}
+ctrl.close()  # the slave instantiated last goes first: the plant still logs afterwards
+del ctrl
+import gc; gc.collect()
+before = len(plant.log)
+try:
+    plant.fmu.setReal([plant.vr("E")], [1.0])  # refused after the failed initialization
+except FMICallException:
+    pass
+logs["plant after"] = [e.message for e in plant.log[before:]]
+plant.close()
+print(json.dumps(logs))
+"""
+
+
+def test_each_fmi2_slave_keeps_its_own_messages_while_another_is_alive_or_gone(fmus):
+    """fmpy's logger proxy keeps one FMI 2.0 logger per process (the last one given): the
+    master routes every message by its instance's componentEnvironment, so the plant's
+    words land in the plant's log, not in the controller's (instantiated after it), and a
+    message after the controller was freed neither crashes nor goes astray."""
+    import json
+
+    r = subprocess.run([sys.executable, "-c", _TWO_SLAVES, str(fmus["plant"]), str(fmus["controller"])],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    logs = json.loads(r.stdout.splitlines()[-1])
+    assert any("parameter m1 = -1.0 must be > 0" in m for m in logs["plant"]), logs
+    assert logs["controller"] == []
+    assert any("fmi2SetReal" in m for m in logs["plant after"]), logs
