@@ -148,11 +148,11 @@ def _status_of(call, *args) -> int:
 @pytest.mark.parametrize(("logging_on", "categories"), [
     (True, []), (True, ["logStatusError"]), (True, ["logStatusWarning", "logAll"]), (False, []),
 ])
-def test_messages_before_a_raise_are_filtered_as_pythonfmu_filters_its_own(fmus, logging_on,
+def test_errors_reach_the_host_once_whatever_the_debug_logging(fmus, logging_on,
                                                                           categories):
-    """fmi2SetDebugLogging decides which messages reach the host. A message logged before
-    a raise (handed over by the FMU itself) is kept or dropped exactly as pythonfmu keeps or
-    drops one it flushes after a method returns (here a discarded step's error)."""
+    """An error reaches the host once, whatever fmi2SetDebugLogging says (loggingOn and
+    the categories govern only status-OK messages), the same whether it was logged before a
+    raise or before a method returned (here a discarded step's error)."""
     seen = {}
     for case in ("raise", "return"):
         s = Slave(str(fmus["plant"]), "plant", None)
@@ -171,6 +171,4 @@ def test_messages_before_a_raise_are_filtered_as_pythonfmu_filters_its_own(fmus,
             seen[case] = [(e.status, e.category) for e in s.log if e.category == "logStatusError"]
         finally:
             s.close()
-    assert seen["raise"] == seen["return"]
-    assert seen["raise"] == ([("ERROR", "logStatusError")]
-                             if logging_on and categories in ([], ["logStatusError"]) else [])
+    assert seen["raise"] == seen["return"] == [("ERROR", "logStatusError")]
