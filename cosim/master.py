@@ -497,6 +497,7 @@ class Slave:
 
     def reset(self, echo: Callable[[str], None] | None = print) -> None:
         """fmi2Reset: back to the state after instantiation, with an empty log."""
+        claim_fmi2_logger()
         self.fmu.reset()
         self.initialized = self.failed = False
         self.log.clear()
@@ -539,7 +540,9 @@ def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print, pre
 # the whole process, the last one given to it. So every FMI 2.0 slave gives the same one,
 # _route_fmi2_log, and its instance's componentEnvironment, a number of its own, says
 # whose message it is: a message lands in its own slave's log, and none reaches a slave
-# that is gone (whose callback would no longer exist).
+# that is gone (whose callback would no longer exist). Another user of the proxy in the
+# process (fmpy.simulate_fmu with a logger, say) takes it over; each run of the master and
+# each reset of a kept slave takes it back (claim_fmi2_logger).
 _LOG_TARGETS: dict[int, weakref.ref] = {}
 _LOG_TARGET_IDS = itertools.count(1)
 _LOG_TARGETS_LOCK = threading.Lock()
@@ -558,6 +561,17 @@ def _fmi2_logger():
     if not _FMI2_LOGGER:
         _FMI2_LOGGER.append(fmi2CallbackLoggerTYPE(_route_fmi2_log))
     return _FMI2_LOGGER[0]
+
+
+def claim_fmi2_logger() -> None:
+    """Point fmpy's logger proxy at the master's router again."""
+    try:
+        from fmpy.logging import addLoggerProxy
+    except (ImportError, OSError, AttributeError):
+        return
+    spare = fmi2CallbackFunctions()  # the proxy takes its logger and writes itself there
+    spare.logger = _fmi2_logger()
+    addLoggerProxy(ctypes.byref(spare))
 
 
 def _register_log_target(slave: Slave) -> int:
@@ -711,6 +725,7 @@ class Master:
 
     def initialize(self, start_values: dict[str, dict[str, float | int | bool]]) -> None:
         """Set start values, enter initialization, exchange once, exit initialization."""
+        claim_fmi2_logger()
         for name, s in self.slaves.items():
             with s.calling():
                 s.setup_experiment(self.t0, self.tf)

@@ -375,3 +375,35 @@ def test_each_fmi2_slave_keeps_its_own_messages_while_another_is_alive_or_gone(f
     assert any("parameter m1 = -1.0 must be > 0" in m for m in logs["plant"]), logs
     assert logs["controller"] == []
     assert any("fmi2SetReal" in m for m in logs["plant after"]), logs
+
+
+_FOREIGN_PROXY = r"""
+import gc, json, sys
+import fmpy
+from cosim.scenarios import run_scenario
+from cosim.master import SlaveCache
+cache = SlaveCache()
+first = run_scenario(sys.argv[1], sys.argv[2], "step", 2, stop_time=0.05, echo=None, cache=cache)
+# another user of fmpy's logger proxy in the process, its callback gone afterwards
+seen = []
+fmpy.simulate_fmu(sys.argv[1], stop_time=0.02, logger=lambda *a: seen.append(a))
+gc.collect()
+# the kept slaves run again, with a plant parameter that fails initialization
+again = run_scenario(sys.argv[1], sys.argv[2], "step", 2, stop_time=0.05, echo=None, cache=cache,
+                     extra_start_values={"plant": {"m1": -1.0}})
+cache.close()
+print(json.dumps({"status": again.result.status, "message": again.result.message}))
+"""
+
+
+def test_master_takes_fmpys_logger_proxy_back_from_another_user(fmus):
+    """fmpy.simulate_fmu with a logger between two runs of kept slaves takes over fmpy's
+    one process-wide logger proxy, and its callback is gone after it: the next run of the
+    master takes the proxy back, so the FMU's words reach the run's message, no crash."""
+    import json
+
+    r = subprocess.run([sys.executable, "-c", _FOREIGN_PROXY, str(fmus["plant"]), str(fmus["controller"])],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout.splitlines()[-1])
+    assert out["status"] == "failed" and "parameter m1 = -1.0 must be > 0" in out["message"], out
