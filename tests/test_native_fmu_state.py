@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import shutil
 import struct
 import subprocess
-from ctypes import POINTER, byref, c_char, c_ubyte, c_void_p, cast
+import sys
+import zlib
+from ctypes import POINTER, byref, c_char, c_size_t, c_ubyte, c_void_p, cast
 from pathlib import Path
 
 import pytest
@@ -301,6 +302,59 @@ def test_model_exchange_state_restores_bit_for_bit(natives, name):
         s.close()
 
 
+# --- no addresses in the bytes: the same state, the same bytes ---------------------------------
+
+def _state_bytes_at_one_second(fmu: Path, instance: str) -> tuple[bytes, bytes]:
+    """(the serialized state at t = 1 s, the outputs of the run on to 2 s) of a new instance."""
+    s = Inst(fmu, instance)
+    try:
+        s.initialize()
+        s.run(0.0, 100)
+        state = s.fmu.getFMUState()
+        blob = _serialize(s, state)
+        return blob, s.run(1.0, 100)
+    finally:
+        s.close()
+
+
+_OTHER_PROCESS = """
+import sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+import test_native_fmu_state as t
+blob, _ = t._state_bytes_at_one_second(Path(sys.argv[2]), "p")
+sys.stdout.write(blob.hex())
+"""
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_the_same_state_has_the_same_bytes_in_every_instance_and_process(natives, name):
+    """The state holds no heap address (the model data's pointers are NULL in it): two
+    instances (another one alive meanwhile, so the heap differs) and another process
+    serialize the same state at t = 1 s to the same bytes, and those bytes, restored in a
+    fresh instance, run on bit for bit."""
+    keep = Inst(natives[name], "k")  # alive during the second run: other heap addresses
+    try:
+        first, run = _state_bytes_at_one_second(natives[name], "a")
+        keep.initialize()
+        second, _ = _state_bytes_at_one_second(natives[name], "b")
+        assert first == second
+        r = subprocess.run([sys.executable, "-c", _OTHER_PROCESS, str(Path(__file__).parent),
+                            str(natives[name])], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert bytes.fromhex(r.stdout) == first
+        fresh = Inst(natives[name], "f")
+        try:
+            restored = _deserialize(fresh, bytes.fromhex(r.stdout))
+            fresh.fmu.setFMUState(restored)
+            assert fresh.run(1.0, 100) == run
+            assert not fresh.messages(3), fresh.log
+        finally:
+            fresh.close()
+    finally:
+        keep.close()
+
+
 # --- refusals ---------------------------------------------------------------------------------
 
 def _token(s: Inst) -> str:
@@ -343,6 +397,79 @@ def test_bad_bytes_are_refused_in_words(natives, name):
     finally:
         s.close()
         other.close()
+
+
+def _n_vars(s: Inst) -> int:
+    """The rows of the variable table (value reference = position, row 0 unused; FMI 3.0's
+    independent variable time has a value reference past the table's)."""
+    return max(v.valueReference for v in s.md.modelVariables if v.causality != "independent") + 1
+
+
+def _crafted(s: Inst, blob: bytes, real: dict | None = None, integer: dict | None = None) -> bytes:
+    """blob with the payload's r[vr] / i[vr] of the named variables changed and the CRC-32
+    made valid again: bytes a host could make by hand."""
+    g = struct.unpack_from("<I", blob, 16)[0]
+    payload = 24 + g
+    n = _n_vars(s)
+    out = bytearray(blob[:-4])
+    for name, value in (real or {}).items():
+        struct.pack_into("=d", out, payload + 8 * s.vr[name], value)
+    for name, value in (integer or {}).items():
+        struct.pack_into("=i", out, payload + 8 * n + 4 * s.vr[name], value)
+    return bytes(out) + struct.pack("<I", zlib.crc32(bytes(out)))
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_hand_made_bytes_with_a_valid_checksum_and_bad_values_are_refused(natives, name):
+    """A checksum proves the bytes intact, not where they came from: a state past
+    initialization whose parameter is outside its bound or codes (which fmi*SetReal and
+    exitInitializationMode would have refused) is refused in words naming it; the same bytes
+    with a valid value are taken. A state of instantiated or initialization mode may hold an
+    invalid parameter (exit refuses it then): taken, and exit refuses."""
+    s = Inst(natives[name])
+    try:
+        controller = "law" in s.vr
+        s.initialize()
+        s.run(0.0, 10)
+        state = s.fmu.getFMUState()
+        blob = _serialize(s, state)
+        mode = "step mode" if s.fmi3 else "step complete"
+        assert _crafted(s, blob) == blob  # the offsets are the payload's
+        _refused(s, _crafted(s, blob, real={"m1": -1.0}),
+                 f"the state sets parameter m1 = -1.0, which must be > 0 (state {mode}): refused")
+        _refused(s, _crafted(s, blob, real={"m1": math.nan}),
+                 "the state sets parameter m1 = nan, which is not finite")
+        if controller:
+            _refused(s, _crafted(s, blob, integer={"law": 7}),
+                     "the state sets parameter law = 7, which is not a known code (1 = ")
+        else:
+            _refused(s, _crafted(s, blob, integer={"start_at_equilibrium": 5}),
+                     "the state sets parameter start_at_equilibrium = 5, which is not a Boolean")
+        # a valid value, hand-made too: taken, and the run goes on from it
+        good = _deserialize(s, _crafted(s, blob, real={"m1": 0.9 * s.get_reals([s.vr["m1"]])[0]}))
+        s.fmu.setFMUState(good)
+        s.run(0.1, 5)
+        # a state of instantiated mode with m1 = -1.0 set legally: taken; exit refuses m1
+        fresh = Inst(natives[name], "f")
+        try:
+            fresh.set_real("m1", -1.0)
+            early = _serialize(fresh, fresh.fmu.getFMUState())
+            t = Inst(natives[name], "t")
+            try:
+                t.fmu.setFMUState(_deserialize(t, early))
+                if t.fmi3:
+                    t.fmu.enterInitializationMode(startTime=0.0)
+                else:
+                    t.fmu.setupExperiment(startTime=0.0)
+                    t.fmu.enterInitializationMode()
+                assert _status(t.fmu.exitInitializationMode) == 3
+                assert "t: parameter m1 = -1.0 must be > 0" in t.messages(3), t.log
+            finally:
+                t.close()
+        finally:
+            fresh.close()
+    finally:
+        s.close()
 
 
 def test_bytes_of_the_other_fmi_version_are_refused(natives):
@@ -398,15 +525,61 @@ def test_a_state_passed_where_its_address_belongs_is_freed(natives, name):
         s.close()
 
 
+@pytest.mark.parametrize("name", ALL)
+def test_a_state_freed_as_itself_is_stale_and_refused_in_words(natives, name):
+    """After fmusim's kind of free the host's variable still holds the address: the state is
+    retired (kept until fmi*FreeInstance), not freed, so that address is never read as freed
+    memory nor reused by a new state, and every later use of it is refused in words: a
+    second free given it itself, a free given its address, set, serialize, get into it."""
+    s = Inst(natives[name])
+    try:
+        fmi3 = s.fmi3
+        c = s.fmu.component
+        free = s.fmu.fmi3FreeFMUState if fmi3 else s.fmu.fmi2FreeFMUstate
+        get = s.fmu.fmi3GetFMUState if fmi3 else s.fmu.fmi2GetFMUstate
+        size = s.fmu.fmi3SerializedFMUStateSize if fmi3 else s.fmu.fmi2SerializedFMUstateSize
+        stale_words = "freed before (fmi*FreeFMUState was given the state itself"
+        s.initialize()
+        state = s.fmu.getFMUState()
+        itself = cast(state, POINTER(c_void_p))
+        assert _status(lambda: free(c, itself)) == 0
+        assert not s.messages(3)
+
+        def refused(call, words: str) -> None:
+            n = len(s.log)
+            assert _status(call) == 3
+            assert any(words in m and stale_words in m for st, _, m in s.log[n:] if st == 3), s.log[n:]
+
+        refused(lambda: free(c, itself), "given an FMU state freed before")
+        refused(lambda: free(c, itself), "not freed again")
+        held = c_void_p(state.value)
+        refused(lambda: free(c, byref(held)), "*FMUstate is an FMU state freed before")
+        assert held.value == state.value
+        refused(lambda: s.fmu.setFMUState(state), "the FMUstate is an FMU state freed before")
+        refused(lambda: size(c, state, byref(c_size_t())), "the FMUstate is an FMU state freed before")
+        refused(lambda: get(c, byref(held)), "*FMUstate is an FMU state freed before")
+        # new states never take the stale address
+        new = [s.fmu.getFMUState() for _ in range(20)]
+        assert state.value not in [v.value for v in new]
+        for v in new:
+            s.fmu.setFMUState(v)
+            s.fmu.freeFMUState(v)
+        s.run(0.0, 5)  # the instance is unharmed
+    finally:
+        s.close()  # fmi*FreeInstance frees the retired state too
+
+
 # --- fmusim (the Reference FMUs' importer) ----------------------------------------------------
 
 def _fmusim() -> Path:
-    hosts = os.environ.get("FMU_HOSTS")
-    if not hosts:
-        pytest.skip("FMU_HOSTS is not set (the folder of the prebuilt independent FMI hosts)")
-    exe = Path(hosts) / "fmusim"
-    if not exe.exists():
-        pytest.skip(f"no fmusim in FMU_HOSTS={hosts}")
+    from hosts_support import hosts_dir
+
+    hosts, why = hosts_dir()
+    if hosts is None:
+        pytest.skip(why)
+    exe = hosts / "fmusim"
+    if not exe.is_file():
+        pytest.skip(f"{exe} is missing")
     return exe
 
 

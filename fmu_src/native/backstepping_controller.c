@@ -34,6 +34,11 @@ void model_relink(ModelData *d) {
     d->law.integrator.model = &d->model;
 }
 
+void model_unlink(ModelData *d) {
+    d->law.model = NULL;
+    d->law.integrator.model = NULL;
+}
+
 void model_reset(ModelInstance *inst) {
     inst->data.initialized = 0;
     inst->data.saturated = 0;

@@ -22,6 +22,8 @@ static void build(const ModelInstance *inst, ReducedModel *m, double x[3]) {
 
 void model_relink(ModelData *d) { d->integrator.model = &d->model; }
 
+void model_unlink(ModelData *d) { d->integrator.model = NULL; }
+
 void model_reset(ModelInstance *inst) {
     inst->data.initialized = 0;
     inst->data.slack = 0;

@@ -378,11 +378,20 @@ int completed_integrator_step(ModelInstance *inst) {
  * Each state is kept in a list of its instance: a pointer is used only when it is found
  * there, so a host that passes something else (fmusim passes the state itself to
  * fmi2FreeFMUstate, not its address) is refused in words, never dereferenced blindly.
+ * A state freed so (given itself) cannot have the host's variable set to NULL: it is not
+ * freed but retired, kept in a second list until fmi*FreeInstance, so that the stale
+ * pointer the host still holds names no new state (the address is not reused) and is
+ * refused in words when it is given again.
+ *
+ * A state holds no heap address: the model data's pointers are NULL in it (model_unlink)
+ * and set relinks them (model_relink). So the same state has the same bytes in every
+ * instance and process.
  *
  * Serialized: magic "FMUSTATE", format version, layout code, the GUID (instantiation
  * token) of the FMU that made it, the payload's length, the payload (the Snapshot's bytes)
- * and a CRC-32 of all before it; integers little-endian, 4 bytes. The payload holds the
- * model data's pointers as they were (their values are never used: set relinks them). */
+ * and a CRC-32 of all before it; integers little-endian, 4 bytes. The checksum proves the
+ * bytes intact, not where they came from: deserialized values are checked as a host's
+ * calls would have been (structure_problem, value_problem). */
 
 typedef struct {
     double r[N_VARS];
@@ -396,6 +405,7 @@ typedef struct {
 } Snapshot;
 
 #define STATE_MAGIC 0x46535441u /* "FSTA": the first member of every FMU state of this glue */
+#define RETIRED_MAGIC 0x46524554u /* "FRET": a state freed while the host kept its address */
 
 typedef struct FMUStateBox {
     unsigned magic;
@@ -407,14 +417,27 @@ typedef struct FMUStateBox {
 static const unsigned char SER_MAGIC[8] = {'F', 'M', 'U', 'S', 'T', 'A', 'T', 'E'};
 enum { SER_VERSION = 1, SER_FIXED = 8 + 4 + 4 + 4 + 4 + 4 }; /* magic, version, layout, lengths, crc */
 
-/* The box in inst's list whose address is p, or NULL (p is compared, never read) */
-static FMUStateBox *find_state(const ModelInstance *inst, const void *p) {
+/* The box in list whose address is p, or NULL (p is compared, never read) */
+static FMUStateBox *find_in(void *list, const void *p) {
     FMUStateBox *b;
     if (!p) return NULL;
-    for (b = (FMUStateBox *)inst->states; b; b = b->next)
+    for (b = (FMUStateBox *)list; b; b = b->next)
         if ((const void *)b == p) return b;
     return NULL;
 }
+
+/* The live state of inst whose address is p, or NULL */
+static FMUStateBox *find_state(const ModelInstance *inst, const void *p) {
+    return find_in(inst->states, p);
+}
+
+/* 1 when p is a state of inst retired by free_fmu_state (given itself): a stale pointer */
+static int is_retired(const ModelInstance *inst, const void *p) {
+    return find_in(inst->retired, p) != NULL;
+}
+
+static const char STALE[] = "freed before (fmi*FreeFMUState was given the state itself, so the "
+                            "host's variable still holds its address)";
 
 static void take_snapshot(const ModelInstance *inst, Snapshot *s) {
     memcpy(s->r, inst->r, sizeof s->r);
@@ -425,6 +448,7 @@ static void take_snapshot(const ModelInstance *inst, Snapshot *s) {
     s->last_step = inst->last_step;
     s->model_exchange = inst->model_exchange;
     memcpy(&s->data, &inst->data, sizeof s->data);
+    model_unlink(&s->data);
 }
 
 static void restore_snapshot(ModelInstance *inst, const Snapshot *s) {
@@ -464,7 +488,9 @@ static FMUStateBox *state_to_write(ModelInstance *inst, const char *function, vo
         return b;
     }
     b = find_state(inst, *state);
-    if (!b)
+    if (!b && is_retired(inst, *state))
+        log_message(inst, Error, "%s: %s: *FMUstate is an FMU state %s", inst->name, function, STALE);
+    else if (!b)
         log_message(inst, Error, "%s: %s: *FMUstate is neither NULL nor an FMU state of this instance",
                     inst->name, function);
     return b;
@@ -472,7 +498,9 @@ static FMUStateBox *state_to_write(ModelInstance *inst, const char *function, vo
 
 static FMUStateBox *state_to_read(ModelInstance *inst, const char *function, const void *state) {
     FMUStateBox *b = find_state(inst, state);
-    if (!b)
+    if (!b && is_retired(inst, state))
+        log_message(inst, Error, "%s: %s: the FMUstate is an FMU state %s", inst->name, function, STALE);
+    else if (!b)
         log_message(inst, Error, "%s: %s: %s", inst->name, function,
                     state ? "the FMUstate is not an FMU state of this instance"
                           : "the FMUstate is NULL");
@@ -497,47 +525,67 @@ Status set_fmu_state(ModelInstance *inst, const char *function, void *state) {
     return OK;
 }
 
-/* Take b out of inst's list and free it */
-static void drop_state(ModelInstance *inst, FMUStateBox *b) {
+/* Take b out of inst's list of live states */
+static void unlist_state(ModelInstance *inst, FMUStateBox *b) {
     FMUStateBox **link = (FMUStateBox **)&inst->states;
     while (*link != b) link = &(*link)->next;
     *link = b->next;
-    b->magic = 0;
-    free(b);
 }
 
 Status free_fmu_state(ModelInstance *inst, const char *function, void **state) {
     FMUStateBox *b;
     if (!state) return OK; /* nothing to free */
     b = find_state(inst, state);
-    if (b) { /* the state itself where its address belongs: fmusim passes it so. Freed with
-              * OK (fmusim stops on any other status), said where loggingOn allows */
-        drop_state(inst, b);
+    if (b) { /* the state itself where its address belongs: fmusim passes it so. OK (fmusim
+              * stops on any other status), said where loggingOn allows; retired, not freed:
+              * the host's variable still holds the address, which must not name a new state */
+        unlist_state(inst, b);
+        memset(&b->snap, 0, sizeof b->snap);
+        b->magic = RETIRED_MAGIC;
+        b->next = (FMUStateBox *)inst->retired;
+        inst->retired = b;
         log_message(inst, OK, "%s: %s: given an FMU state itself where the address of one belongs "
                     "(FMI: a pointer to the state variable): freed, but the host's variable could not "
                     "be set to NULL", inst->name, function);
         return OK;
     }
+    if (is_retired(inst, state)) { /* that stale pointer again: never read through it */
+        log_message(inst, Error, "%s: %s: given an FMU state %s: not freed again", inst->name,
+                    function, STALE);
+        return Error;
+    }
     if (!*state) return OK;
     b = find_state(inst, *state);
     if (!b) {
-        log_message(inst, Error, "%s: %s: *FMUstate is not an FMU state of this instance: not freed",
-                    inst->name, function);
+        if (is_retired(inst, *state))
+            log_message(inst, Error, "%s: %s: *FMUstate is an FMU state %s: not freed again",
+                        inst->name, function, STALE);
+        else
+            log_message(inst, Error, "%s: %s: *FMUstate is not an FMU state of this instance: not "
+                        "freed", inst->name, function);
         return Error;
     }
-    drop_state(inst, b);
+    unlist_state(inst, b);
+    b->magic = 0;
+    free(b);
     *state = NULL;
     return OK;
 }
 
-void free_all_fmu_states(ModelInstance *inst) {
-    FMUStateBox *b = (FMUStateBox *)inst->states, *next;
+static void free_list(void *list) {
+    FMUStateBox *b = (FMUStateBox *)list, *next;
     for (; b; b = next) {
         next = b->next;
         b->magic = 0;
         free(b);
     }
+}
+
+void free_all_fmu_states(ModelInstance *inst) {
+    free_list(inst->states);
+    free_list(inst->retired);
     inst->states = NULL;
+    inst->retired = NULL;
 }
 
 /* CRC-32 (IEEE 802.3, as zlib's crc32) of n bytes, continuing crc */
@@ -610,7 +658,10 @@ Status serialize_fmu_state(ModelInstance *inst, const char *function, void *stat
     at += g;
     put_u32(bytes + at, (unsigned long)sizeof(Snapshot));
     at += 4;
-    memcpy(bytes + at, &b->snap, sizeof(Snapshot));
+    Snapshot copy; /* without addresses, whatever the box holds */
+    memcpy(&copy, &b->snap, sizeof copy);
+    model_unlink(&copy.data);
+    memcpy(bytes + at, &copy, sizeof(Snapshot));
     at += sizeof(Snapshot);
     put_u32(bytes + at, crc32_update(0, bytes, at));
     return OK;
@@ -625,8 +676,8 @@ static const char *guid_text(const unsigned char *p, size_t len, char buf[72]) {
     return buf;
 }
 
-/* What is wrong with a deserialized snapshot, or NULL */
-static const char *snapshot_problem(const ModelInstance *inst, const Snapshot *s) {
+/* What is wrong with the structure of a deserialized snapshot, or NULL */
+static const char *structure_problem(const ModelInstance *inst, const Snapshot *s) {
     const int states = Instantiated | InitializationMode | StepComplete | StepFailed | Terminated |
                        ErrorState | EventMode | ContinuousTimeMode;
     if (s->state <= 0 || (s->state & (s->state - 1)) != 0 || !(s->state & states))
@@ -641,6 +692,41 @@ static const char *snapshot_problem(const ModelInstance *inst, const Snapshot *s
     if (s->dirty != 0 && s->dirty != 1) return "its dirty flag is neither 0 nor 1";
     if (s->last_step < OK || s->last_step > Fatal) return "its last step status is not a status";
     return NULL;
+}
+
+/* The states past initialization: there every parameter passed exit's check (a tunable one
+ * is checked when set in step or event mode), so one outside its bound or codes cannot come
+ * from a host's legal calls. Not checked in instantiated and initialization mode (a value
+ * may be invalid there until exit refuses it) nor in the error state (where exit refused it:
+ * only reset, free or another state leave it). */
+#define STATES_PAST_INITIALIZATION (StepComplete | StepFailed | Terminated | ME_MODES)
+
+/* The first value of a deserialized snapshot that no host could have set legally, as
+ * "the state sets parameter m1 = -1.0, which must be > 0" into msg; or 0 when there is none.
+ * A Boolean parameter or input is 0 or 1 (fmi*SetBoolean stores so); past initialization
+ * every Real and Integer parameter is within its bound or codes (violation, as exit's
+ * invalid_parameter). Inputs' bounds are not checked: a host may set an input out of its
+ * bound (the step refuses it, with Discard). */
+static int value_problem(const Snapshot *s, char *msg, size_t len) {
+    for (int vr = 1; vr < N_VARS; vr++) {
+        const VarInfo *v = &VARS[vr];
+        char why[256], text[32];
+        const char *problem = NULL;
+        if (v->causality != 'p' && !(v->causality == 'i' && v->type == 'B')) continue;
+        if (v->type == 'B') {
+            if (s->i[vr] != 0 && s->i[vr] != 1) problem = "is not a Boolean (0 or 1)";
+        } else if (s->state & STATES_PAST_INITIALIZATION) {
+            problem = violation(vr, v->type == 'R' ? s->r[vr] : (double)s->i[vr], why, sizeof why);
+        }
+        if (problem) {
+            if (v->type == 'R') repr_double(s->r[vr], text);
+            else snprintf(text, sizeof text, "%d", s->i[vr]);
+            snprintf(msg, len, "the state sets %s %s = %s, which %s", v->causality == 'p' ? "parameter"
+                     : "input", v->name, text, problem);
+            return 1;
+        }
+    }
+    return 0;
 }
 
 Status deserialize_fmu_state(ModelInstance *inst, const char *function, const unsigned char bytes[],
@@ -707,16 +793,23 @@ Status deserialize_fmu_state(ModelInstance *inst, const char *function, const un
         return Error;
     }
     Snapshot snap;
+    char why[512];
     memcpy(&snap, bytes + 24 + g, sizeof snap);
-    const char *problem = snapshot_problem(inst, &snap);
+    model_unlink(&snap.data); /* addresses in hand-made bytes are never kept */
+    const char *problem = structure_problem(inst, &snap);
     if (problem) {
         log_message(inst, Error, "%s: %s: not a state this instance can take: %s", inst->name, function,
                     problem);
         return Error;
     }
+    if (value_problem(&snap, why, sizeof why)) {
+        log_message(inst, Error, "%s: %s: %s (state %s): refused", inst->name, function, why,
+                    state_name((ModelState)snap.state));
+        return Error;
+    }
     FMUStateBox *b = state_to_write(inst, function, state);
     if (!b) return Error;
-    b->snap = snap;
+    memcpy(&b->snap, &snap, sizeof snap);
     *state = b;
     log_message(inst, OK, "%s: %s: an FMU state of t = %s (state %s) read from %lu bytes", inst->name,
                 function, repr_double(snap.time, a), state_name((ModelState)snap.state), nb);

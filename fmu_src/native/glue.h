@@ -70,15 +70,18 @@ Status get_fmu_state(ModelInstance *inst, const char *function, void **state);
 /* Everything back as it was when the state was taken, the state machine's state too */
 Status set_fmu_state(ModelInstance *inst, const char *function, void *state);
 /* state or *state NULL: nothing to do; else *state freed and set to NULL (state itself one of
- * inst's states, as fmusim passes it: freed too) */
+ * inst's states, as fmusim passes it: retired, OK, kept until free_all_fmu_states; given
+ * again, or used as a state, it is refused in words) */
 Status free_fmu_state(ModelInstance *inst, const char *function, void **state);
 Status serialized_fmu_state_size(ModelInstance *inst, const char *function, void *state, size_t *n);
 Status serialize_fmu_state(ModelInstance *inst, const char *function, void *state, unsigned char bytes[],
                            size_t n);
-/* Bytes of serialize_fmu_state (of this FMU, this build, unchanged) into a state, as get */
+/* Bytes of serialize_fmu_state (of this FMU, this build, unchanged, and with values a host
+ * could have set: past initialization every parameter within its bound or codes) into a
+ * state, as get */
 Status deserialize_fmu_state(ModelInstance *inst, const char *function, const unsigned char bytes[],
                              size_t n, void **state);
-/* Every state of inst (fmi*FreeInstance) */
+/* Every state of inst, the retired ones too (fmi*FreeInstance) */
 void free_all_fmu_states(ModelInstance *inst);
 
 INTERNAL_END

@@ -68,6 +68,7 @@ typedef struct ModelInstance {
     LogFunction logger;
     void *env;
     void *states;     /* the FMU states taken of this instance, a list (glue.c) */
+    void *retired;    /* states freed while the host kept their address (glue.c) */
     ModelData data;
 } ModelInstance;
 
@@ -97,6 +98,9 @@ void calculate_values(ModelInstance *inst);
 Status model_do_step(ModelInstance *inst, double t, double h);
 /* After d was copied in from an FMU state: point d's pointers at d's own members */
 void model_relink(ModelData *d);
+/* Before d is kept in or written to an FMU state: every pointer in d to NULL (the state then
+ * holds no heap address: its bytes are the same in every instance and process) */
+void model_unlink(ModelData *d);
 
 
 #if N_STATES > 0

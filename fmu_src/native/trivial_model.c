@@ -7,6 +7,8 @@ void model_reset(ModelInstance *inst) { (void)inst; }
 
 void model_relink(ModelData *d) { (void)d; }
 
+void model_unlink(ModelData *d) { (void)d; }
+
 Status model_initialize(ModelInstance *inst) {
     (void)inst;
     return OK;
