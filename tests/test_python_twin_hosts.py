@@ -9,7 +9,6 @@ Value references are looked up by name in each modelDescription, never written h
 
 from __future__ import annotations
 
-import ctypes
 import math
 import sys
 import zlib
@@ -18,16 +17,9 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (
-    FMU2Slave,
-    calloc,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    free,
-)
+from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
+from hosts_support.fmi2_log import Fmi2Log
 
 from cosim.fmubuild import build_all
 from cosim.fmubuild3 import build_all3
@@ -58,21 +50,13 @@ class Host:
         self.fmu = cls(guid=token if guid is None else guid,
                        unzipDirectory=extract(str(path), str(tmp / name)),
                        modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        if self.v3:
+        self._log2: Fmi2Log | None = None
+        if self.v3:  # fmpy gives each FMI 3.0 instance its own logMessage callback
             self.fmu.instantiate(loggingOn=logging_on, logMessage=self._log3)
-        else:
-            self._callbacks = fmi2CallbackFunctions()
-            self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log2)
-            self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-            self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(self._callbacks))
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        else:  # fmpy's FMI 2.0 proxy has one logger per process: routed by instance
+            self._log2 = Fmi2Log(self.log)
+            self.fmu.instantiate(callbacks=self._log2.callbacks, loggingOn=logging_on)
         self.alive = True
-
-    def _log2(self, env, instance, status, category, message) -> None:
-        self.log.append((status, (category or b"").decode(), (message or b"").decode()))
 
     def _log3(self, env, status, category, message) -> None:
         self.log.append((status, (category or b"").decode(), (message or b"").decode()))
@@ -116,6 +100,8 @@ class Host:
         if self.alive:
             self.alive = False
             self.fmu.freeInstance()
+            if self._log2 is not None:
+                self._log2.forget()
 
 
 def _fatal(call) -> int:
@@ -328,6 +314,14 @@ def test_with_several_instances_bad_bytes_are_refused_where_the_state_is_set(bui
                    and m.endswith("(bad magic)") for m in b.messages(3)), b.log
         assert a.log == []
         a.step(0.0, 0.01)  # the other instance goes on
+        # and what a says lands in a's log, not in b's (b, made last, would get every
+        # message with a logger per instance: fmpy's FMI 2.0 proxy keeps only the last)
+        seen_by_b = list(b.log)
+        with pytest.raises(FMICallException) as exc:
+            a.fmu.doStep(1.0, 0.01)
+        assert exc.value.status == 2
+        assert a.messages(3) == ["a: currentCommunicationPoint = 1.0 but the FMU is at t = 0.01"]
+        assert b.log == seen_by_b
     finally:
         a.close()
         b.close()
