@@ -10,7 +10,8 @@ settings (PYTHONHOME, PYTHONPATH, LD_PRELOAD of libpython); the native ones with
 - fmusim: co-simulation of all eight FMUs for 10 s at 0.01 s, with an input file (the
   plants: a held voltage around the equilibrium voltage; the controllers: smooth sensor
   signals), against fmpy's FMU2Slave/FMU3Slave driven the same way; Model Exchange of the
-  two native plants with CVode against the co-simulation of the same FMU.
+  two native plants with CVode against the co-simulation of the same FMU, and at
+  tolerance 1e-10 against scipy's DOP853 of the plant's own state equations.
 - Compliance Checker: the four FMI 2.0 FMUs, its default run, a co-simulation with an input
   file compared with fmpy, and the plants discarding a step (a voltage that drives |theta1|
   past theta1_limit).
@@ -63,7 +64,7 @@ NATIVE_PLANTS = ["FingerPlantNative", "FingerPlantNative3"]
 # fmusim prints every Float64 with "%.16g" (FMIRecorder.c) and has no option for more
 FMUSIM_DIGITS = 16
 THETA1_LIMIT = variable(PLANT_VARIABLES, "theta1_limit").start
-DISCARD_VOLTAGE = 30.0  # V, held from t = 0: |theta1| passes pi within 0.2 s
+DISCARD_VOLTAGE = 30.0  # V, held from t = 0: |theta1| passes pi in the step to 0.49 s
 
 
 class _Built(dict):
@@ -235,6 +236,70 @@ def test_fmusim_model_exchange_with_cvode_follows_the_cosimulation(name, toleran
     assert max(errors.values()) <= scaled_bound, errors
 
 
+# fmusim's CVode at --tolerance 1e-10 against DOP853 of the plant's own right-hand side:
+# output -> bound on |difference| over the 1001 output points (measured with the
+# hosts folder's fmusim, both native plants alike: theta1 4.80e-10 rad at t = 1.27 s,
+# omega1 5.67e-9 rad/s, tau_a 4.0e-11 N.m; about half of each bound)
+CVODE_DOP853_BOUNDS = {"theta1": 1e-9, "omega1": 1e-8, "tau_a": 1e-10}
+
+
+@pytest.mark.parametrize("name", NATIVE_PLANTS)
+def test_fmusim_model_exchange_with_cvode_is_the_plants_own_equations(name, built, fmusim,
+                                                                      tmp_path):
+    """Model Exchange, fmusim's CVode at --tolerance 1e-10, at a constant 1.5 V, against an
+    independent integration of the plant's state equations (fmu_src.model.ReducedModel.rhs,
+    which the native plant's fmi*GetDerivatives computes in C: theta1' = omega1,
+    omega1' = (tau_a - Phi)/M'', tau_a' = -a tau_a - b omega1 + c E) with the
+    modelDescription's parameters, from the FMU's start state (theta1_start, omega1_start,
+    the equilibrium torque: fmusim's first row), by scipy's DOP853 at rtol 1e-13 and atol
+    1e-16, restarted at each of fmusim's output points. The reference's own error is some
+    1e-15 rad on theta1 (rtol 1e-12 or 1e-13, atol 1e-14, 1e-16 or 1e-20, and Radau at
+    rtol 1e-13 agree within 3.3e-15 rad), so the difference is CVode's.
+    theta1 is within 1e-9 rad (measured 4.80e-10 rad); omega1 is not within 1e-9: CVode
+    at 1e-10 is 5.67e-9 rad/s off (3.3e-9 at 1e-11), bounded by 1e-8 rad/s; tau_a 4.0e-11
+    N.m, bounded by 1e-10."""
+    from dataclasses import fields
+
+    from fmpy import read_model_description
+    from scipy.integrate import solve_ivp
+
+    from fmu_src.model import FingerParameters, ReducedModel
+
+    fmu = built[name]
+    volts = 1.5
+    in_csv = write_input_csv(tmp_path / "in.csv", constant_voltage(volts))
+    ran = run([fmusim, "--interface-type", "me", "--solver", "cvode", "--tolerance", 1e-10,
+               "--stop-time", STOP, "--output-interval", STEP, "--input-file", in_csv,
+               "--output-file", tmp_path / "me.csv", fmu], tmp_path)
+    _ok(ran, f"fmusim me cvode on {name}")
+    host = read_csv(tmp_path / "me.csv")
+    t = host["time"]
+    assert len(t) == N_STEPS + 1 and t[-1] == STOP
+
+    starts = {v.name: v.start for v in read_model_description(str(fmu)).modelVariables}
+    model = ReducedModel(FingerParameters(**{f.name: float(starts[f.name])
+                                             for f in fields(FingerParameters)}))
+    assert starts["start_at_equilibrium"] == "true"
+    theta1_0 = float(starts["theta1_start"])
+    x = (theta1_0, float(starts["omega1_start"]), model.equilibrium_torque(theta1_0))
+    states = list(CVODE_DOP853_BOUNDS)
+    assert [float(f"{v:.16g}") for v in x] == [host[c][0] for c in states]  # the FMU's start
+    ref = [x]
+    for k in range(len(t) - 1):
+        sol = solve_ivp(lambda _t, y: model.rhs(y, volts), (t[k], t[k + 1]), x,
+                        method="DOP853", rtol=1e-13, atol=1e-16)
+        assert sol.success, sol.message
+        x = tuple(sol.y[:, -1])
+        ref.append(x)
+    ref = np.array(ref)
+    diffs = {c: float(np.abs(host[c] - ref[:, j]).max()) for j, c in enumerate(states)}
+    worst = float(t[np.argmax(np.abs(host["theta1"] - ref[:, 0]))])
+    _report(f"fmusim me cvode {name} tol 1e-10 vs DOP853",
+            **{c: f"{d:.3g}" for c, d in diffs.items()}, theta1_worst_at=worst)
+    for c, bound in CVODE_DOP853_BOUNDS.items():
+        assert diffs[c] <= bound, (c, diffs)
+
+
 # --- FMU Compliance Checker ---------------------------------------------------------------
 
 def _fmucheck(fmucheck: Path, fmu: Path, tmp: Path, *extra) -> tuple[Ran, str]:
@@ -288,18 +353,32 @@ def test_compliance_checker_cosimulates_as_fmpy_does(name, built, fmucheck, tmp_
 
 @pytest.mark.parametrize("name", [n for n in FMI2 if n.startswith("FingerPlant")])
 def test_compliance_checker_sees_the_plant_discard_a_step(name, built, fmucheck, tmp_path):
-    """A held 30 V drives |theta1| past theta1_limit (pi) within 0.2 s: the plant discards
-    that step and says why at status Discard; the checker stops there with exit 0 and no
-    warning or error of its own; every recorded row is within the limit."""
+    """A held 30 V drives |theta1| past theta1_limit (pi) within 0.5 s: the plant discards
+    the step to 0.49 s and says why at status Discard; the checker stops there with exit 0
+    and no warning or error of its own. Its file (measured: 50 rows, 0 to 0.49 s) ends
+    with a row at the discarded step's end, 0.49000000000000027 s (the checker accumulates
+    t + h), holding the outputs of the last successful communication point, 0.48 s, bit for
+    bit: the discarded step is not kept. Every recorded row is within the limit."""
     fmu = built[name]
     in_csv = write_input_csv(tmp_path / "in.csv", constant_voltage(DISCARD_VOLTAGE))
     ran, log = _fmucheck(fmucheck, fmu, tmp_path, "-k", "cs", "-i", in_csv)
     _checked(ran, log, name)
     assert "[FMU status:Discard]" in log and "theta1_limit" in log, log[-3000:]
+    said = re.search(r"diverged in the step to t = (\S+) s", log)
+    assert said, log[-3000:]
+    discarded = float(said.group(1))
+    assert math.isclose(discarded, 0.49, abs_tol=1e-9)
     host = read_csv(tmp_path / "out.csv")
-    assert host["time"][-1] < 1.0
+    assert len(host) == round(discarded / STEP) + 1 > 1
+    assert math.isclose(host["time"][-1], discarded, abs_tol=1e-9)
+    last_ok = host["time"][-2]
+    assert math.isclose(last_ok, 0.48, abs_tol=1e-9)
+    outputs = [c for c in host.dtype.names if c != "time"]
+    assert [host[c][-1] for c in outputs] == [host[c][-2] for c in outputs]
+    assert host["theta1"][-2] != host["theta1"][-3]  # 0.48 s was a step that went through
     assert np.abs(host["theta1"]).max() <= THETA1_LIMIT
-    _report(f"fmuCheck discard {name}", last_time=float(host["time"][-1]),
+    _report(f"fmuCheck discard {name}", rows=len(host), last_time=float(host["time"][-1]),
+            last_ok_time=float(last_ok),
             max_theta1=float(np.abs(host["theta1"]).max()))
 
 
