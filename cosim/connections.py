@@ -1,6 +1,6 @@
 """Connections between FMUs by contract name, name maps, and the call order.
 
-The loop of DESIGN §3 connects the plant's theta1, omega1, tau_a to the controller's
+The loop of docs/model.md, Coupling, connects the plant's theta1, omega1, tau_a to the controller's
 inputs of the same names and the controller's E to the plant's E. A name map lets an
 FMU whose variables are named otherwise take either place. The order in which the
 connections are evaluated at a communication point follows from the FMUs' declared

@@ -1,7 +1,7 @@
 """SSP 1.0 packages of the loop: `cosim export-ssp` writes one, `cosim run --ssp` runs one.
 
 The package holds SystemStructure.ssd and both FMUs under resources/: components with
-their connectors, the four connections of DESIGN §3, parameter bindings with every
+their connectors, the four connections of docs/model.md, Coupling, parameter bindings with every
 parameter's value, and a DefaultExperiment whose fixed step (0.01 s) is given by the
 Open Simulation Platform annotation that libcosim and ecos read (and again by the system's
 OpenModelica annotation, which OMSimulator's C++ importer needs).

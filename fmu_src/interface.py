@@ -1,4 +1,4 @@
-"""The interface contract of both FMUs (DESIGN §2), as data.
+"""The interface contract of both FMUs (docs/model.md, Interface), as data.
 
 One description of every FMI variable: name, type, causality, variability, start value,
 unit, description and dependencies. The slave classes register their variables from it

@@ -143,7 +143,7 @@ def _validate(obj) -> None:
 
 @dataclass(frozen=True)
 class FingerParameters:
-    """Finger, slider and DC-motor parameters (DESIGN §1 defaults), each with its bound.
+    """Finger, slider and DC-motor parameters (defaults: docs/model.md, Parameters), each with its bound.
 
     Zero is valid for the springs, the damping and the slider mass; g may have either
     sign (gravity along -y or +y of the finger plane) or be zero.
@@ -249,7 +249,7 @@ class LinkTerms(NamedTuple):
 def link_terms(
     p: FingerParameters, th1: float, th2: float, w1: float, w2: float
 ) -> LinkTerms:
-    """Full two-link M (3 entries), C*dtheta (2) and G (2) for the DESIGN conventions.
+    """Full two-link M (3 entries), C*dtheta (2) and G (2) for the conventions (docs/model.md, Conventions).
 
     Not used on the stepping path (ReducedModel holds the reduced closed form); kept as
     the unreduced statement of the finger that the tests check against a Lagrangian.
@@ -272,7 +272,7 @@ def link_terms(
     return LinkTerms(LinkInertia(M11, M12, M22), JointTorques(Cw1, Cw2), JointTorques(G1, G2))
 
 
-# --- the reduced plant (DESIGN §1, general form) ------------------------------------------
+# --- the reduced plant (docs/model.md, Reduced model; general form) -----------------------
 
 
 class InertiaAndBias(NamedTuple):

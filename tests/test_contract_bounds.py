@@ -56,7 +56,7 @@ def test_model_descriptions_declare_the_bounds(fmus, request, which):
             assert f"({strict} {v.bound.lower:g}" in declared.description, v.name
         else:
             assert lo is None and hi is None, v.name
-    # the physics of DESIGN §2: these are > 0, those >= 0, g either sign
+    # the physics of docs/model.md, Parameters: these are > 0, those >= 0, g either sign
     for name in ("m1", "l1", "r1", "r2", "ra", "J", "L", "Ra", "Kt", "Kb"):
         assert float(md[name].min) == 0.0 and "(> 0)" in md[name].description
     for name in ("k_s1", "k_s2", "B", "m_slider"):
