@@ -9,7 +9,7 @@ one place so that the test files stay as they are:
   names a native FMU ("native..." in the modules that load the native FMUs with
   request.getfixturevalue, only for those cases; a modelIdentifier with "Native" in
   test_fmi3.py, whose fixture compiles a native FMU when a test first asks for it);
-- the tests named in SLOW below, with the reason.
+- the tests named in SLOW below, with the reason, and the modules in SLOW_MODULES.
 A name in SLOW that no longer matches a collected test is an error, so the list cannot
 go stale silently.
 
@@ -50,6 +50,11 @@ def _build_native_once(out_dir: Path, cc: str | None = None, name: str = fmubuil
 fmubuild.build_native = _build_native_once
 
 NATIVE_MODULES = {"test_native.py", "test_native_controller.py"}
+# whole modules that are slow, with the reason
+SLOW_MODULES = {
+    "test_hosts.py": "independent FMI hosts (fmusim, fmuCheck, OMSimulator), each in a subprocess",
+    "test_ssp_readers.py": "the SSP package in four other masters, with reference runs",
+}
 # fixtures that compile C (lag: the Model Exchange FMU written apart, tests/host)
 NATIVE_FIXTURES = {"native", "native3", "me_plant", "native_controller", "natives", "native_fmus", "lag"}
 
@@ -75,6 +80,8 @@ SLOW = {
     "test_typed_streaming.py::test_native_plant_records_its_boolean_parameter":
         "compiles the native plant into its own directory",
     "test_fmus.py::test_fmu_manipulation_toolbox_check_is_clean": "fmutool in a subprocess",
+    "test_python_twin_hosts.py::test_refusals_in_a_row_keep_the_interpreter_whole":
+        "hundreds of refused calls in one process",
     "test_fmus.py::test_cli_builds_missing_fmus": "a pythonfmu build",
     # many FMU instances in one process
     "test_faults.py::test_1000_lifecycles_keep_memory_flat": "1000 FMU lifecycles",
@@ -134,6 +141,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         fid = _function_id(item)
         if fid in SLOW:
             seen.add(fid)
+            item.add_marker(pytest.mark.slow)
+        elif item.path.name in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
         elif _is_native(item):
             item.add_marker(pytest.mark.slow)
