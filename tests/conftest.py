@@ -56,7 +56,8 @@ SLOW_MODULES = {
     "test_ssp_readers.py": "the SSP package in four other masters, with reference runs",
 }
 # fixtures that compile C (lag: the Model Exchange FMU written apart, tests/host)
-NATIVE_FIXTURES = {"native", "native3", "me_plant", "native_controller", "natives", "native_fmus", "lag"}
+NATIVE_FIXTURES = {"native", "native3", "me_plant", "native_controller", "natives", "native_fmus",
+                   "native_plant", "lag"}
 
 # file::test function -> why it is slow
 SLOW = {
