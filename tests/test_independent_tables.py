@@ -164,3 +164,30 @@ def test_python_and_native_plants_agree_at_steps_not_a_multiple_of_the_substep(f
         finally:
             s.close()
     assert rows["native"] == rows["python"]
+
+
+@pytest.mark.parametrize("which", ["python", "native"])
+def test_slider_and_distal_angle_follow_the_tendon_geometry(fmus, request, which):
+    """x = r1·theta1 (the slider moves with the proximal pulley, not the motor's: eq. 11)
+    and theta2 = (r1/r2)·theta1 (eq. 3), checked with r1, r2 and ra all different, where
+    the defaults (r1 = ra) would hide a mix-up."""
+    fmu = str(request.getfixturevalue("native_plant") if which == "native" else fmus["plant"])
+    r1, r2, ra = 0.012, 0.006, 0.008  # m
+    s = Slave(fmu, "p", None)
+    try:
+        s.set_start_values({"r1": r1, "r2": r2, "ra": ra, "theta1_start": 0.3})
+        s.fmu.setupExperiment(startTime=0.0)
+        s.fmu.enterInitializationMode()
+        s.fmu.exitInitializationMode()
+        vrs = [s.vr(n) for n in ("theta1", "theta2", "slider_x")]
+        seen = set()
+        for k in range(50):
+            s.fmu.setReal([s.vr("E")], [3.0])
+            s.fmu.doStep(k * 0.01, 0.01)
+            th1, th2, x = s.fmu.getReal(vrs)
+            assert x == pytest.approx(r1 * th1, rel=1e-15), (k, x, th1)
+            assert th2 == pytest.approx(r1 / r2 * th1, rel=1e-15), (k, th2, th1)
+            seen.add(round(th1, 6))
+        assert len(seen) > 40  # the finger moves
+    finally:
+        s.close()

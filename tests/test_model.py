@@ -182,9 +182,10 @@ def test_sampled_law_hits_its_target_surface():
 
 def test_sampled_law_hits_its_target_from_states_off_the_trajectory():
     """From random states (torque far from quasi-static, |omega1| <= 2 rad/s) the held
-    voltage still puts s at exp(-k1 Ts) s after the step, checked with the same
-    prediction: within 1e-6 rad/s (2.4e-7 measured; one step with the linear part's
-    slope alone misses by up to 4e-3 rad/s on these states)."""
+    voltage still puts s at exp(-k1 Ts) s after the step, checked on the controller's own
+    plant model (its integrator, tested against DOP853 elsewhere), with s = e' + lambda e and
+    the decay written here: within 1e-6 rad/s (2.4e-7 measured; one step with the linear
+    part's slope alone misses by up to 4e-3 rad/s on these states)."""
     import random
 
     rng = random.Random(5)
@@ -201,5 +202,9 @@ def test_sampled_law_hits_its_target_from_states_off_the_trajectory():
         if abs(E) > gains.E_max:
             continue  # clipped anyway
         checked += 1
-        assert abs(law._s_after(x, E, ref_next) - law.decay * bt.s) < 1e-6, (x, ref, E)
+        s_now = (x[1] - ref.dtheta) + gains.lam * (x[0] - ref.theta)  # rad/s
+        assert bt.s == pytest.approx(s_now, rel=1e-15, abs=1e-15)
+        th, w, _ = law.integrator.step(x, E, gains.Ts)
+        s_next = (w - ref_next.dtheta) + gains.lam * (th - ref_next.theta)  # rad/s
+        assert abs(s_next - math.exp(-gains.k1 * gains.Ts) * s_now) < 1e-6, (x, ref, E)
     assert checked > 250
