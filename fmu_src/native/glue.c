@@ -126,9 +126,10 @@ const char *violation(int vr, double v, char *buf, size_t len) {
     return NULL;
 }
 
-static void value_text(const ModelInstance *inst, int vr, char buf[32]) {
-    if (VARS[vr].type == 'R') repr_double(inst->r[vr], buf);
-    else snprintf(buf, 32, "%d", inst->i[vr]);
+/* Variable vr's value in the arrays r, i (an instance's or a snapshot's) as text */
+static void value_text(const double r[], const int i[], int vr, char buf[32]) {
+    if (VARS[vr].type == 'R') repr_double(r[vr], buf);
+    else snprintf(buf, 32, "%d", i[vr]);
 }
 
 int invalid_parameter(const ModelInstance *inst, char *msg, size_t len) {
@@ -138,7 +139,7 @@ int invalid_parameter(const ModelInstance *inst, char *msg, size_t len) {
         double v = VARS[vr].type == 'R' ? inst->r[vr] : (double)inst->i[vr];
         const char *problem = violation(vr, v, why, sizeof why);
         if (problem) {
-            value_text(inst, vr, value);
+            value_text(inst->r, inst->i, vr, value);
             snprintf(msg, len, "parameter %s = %s %s", VARS[vr].name, value, problem);
             return 1;
         }
@@ -658,10 +659,7 @@ Status serialize_fmu_state(ModelInstance *inst, const char *function, void *stat
     at += g;
     put_u32(bytes + at, (unsigned long)sizeof(Snapshot));
     at += 4;
-    Snapshot copy; /* without addresses, whatever the box holds */
-    memcpy(&copy, &b->snap, sizeof copy);
-    model_unlink(&copy.data);
-    memcpy(bytes + at, &copy, sizeof(Snapshot));
+    memcpy(bytes + at, &b->snap, sizeof(Snapshot)); /* no addresses: every box's are unlinked */
     at += sizeof(Snapshot);
     put_u32(bytes + at, crc32_update(0, bytes, at));
     return OK;
@@ -719,8 +717,7 @@ static int value_problem(const Snapshot *s, char *msg, size_t len) {
             problem = violation(vr, v->type == 'R' ? s->r[vr] : (double)s->i[vr], why, sizeof why);
         }
         if (problem) {
-            if (v->type == 'R') repr_double(s->r[vr], text);
-            else snprintf(text, sizeof text, "%d", s->i[vr]);
+            value_text(s->r, s->i, vr, text);
             snprintf(msg, len, "the state sets %s %s = %s, which %s", v->causality == 'p' ? "parameter"
                      : "input", v->name, text, problem);
             return 1;
