@@ -14,7 +14,6 @@ import math
 import shutil
 import subprocess
 import tempfile
-import uuid
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +22,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 import fmu_src
 from fmu_src import interface
+from fmu_src.contract import stable_guid
 from fmu_src.interface import UNITS, Var
 
 SOURCE_DIR = Path(fmu_src.__file__).parent
@@ -68,11 +68,6 @@ def source_digest() -> str:
     h.update(Path(__file__).read_bytes())
     h.update(pythonfmu_version.encode())
     return h.hexdigest()[:10]
-
-
-def stable_guid(*parts: str) -> str:
-    """A GUID that follows from what the FMU is built from (same sources, same GUID)."""
-    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "fingerfmu:" + ":".join(parts))) + "}"
 
 
 def _fmt(value: float | int | bool) -> str:

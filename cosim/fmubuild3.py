@@ -30,6 +30,7 @@ from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmu_src import interface
+from fmu_src.contract import stable_guid
 from fmu_src.interface import UNITS, Var
 
 from .fmubuild import (
@@ -47,7 +48,6 @@ from .fmubuild import (
     is_current,
     model_structure,
     native_digest,
-    stable_guid,
 )
 
 TIME = "time"  # the independent variable, last: value reference len(variables) + 1

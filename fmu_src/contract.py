@@ -34,7 +34,7 @@ from .interface import (
     allowed_set_states,
     validity,
 )
-from .pythonfmu_fixes import raise_in_fmu
+from .pythonfmu_fixes import ALWAYS_SENT, raise_in_fmu
 
 _NO_REFERENCE = model.Reference(0.0, 0.0, 0.0, 0.0)  # stands in when the reference is internal
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
@@ -97,7 +97,8 @@ _IDENTITY: dict[str, str] = {}
 
 
 def stable_guid(model_name: str, digest: str) -> str:
-    """The GUID cosim.fmubuild.stable_guid gives an FMU built from sources of that digest."""
+    """The GUID of the FMU model_name built from sources of that digest (same sources, same
+    GUID): the build writes it (cosim.fmubuild), the slave works it out again (fmu_guid)."""
     return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"fingerfmu:{model_name}:{digest}")) + "}"
 
 
@@ -576,7 +577,7 @@ class ContractLogic:
         them), whatever loggingOn and the categories say; where the host's logger cannot be
         reached, they stay queued for the wrapper, which filters them as it does."""
         status = self.status.ok if status is None else status
-        if int(status) < int(self.status.warning):
+        if int(status) < ALWAYS_SENT:
             super().log(msg, status, category, **self.debug_flag)
             return
         super().log(msg, status, category)

@@ -21,6 +21,8 @@ from __future__ import annotations
 import ctypes
 import sys
 
+from .pythonfmu_fixes import ALWAYS_SENT
+
 # cppfmu::Logger of pythonfmu3 0.3.4 (x86-64 Linux, libstdc++), offsets in bytes:
 _ENVIRONMENT = 0x00  # fmi3InstanceEnvironment m_component
 _CALLBACK = 0x08  # fmi3LogMessageCallback m_fmiLogger
@@ -29,8 +31,6 @@ _SETTINGS = 0x10  # std::shared_ptr<Settings> m_settings: Settings *, control bl
 _CATEGORIES = 0x08
 _STRING_BYTES = 32  # sizeof(std::string)
 WRAPPER_VERSION = "0.3.4"  # the pythonfmu3 version whose wrapper has that layout
-ALWAYS_SENT = 1  # fmi3Warning: messages of this status and above reach the host whatever
-# loggingOn and the categories say
 
 # fmi3LogMessageCallback(instanceEnvironment, status, category, message), called with the
 # GIL held as the wrapper calls it

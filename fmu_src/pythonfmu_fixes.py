@@ -46,8 +46,8 @@ _CALLBACKS = 0x48  # const fmi2CallbackFunctions *f_ (the host's callbacks)
 _STRING_BYTES = 32  # sizeof(std::string)
 _LOCAL_CAPACITY = 15  # libstdc++ keeps strings this short in the local buffer
 WRAPPER_VERSION = "0.7.0"  # the pythonfmu version whose wrapper has that layout
-ALWAYS_SENT = 1  # fmi2Warning: messages of this status and above reach the host whatever
-# loggingOn and the categories say
+ALWAYS_SENT = 1  # fmi2Warning = fmi3Warning: messages of this status and above reach the
+# host whatever loggingOn and the categories say (both wrappers' fixes and the slaves)
 
 
 class _CallbackFunctions(ctypes.Structure):
