@@ -321,8 +321,8 @@ class Slave:
         """fmi2Instantiate with logging on, the log kept by _logger: the instance's
         componentEnvironment names this slave to the process's one FMI 2.0 logger."""
         self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = _fmi2_logger()
-        self._log_key = self._callbacks.componentEnvironment = _register_log_target(self)
+        self._callbacks.logger = FMI2_LOGGER
+        self._log_key = self._callbacks.componentEnvironment = register_log_target(self)
         from fmpy.fmi2 import calloc, free
 
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -520,7 +520,7 @@ class Slave:
                 free(self.fmu.component)
             except (FMICallException, OSError):
                 pass
-            _forget_log_target(getattr(self, "_log_key", 0))
+            forget_log_target(getattr(self, "_log_key", 0))
             release_embedded_python(self.fmu.dll)
             self.fmu.freeLibrary()
             shutil.rmtree(self._dir, ignore_errors=True)
@@ -546,7 +546,6 @@ def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print, pre
 _LOG_TARGETS: dict[int, weakref.ref] = {}
 _LOG_TARGET_IDS = itertools.count(1)
 _LOG_TARGETS_LOCK = threading.Lock()
-_FMI2_LOGGER: list = []  # the one ctypes callback, made on first use, kept for the process
 
 
 def _route_fmi2_log(env, instance, status, category, message) -> None:
@@ -557,10 +556,7 @@ def _route_fmi2_log(env, instance, status, category, message) -> None:
         slave._logger(env, instance, status, category, message)
 
 
-def _fmi2_logger():
-    if not _FMI2_LOGGER:
-        _FMI2_LOGGER.append(fmi2CallbackLoggerTYPE(_route_fmi2_log))
-    return _FMI2_LOGGER[0]
+FMI2_LOGGER = fmi2CallbackLoggerTYPE(_route_fmi2_log)  # the one callback, for the process
 
 
 def claim_fmi2_logger() -> None:
@@ -570,19 +566,21 @@ def claim_fmi2_logger() -> None:
     except (ImportError, OSError, AttributeError):
         return
     spare = fmi2CallbackFunctions()  # the proxy takes its logger and writes itself there
-    spare.logger = _fmi2_logger()
+    spare.logger = FMI2_LOGGER
     addLoggerProxy(ctypes.byref(spare))
 
 
-def _register_log_target(slave: Slave) -> int:
-    """A componentEnvironment for slave: its messages go to its log while it lives."""
+def register_log_target(target: Slave) -> int:
+    """A componentEnvironment for target (a Slave, or anything with its _logger method):
+    the messages of an instance made with it go to target._logger while target lives."""
     with _LOG_TARGETS_LOCK:
         key = next(_LOG_TARGET_IDS)
-        _LOG_TARGETS[key] = weakref.ref(slave, lambda _ref, key=key: _forget_log_target(key))
+        _LOG_TARGETS[key] = weakref.ref(target, lambda _ref, key=key: forget_log_target(key))
     return key
 
 
-def _forget_log_target(key: int) -> None:
+def forget_log_target(key: int) -> None:
+    """Drop the messages of componentEnvironment key from now on (its instance is freed)."""
     with _LOG_TARGETS_LOCK:
         _LOG_TARGETS.pop(key, None)
 

@@ -5,7 +5,7 @@ proxy (fmpy.logging.addLoggerProxy) formats them in C, but it keeps one logger f
 process, the last one given to it. A logger per instance therefore sends every instance's
 messages to the last instance made (and, once that one is gone, to a freed callback). So a
 test instance uses the process's one FMI 2.0 logger, the project master's router
-(cosim.master._route_fmi2_log), with a componentEnvironment of its own that names its log:
+(cosim.master.FMI2_LOGGER), with a componentEnvironment of its own that names its log:
 master slaves and test instances in the same process share that one logger, and each
 message lands in the log of the instance that sent it.
 """
@@ -23,7 +23,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from cosim.master import _fmi2_logger, _forget_log_target, _register_log_target
+from cosim.master import FMI2_LOGGER, forget_log_target, register_log_target
 
 
 def _text(b: bytes | None) -> str:
@@ -38,9 +38,9 @@ class Fmi2Log:
     def __init__(self, entries: list | None = None) -> None:
         self.entries: list[tuple[int, str, str]] = [] if entries is None else entries
         cb = self.callbacks = fmi2CallbackFunctions()
-        cb.logger = _fmi2_logger()
+        cb.logger = FMI2_LOGGER
         # the router holds a weak reference: the key lives as long as this object
-        self.key = cb.componentEnvironment = _register_log_target(self)
+        self.key = cb.componentEnvironment = register_log_target(self)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(byref(cb))  # the proxy takes cb.logger and writes itself there
@@ -50,4 +50,4 @@ class Fmi2Log:
 
     def forget(self) -> None:
         """After fmi2FreeInstance: messages naming this key are dropped from now on."""
-        _forget_log_target(self.key)
+        forget_log_target(self.key)
