@@ -23,6 +23,7 @@ A build into another directory (test_builds_are_reproducible) still compiles.
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -56,8 +57,7 @@ SLOW_MODULES = {
     "test_ssp_readers.py": "the SSP package in four other masters, with reference runs",
 }
 # fixtures that compile C (lag: the Model Exchange FMU written apart, tests/host)
-NATIVE_FIXTURES = {"native", "native3", "me_plant", "native_controller", "natives", "native_fmus",
-                   "native_plant", "lag"}
+NATIVE_FIXTURES = {"native", "native3", "me_plant", "native_controller", "natives", "native_fmus", "lag"}
 
 # file::test function -> why it is slow
 SLOW = {
@@ -158,3 +158,11 @@ def fmus(tmp_path_factory):
     out = tmp_path_factory.mktemp("fmus")
     plant, controller = build_all(out)
     return {"plant": plant, "controller": controller, "dir": out}
+
+
+@pytest.fixture(scope="session")
+def native(fmus):
+    """FingerPlantNative.fmu, built into the `fmus` directory (skipped without a C compiler)."""
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    return fmubuild.build_native(fmus["dir"])

@@ -25,13 +25,6 @@ HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
 
 
 @pytest.fixture(scope="module")
-def native(fmus):
-    if not HAS_CC:
-        pytest.skip("no C compiler")
-    return build_native(fmus["dir"])
-
-
-@pytest.fixture(scope="module")
 def native_controller(fmus):
     if not HAS_CC:
         pytest.skip("no C compiler")

@@ -67,13 +67,6 @@ PY_EXCEPTION = re.compile(r"\b\w*(Error|Exception|Interrupt)\(|Traceback|NoneTyp
 
 
 @pytest.fixture(scope="module")
-def native(fmus):
-    if shutil.which("cc") is None and shutil.which("gcc") is None:
-        pytest.skip("no C compiler")
-    return build_native(fmus["dir"])
-
-
-@pytest.fixture(scope="module")
 def native_controller(fmus):
     if shutil.which("cc") is None and shutil.which("gcc") is None:
         pytest.skip("no C compiler")

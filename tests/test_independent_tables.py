@@ -12,12 +12,10 @@ from __future__ import annotations
 
 import math
 import re
-import shutil
 
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from cosim.fmubuild import build_native
 from cosim.master import Slave
 from fmu_src import model
 from fmu_src.interface import CONTROLLER_VARIABLES, PLANT_VARIABLES, UNITS
@@ -95,16 +93,6 @@ def test_every_parameter_bound_is_the_physics_table(variables):
 
 # --- theta1_start is limited in magnitude -------------------------------------------------
 
-HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
-
-
-@pytest.fixture(scope="module")
-def native_plant(fmus):
-    if not HAS_CC:
-        pytest.skip("no C compiler")
-    return build_native(fmus["dir"])
-
-
 def _exit_status(fmu: str, start_values: dict[str, float]) -> tuple[int, str]:
     s = Slave(fmu, "p", None)
     try:
@@ -123,7 +111,7 @@ def _exit_status(fmu: str, start_values: dict[str, float]) -> tuple[int, str]:
 @pytest.mark.parametrize("which", ["python", "native"])
 @pytest.mark.parametrize("start", [-2.0, 2.0])
 def test_theta1_start_beyond_the_limit_is_refused_either_side(fmus, request, which, start):
-    fmu = str(request.getfixturevalue("native_plant") if which == "native" else fmus["plant"])
+    fmu = str(request.getfixturevalue("native") if which == "native" else fmus["plant"])
     status, messages = _exit_status(fmu, {"theta1_start": start, "theta1_limit": 1.5})
     assert status >= 3, messages  # fmi2Error (native) or fmi2Fatal (pythonfmu)
     assert f"parameter theta1_start = {start!r} rad is beyond theta1_limit = 1.5 rad" in messages
@@ -143,12 +131,12 @@ def test_the_integrator_takes_the_fewest_substeps_of_at_most_max_substep():
 
 
 @pytest.mark.parametrize("h", [0.012, 0.0073])
-def test_python_and_native_plants_agree_at_steps_not_a_multiple_of_the_substep(fmus, native_plant, h):
+def test_python_and_natives_agree_at_steps_not_a_multiple_of_the_substep(fmus, native, h):
     """At h = 0.012 s (3 substeps of 4 ms) and 0.0073 s (2 of 3.65 ms), as at 0.01 s: the
     native plant's outputs equal the Python plant's bit for bit over 200 steps of a voltage
     that changes every step."""
     rows = {}
-    for which, fmu in (("python", fmus["plant"]), ("native", native_plant)):
+    for which, fmu in (("python", fmus["plant"]), ("native", native)):
         s = Slave(str(fmu), "p", None)
         try:
             s.fmu.setupExperiment(startTime=0.0)
@@ -171,7 +159,7 @@ def test_slider_and_distal_angle_follow_the_tendon_geometry(fmus, request, which
     """x = r1·theta1 (the slider moves with the proximal pulley, not the motor's: eq. 11)
     and theta2 = (r1/r2)·theta1 (eq. 3), checked with r1, r2 and ra all different, where
     the defaults (r1 = ra) would hide a mix-up."""
-    fmu = str(request.getfixturevalue("native_plant") if which == "native" else fmus["plant"])
+    fmu = str(request.getfixturevalue("native") if which == "native" else fmus["plant"])
     r1, r2, ra = 0.012, 0.006, 0.008  # m
     s = Slave(fmu, "p", None)
     try:

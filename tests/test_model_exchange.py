@@ -34,11 +34,6 @@ X3 = ctypes.c_double * 3  # fmi2Real and fmi3Float64 are both C doubles
 
 
 @pytest.fixture(scope="module")
-def native(fmus):
-    return build_native(fmus["dir"])
-
-
-@pytest.fixture(scope="module")
 def native3(fmus):
     return build_native3(fmus["dir"])
 

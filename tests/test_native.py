@@ -15,7 +15,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from cosim import cli
-from cosim.fmubuild import NATIVE_FMUS, NATIVE_HEADERS, NATIVE_SOURCES, build_native
+from cosim.fmubuild import NATIVE_FMUS, NATIVE_HEADERS, NATIVE_SOURCES
 from cosim.master import Slave
 from cosim.scenarios import run_scenario
 
@@ -25,11 +25,6 @@ OUTPUTS = ("theta1", "omega1", "tau_a", "theta2", "current", "tendon_tension", "
 # Both plants run the same operations in the same order (pow for x**2, CPython's complex
 # formulas), so their outputs are equal to the bit
 TOL = 0.0
-
-
-@pytest.fixture(scope="module")
-def native(fmus):
-    return build_native(fmus["dir"])
 
 
 def test_native_fmu_validates_and_loads_no_python(native):

@@ -21,15 +21,9 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (
-    FMU2Model,
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-)
+from fmpy.fmi2 import FMU2Model, FMU2Slave
 from fmpy.fmi3 import FMU3Model, FMU3Slave
+from hosts_support.fmi2_log import Fmi2Log
 
 from cosim.fmubuild import NATIVE_CONTROLLER_NAME, NATIVE_NAME, build_native
 from cosim.fmubuild3 import build_native3, fmi3_name
@@ -50,22 +44,6 @@ def natives(tmp_path_factory):
     built = {name: build_native(out, name=name, win64=False) for name in (PLANT2, CONTROLLER2)}
     built |= {name: build_native3(out, name=name, win64=False) for name in (PLANT3, CONTROLLER3)}
     return built
-
-
-# fmpy's logger proxy (which formats FMI 2.0's variadic messages) keeps one Python logger
-# for the whole process: the last one given. So every FMI 2.0 instance here has the same
-# logger, kept alive for the whole session, which hands a message to the log of the
-# instance it names (instance names are unique among the live instances of a test).
-_LIVE2: dict[str, list] = {}
-
-
-def _route2(env, instance, status, category, message):
-    log = _LIVE2.get((instance or b"").decode())
-    if log is not None:
-        log.append((status, (category or b"").decode(), (message or b"").decode()))
-
-
-_LOGGER2 = fmi2CallbackLoggerTYPE(_route2)
 
 
 class Inst:
@@ -89,18 +67,9 @@ class Inst:
         if self.fmi3:
             self.fmu.instantiate(loggingOn=logging_on, logMessage=self._log3)
         else:
-            from fmpy.fmi2 import calloc, free
-            from fmpy.logging import addLoggerProxy
-
-            assert instance not in _LIVE2
-            _LIVE2[instance] = self.log
-            self.instance = instance
-            cb = self._callbacks = fmi2CallbackFunctions()
-            cb.logger = _LOGGER2
-            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-            addLoggerProxy(byref(cb))  # formats the variadic message
-            self.fmu.instantiate(callbacks=cb, loggingOn=logging_on)
+            # fmpy's FMI 2.0 proxy has one logger per process: routed by instance
+            self._log2 = Fmi2Log(self.log)
+            self.fmu.instantiate(callbacks=self._log2.callbacks, loggingOn=logging_on)
 
     def _log3(self, env, status, category, message):
         self.log.append((status, (category or b"").decode(), (message or b"").decode()))
@@ -139,7 +108,7 @@ class Inst:
             self.fmu.freeInstance()
         finally:
             if not self.fmi3:
-                _LIVE2.pop(self.instance, None)
+                self._log2.forget()
             shutil.rmtree(self.dir, ignore_errors=True)
 
 
