@@ -11,8 +11,8 @@ import argparse
 import shutil
 from pathlib import Path
 
-from cosim.fmubuild import WIN64_CC, build_all, build_natives
-from cosim.fmubuild3 import build_all3, build_natives3
+from cosim.build.fmi2 import WIN64_CC, build_all, build_natives
+from cosim.build.fmi3 import build_all3, build_natives3
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics import Metrics
-from .overrides import check_sets, parse_sets
-from .scenarios import run_scenario
+from cosim.studies.metrics import Metrics
+from cosim.studies.overrides import check_sets, parse_sets
+from cosim.studies.scenarios import run_scenario
 
 
 @dataclass
@@ -48,13 +48,13 @@ class Result:
 
     def plot(self, path: str | Path, title: str | None = None, e_max: float | None = None) -> Path:
         """The four panels of `cosim run`'s figures, in the format of path's suffix."""
-        from .plots import plot_run
+        from cosim.studies.plots import plot_run
 
         return plot_run(self.data, title or f"{self.status}", path, e_max=e_max)
 
     def write_csv(self, path: str | Path) -> Path:
         """The rows as CSV, units in the header."""
-        from .recording import write_csv
+        from cosim.master.recording import write_csv
 
         return write_csv(path, np.asarray(self.data), self.units)
 
@@ -67,7 +67,7 @@ def simulate(scenario: str = "step", plant: str | Path | None = None,
              build_dir: str | Path = "build", out_dir: str | Path | None = None) -> Result:
     """One closed-loop run of `scenario` ("step" or "cubic") at `step_size`; the
     controller's Ts follows step_size unless `set` gives controller.Ts."""
-    from .cli import ensure_fmus
+    from cosim.build.fmus import ensure_fmus
 
     p, c = ensure_fmus(Path(plant) if plant else None, Path(controller) if controller else None,
                        Path(build_dir))

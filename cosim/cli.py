@@ -13,15 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.build.fmus import ensure_fmus
+from cosim.master.interrupt import EXIT_INTERRUPTED, INTERRUPTED, deferred_sigint
+from cosim.master.recording import WARN_BYTES, write_csv
+from cosim.studies import monolithic
+from cosim.studies.metrics import Metrics, compute
+from cosim.studies.plots import plot_run
+from cosim.studies.scenarios import SCENARIOS, UNLIMITED_VOLTAGE, run_scenario, step_of
 from fmu_src import model
-from fmu_src.interface import DEFAULT_LAW
-
-from . import monolithic
-from .interrupt import EXIT_INTERRUPTED, INTERRUPTED, deferred_sigint
-from .metrics import Metrics, compute
-from .plots import plot_run
-from .recording import WARN_BYTES, write_csv
-from .scenarios import SCENARIOS, UNLIMITED_VOLTAGE, run_scenario, step_of
+from fmu_src.contract import DEFAULT_LAW
 
 LAWS = [int(code) for code in model.Law]
 LAW_HELP = f"control law: {model.describe_codes(model.Law)}"
@@ -53,34 +53,6 @@ def format_table(rows: list[tuple[str, str, Metrics | None, float]]) -> str:
     return "\n".join(lines)
 
 
-def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path,
-                fmi: str = "2") -> tuple[Path, Path]:
-    """Given FMU paths, or the default ones in build_dir (FMI 2.0, or with fmi = "3" their
-    FMI 3.0 twins), built first if missing or older than the model sources."""
-    from .fmubuild import build_fmu, is_current
-
-    names = ("FingerPlant", "BacksteppingController")
-    if fmi == "3":
-        from .fmubuild3 import build_fmu3 as build_fmu
-        from .fmubuild3 import fmi3_name
-        from .fmubuild3 import is_current3 as is_current
-
-        names = tuple(fmi3_name(n) for n in names)
-    out = []
-    for given, name in zip((plant, controller), names):
-        if given is not None:
-            if not Path(given).is_file():
-                raise FileNotFoundError(f"FMU not found: {given}")
-            out.append(Path(given))
-            continue
-        path = build_dir / f"{name}.fmu"
-        if not is_current(path, name):
-            print(f"building {path} ...")
-            build_fmu(name, build_dir)
-        out.append(path)
-    return out[0], out[1]
-
-
 def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: float,
                      out: Path, sets: dict[str, dict] | None = None,
                      cache_dir: Path | None = None
@@ -88,7 +60,7 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
     """The two monolithic references of a scenario (ZOH at h with this run's law and limit;
     continuous with law 1 and the FMU's default limit), with this run's --set values, from
     the cache when computed before. Rows for the table, and (label, trajectory) to plot."""
-    from .scenarios import start_values
+    from cosim.studies.scenarios import start_values
 
     step = step_of(scenario)
     rows, trajectories = [], []
@@ -127,7 +99,7 @@ def _sets(args: argparse.Namespace, plant: Path, controller: Path,
     unless --set gives it."""
     from fmpy import read_model_description
 
-    from .overrides import check_sets
+    from cosim.studies.overrides import check_sets
 
     sets = check_sets(args.set, {"plant": plant, "controller": controller}, name_map)
     step = getattr(args, "step_size", None)
@@ -158,7 +130,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """`cosim run`: co-simulate the scenarios, print the table, write CSV and figures."""
     if args.ssp is not None:
         return _run_ssp(args)
-    from .connections import load_name_map
+    from cosim.master.connections import load_name_map
 
     args.scenario = args.scenario or "all"
     args.law = args.law or int(DEFAULT_LAW)
@@ -231,7 +203,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _run_ssp(args: argparse.Namespace) -> int:
-    from .ssp import package_experiment, run_ssp
+    from cosim.studies.ssp import package_experiment, run_ssp
 
     given = [f"--{n.replace('_', '-')}" for n in ("scenario", "law", "plant", "controller",
                                                     "name_map", "e_max", "step_size", "stop_time",
@@ -264,9 +236,9 @@ def _run_ssp(args: argparse.Namespace) -> int:
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
     """`cosim export-ssp`: write the loop as an SSP 1.0 package."""
-    from .overrides import merge
-    from .scenarios import start_values
-    from .ssp import export_ssp
+    from cosim.studies.overrides import merge
+    from cosim.studies.scenarios import start_values
+    from cosim.studies.ssp import export_ssp
 
     _check_e_max(args.e_max)
     for name in ("step_size", "stop_time"):
@@ -283,7 +255,7 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 
 def cmd_cross_check(args: argparse.Namespace) -> int:
     """`cosim cross-check`: FMI cross-check artefacts for both FMUs."""
-    from .crosscheck import generate
+    from cosim.build.crosscheck import generate
 
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     for d in generate(plant, controller, args.out):
@@ -293,7 +265,7 @@ def cmd_cross_check(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """`cosim bench`: print the per-step cost report."""
-    from .bench import run_bench
+    from cosim.studies.bench import run_bench
 
     if args.repeats < 1:
         raise ValueError(f"--repeats = {args.repeats!r} must be >= 1")
@@ -301,7 +273,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     sets = _sets(args, plant, controller)
     native, native_controller = args.native, args.native_controller
     if shutil.which("cc") or shutil.which("gcc"):
-        from .fmubuild import NATIVE_CONTROLLER_NAME, build_native
+        from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, build_native
 
         if native is None:
             native = build_native(args.build_dir)
@@ -317,7 +289,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     every run is ok, 1 when some run failed, 2 when the sweep could not run (bad
     arguments, scheduler unreachable or lost, no worker, a worker without this project's
     version), 130 on Ctrl-C (the rows done kept)."""
-    from .sweep import (
+    from cosim.studies.sweep import (
         SweepError,
         SweepInterrupted,
         gain_specs,
@@ -403,7 +375,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def cmd_doctor(args: argparse.Namespace) -> int:
     """`cosim doctor`: host settings for this machine; checks that built FMUs load."""
-    from .doctor import report
+    from cosim.doctor import report
 
     text, ok = report(args.build_dir)
     print(text)

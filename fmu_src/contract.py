@@ -1,820 +1,336 @@
-"""The slave logic both FMI versions share: the contract, the state machine and the checks.
+"""The interface contract of both FMUs (docs/model.md, Interface), as data.
 
-Version-free (no pythonfmu import): `fmu_src.slaves` (pythonfmu, FMI 2.0) and
-`fmu_src.slaves3` (pythonfmu3, FMI 3.0) derive their slave classes from these and add only
-what the two APIs name or answer differently: the base class, how a variable is
-registered, the get/set method names, the status enum and the words for states and types.
-They map FMI variables (fmu_src.interface) onto the pure model (fmu_src.model):
-registration, parameter checks, the communication-step bookkeeping and logging.
+One description of every FMI variable: name, type, causality, variability, start value,
+unit, description and dependencies. The slave classes register their variables from it
+(in this order: value references are the list index + 1, see value_reference) and the build
+writes the modelDescription.xml from it, so the two cannot drift apart.
 """
 
 from __future__ import annotations
 
-import gc
-import hashlib
-import json
 import math
-import struct
-import uuid
-import weakref
-import zlib
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import NoReturn
+from dataclasses import dataclass, fields
+from enum import IntEnum
 
-from . import model
-from .interface import (
-    CONTROLLER_DESCRIPTION,
-    CONTROLLER_VARIABLES,
-    FMI_STATES,
-    PLANT_DESCRIPTION,
-    PLANT_PARAMETER_NAMES,
-    PLANT_VARIABLES,
-    Var,
-    allowed_set_states,
-    validity,
+from .model import (
+    FINITE,
+    Bound,
+    ControllerGains,
+    FingerParameters,
+    Law,
+    ReferenceKind,
+    ReferenceSettings,
+    describe_codes,
+    fmi_name,
 )
-from .pythonfmu_fixes import ALWAYS_SENT, raise_in_fmu
 
-_NO_REFERENCE = model.Reference(0.0, 0.0, 0.0, 0.0)  # stands in when the reference is internal
-_CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+DEG = 180.0 / math.pi  # deg per rad
 
 
-def _attr(name: str) -> str:
-    """Python attribute holding FMI variable `name` ('lambda' is a keyword)."""
-    return "lam" if name == "lambda" else name
+def value_reference(index: int) -> int:
+    """The value reference of the variable at index of a variable list: its 1-based position
+    in ModelVariables, in every FMU of both versions (FMI 3.0's `time` comes last, so it too).
+    OMSimulator reads FMI 3.0's dependency lists, which hold value references, as 1-based
+    positions, as FMI 2.0's are: with value reference = position both readings agree."""
+    return index + 1
 
 
-class FMICallRejected(Exception):
-    """A call the FMU refuses; its repr is the message, so a host's log shows words."""
-
-    def __repr__(self) -> str:
-        return str(self.args[0]) if self.args else "rejected"
-
-
-def time_matches(current: float, expected: float, step: float) -> bool:
-    """True when a communication point equals the slave's time within rounding."""
-    return math.isclose(current, expected, rel_tol=1e-9, abs_tol=1e-9 * max(step, 1e-300))
-
-
-# The co-simulation states (interface.FMI_STATES, FMI 2.0's names) and where each callback
-# is allowed, in the manner of the Reference FMUs' masks; function names without prefix.
-INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED, _, FATAL = FMI_STATES
-_ANYWHERE = frozenset(s for s in FMI_STATES if s != FATAL)
-ALLOWED: dict[str, frozenset[str]] = {
-    "SetupExperiment": frozenset({INSTANTIATED}),
-    "EnterInitializationMode": frozenset({INSTANTIATED}),
-    "ExitInitializationMode": frozenset({INITIALIZATION_MODE}),
-    "DoStep": frozenset({STEP_COMPLETE}),
-    "Terminate": frozenset({STEP_COMPLETE, STEP_FAILED}),
-    "Get": frozenset({INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED}),
-    "Set": frozenset({INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE}),
-    "GetFMUState": _ANYWHERE,
-    "SetFMUState": _ANYWHERE,
+# Unit name -> (SI base-unit exponents, display units as (name, factor)).
+UNITS: dict[str, tuple[dict[str, int], tuple[tuple[str, float], ...]]] = {
+    "V": ({"kg": 1, "m": 2, "s": -3, "A": -1}, ()),
+    "rad": ({"rad": 1}, (("deg", DEG),)),
+    "rad/s": ({"rad": 1, "s": -1}, (("deg/s", DEG),)),
+    "rad/s2": ({"rad": 1, "s": -2}, (("deg/s2", DEG),)),
+    "rad/s3": ({"rad": 1, "s": -3}, (("deg/s3", DEG),)),
+    "N.m": ({"kg": 1, "m": 2, "s": -2}, ()),
+    "N.m/s": ({"kg": 1, "m": 2, "s": -3}, ()),
+    "A": ({"A": 1}, ()),
+    "N": ({"kg": 1, "m": 1, "s": -2}, ()),
+    "m": ({"m": 1}, (("mm", 1000.0),)),
+    "kg": ({"kg": 1}, (("g", 1000.0),)),
+    "kg.m2": ({"kg": 1, "m": 2}, ()),
+    "N.m.s/rad": ({"kg": 1, "m": 2, "s": -1, "rad": -1}, ()),
+    "N.m/rad": ({"kg": 1, "m": 2, "s": -2, "rad": -1}, ()),
+    "m/s2": ({"m": 1, "s": -2}, ()),
+    "H": ({"kg": 1, "m": 2, "s": -2, "A": -2}, (("mH", 1000.0),)),
+    "Ohm": ({"kg": 1, "m": 2, "s": -3, "A": -2}, ()),
+    "N.m/A": ({"kg": 1, "m": 2, "s": -2, "A": -1}, ()),
+    "V.s/rad": ({"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1}, ()),
+    "s": ({"s": 1}, ()),
+    "1/s": ({"s": -1}, ()),
 }
 
 
-# --- the FMU's identity and its serialized FMU states ---------------------------------------
-#
-# The bytes of fmi2SerializeFMUstate / fmi3SerializeFMUState, laid out as the native twins lay
-# theirs out (fmu_src/native/glue.c), all integers unsigned 32-bit little-endian:
-#   magic "FMUSTATE" | format version | payload code | GUID length | GUID (UTF-8) |
-#   payload length | payload | CRC-32 (zlib.crc32) of every byte before it
-# The GUID is the FMU's as its modelDescription has it (fmu_guid); the payload code says what
-# the payload is (here UTF-8 JSON of _get_fmu_state's dict; the native twins put a code of
-# their C data layout there). Deserialization checks, in this order: magic, length (cut
-# short or bytes after the state), checksum, format version, GUID (another FMU's state),
-# payload code, payload.
-STATE_MAGIC = b"FMUSTATE"
-STATE_FORMAT_VERSION = 1
-STATE_PAYLOAD_CODE = zlib.crc32(b"fingerfmu pythonfmu state: JSON of the state dict")
-_U32 = struct.Struct("<I")
-_STATE_FIXED = 8 + 4 * 5  # magic; version, payload code, GUID length, payload length, CRC
-_STATE_KEY = "__fmu__"  # the FMU's GUID, in the state dict itself (in-memory states too)
-_REFUSED_KEY = "__refused__"  # a state dict of refused bytes: why
-_LIVE: weakref.WeakSet = weakref.WeakSet()  # the slave objects of this FMU in the process
-_IDENTITY: dict[str, str] = {}
-
-
-def stable_guid(model_name: str, digest: str) -> str:
-    """The GUID of the FMU model_name built from sources of that digest (same sources, same
-    GUID): the build writes it (cosim.fmubuild), the slave works it out again (fmu_guid)."""
-    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"fingerfmu:{model_name}:{digest}")) + "}"
-
-
-def fmu_guid(model_name: str) -> str:
-    """The FMU's GUID (FMI 2.0) or instantiation token (FMI 3.0), as its modelDescription
-    has it. The build (cosim.fmubuild, cosim.fmubuild3) ships these sources as the package
-    `_<modelname>_<digest>` and writes stable_guid(modelIdentifier, digest): the slave reads
-    the digest back from its own package name. Outside an FMU (this module imported as
-    fmu_src.contract) there is no GUID: the identity is then the modelIdentifier and a
-    digest of the sources beside this file."""
-    known = _IDENTITY.get(model_name)
-    if known is not None:
-        return known
-    package = __name__.rpartition(".")[0]
-    prefix = f"_{model_name.lower()}_"
-    if package.startswith(prefix) and len(package) > len(prefix):
-        identity = stable_guid(model_name, package[len(prefix):])
-    else:
-        h = hashlib.sha256()
-        for path in sorted(Path(__file__).parent.glob("*.py")):
-            h.update(path.name.encode() + b"\0" + path.read_bytes())
-        identity = f"{model_name} (sources {h.hexdigest()[:16]})"
-    _IDENTITY[model_name] = identity
-    return identity
-
-
-def state_to_bytes(guid: str, state: dict) -> bytes:
-    """The serialized form of an FMU state dict of the FMU with that GUID."""
-    g = guid.encode("utf-8")
-    payload = json.dumps(state, separators=(",", ":")).encode("utf-8")
-    head = (STATE_MAGIC + _U32.pack(STATE_FORMAT_VERSION) + _U32.pack(STATE_PAYLOAD_CODE)
-            + _U32.pack(len(g)) + g + _U32.pack(len(payload)) + payload)
-    return head + _U32.pack(zlib.crc32(head))
-
-
-def _text(raw: bytes) -> str:
-    """Bytes read from a state, for a message: printable ASCII, at most 64 characters."""
-    text = "".join(chr(b) if 32 <= b < 127 else "?" for b in raw[:64])
-    return text + ("..." if len(raw) > 64 else "")
-
-
-def state_problem(guid: str, data: bytes) -> tuple[str | None, dict | None]:
-    """(what is wrong with data as a serialized state of the FMU with that GUID, None) or
-    (None, the state dict). Checks before decoding anything."""
-    n = len(data)
-    if n < 8 or data[:8] != STATE_MAGIC:
-        return f"the {n} bytes are not an FMU state of this FMU (bad magic)", None
-    if n < _STATE_FIXED:
-        return f"truncated: size {n}, at least {_STATE_FIXED} expected", None
-    glen = _U32.unpack_from(data, 16)[0]
-    if glen > n - _STATE_FIXED:
-        return f"truncated: size {n}, at least {_STATE_FIXED + glen} expected (cut short)", None
-    plen = _U32.unpack_from(data, 20 + glen)[0]
-    if plen > n - _STATE_FIXED - glen:
-        return f"truncated: size {n}, expected {_STATE_FIXED + glen + plen} (cut short)", None
-    total = _STATE_FIXED + glen + plen
-    if total != n:
-        return f"{n - total} bytes after the FMU state: size {n}, expected {total}", None
-    if zlib.crc32(data[:-4]) != _U32.unpack_from(data, n - 4)[0]:
-        return f"checksum mismatch: the {n} bytes were changed after serialization", None
-    version = _U32.unpack_from(data, 8)[0]
-    if version != STATE_FORMAT_VERSION:
-        return f"format version {version}, this FMU reads version {STATE_FORMAT_VERSION}", None
-    made_by = data[20:20 + glen]
-    if made_by != guid.encode("utf-8"):
-        return f"made by another FMU ({_text(made_by)}), this is {guid}", None
-    if _U32.unpack_from(data, 12)[0] != STATE_PAYLOAD_CODE:
-        return "made by a build of this FMU with another payload format", None
-    try:
-        state = json.loads(data[24 + glen:24 + glen + plen].decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as exc:  # cannot be after the checksum, but say so
-        return f"the payload is not a state of this FMU ({exc})", None
-    if not isinstance(state, dict) or state.get(_STATE_KEY) != guid:
-        return "the payload is not a state of this FMU", None
-    return None, state
-
-
-def not_allowed(function: str, state: str) -> str:
-    """The words for a call made in a state where FMI forbids it."""
-    return f"{function} is not allowed in state {state}"
-
-
 @dataclass(frozen=True)
-class FmiVersion:
-    """What differs in the words of the two FMI versions."""
-
-    prefix: str  # of the function names: "fmi2"
-    states: dict[str, str] = field(default_factory=dict)  # state -> its words in this version
-    types: dict[str, str] = field(default_factory=dict)  # contract type -> this version's type
-
-
-FMI2 = FmiVersion("fmi2", {s: s for s in FMI_STATES},
-                  {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"})
-# FMI 3.0 has no "step failed" state: a discarded step leaves the FMU in step mode with
-# terminateSimulation true; these FMUs then allow what FMI 2.0's step failed allows.
-FMI3 = FmiVersion("fmi3", {**{s: s for s in FMI_STATES}, STEP_COMPLETE: "step mode",
-                           STEP_FAILED: "step mode after a discarded step"},
-                  {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"})
-
-
-class ContractLogic:
-    """Registers the variables of a contract list, holds the FMI state machine and checks
-    every call against it; values live in plain attributes. Version-free: a subclass that
-    also derives from pythonfmu's Fmi2Slave or pythonfmu3's Fmi3Slave names its FMI version
-    (`fmi`), its status enum (`status`) and how a contract variable is registered
-    (`make_variable`)."""
-
-    variables: tuple[Var, ...] = ()
-    fmi: FmiVersion  # the FMI version's function prefix, state words and type names
-    status: type  # pythonfmu's Fmi2Status or pythonfmu3's Fmi3Status
-    model_name = ""  # the FMU's modelName and modelIdentifier
-
-    def __init__(self, **kwargs) -> None:
-        super().__init__(**kwargs)
-        if self.model_name:
-            self.modelName = self.model_name
-        self.time = 0.0  # s, the slave's current communication point
-        self.fmi_state = INSTANTIATED
-        self._start_given = False  # setup_experiment gave a start time (pythonfmu3 never calls it)
-        self._awaiting_start = False  # initialized without a start time, no step made yet
-        _LIVE.add(self)  # for the class methods the wrappers call (FMU state bytes)
-        self._dirty = True  # an input, parameter or the time changed since outputs were made
-        self._outputs: dict[str, float] = {}  # all outputs, made when first read after a change
-        self._real_out: dict[int, str] = {}  # value reference -> name, Real outputs
-        self._get: dict[str, dict[int, object]] = {t: {} for t in _CAST}  # type -> vr -> getter
-        self._set: dict[str, dict[int, object]] = {t: {} for t in _CAST}  # type -> vr -> setter
-        self._var_of: dict[int, Var] = {}
-        self._set_states: dict[int, frozenset[str]] = {}  # vr -> states Set* may change it
-        for v in self.variables:
-            attr = _attr(v.name)
-            if v.start is not None:
-                setattr(self, attr, _CAST[v.type](v.start))
-            var = self.make_variable(v, self._getter(v),
-                                     self._setter(v) if v.causality != "output" else None)
-            self.register_variable(var)
-            self._var_of[var.value_reference] = v
-            if v.type == "Real" and v.causality == "output":
-                self._real_out[var.value_reference] = v.name
-            else:
-                self._get[v.type][var.value_reference] = var.getter
-            if v.causality != "output":
-                self._set[v.type][var.value_reference] = var.setter
-            self._set_states[var.value_reference] = frozenset(allowed_set_states(v))
-        self._input_bounds = tuple(
-            (_attr(v.name), f"{v.name} = {{!r}}" + (f" {v.unit}" if v.unit else ""), v.bound)
-            for v in self.variables if v.causality == "input" and v.bound is not None)
-
-    def make_variable(self, v: Var, getter, setter):
-        """The pythonfmu variable object for contract variable v; subclasses."""
-        raise NotImplementedError
-
-    def register_variable(self, var, *args, **kwargs) -> None:
-        """pythonfmu's register_variable, with value references from 1: each is the
-        variable's 1-based position (interface.value_reference), as in the native twins.
-        pythonfmu numbers a variable len(self.vars): a placeholder entry makes that the
-        count so far + 1, and goes again."""
-        self.vars[-1] = None
-        try:
-            super().register_variable(var, *args, **kwargs)
-        finally:
-            del self.vars[-1]
-
-    def to_xml(self, model_options: dict[str, str] | None = None):
-        """pythonfmu's build reads start values through the getters before any FMI call
-        (the build then replaces the modelDescription it writes)."""
-        saved, self.fmi_state = self.fmi_state, INITIALIZATION_MODE
-        try:
-            return super().to_xml(model_options or {})
-        finally:
-            self.fmi_state = saved
-
-    # --- the state machine ------------------------------------------------------------------
-
-    def reject(self, message: str) -> NoReturn:
-        """Log message (Error) and refuse the call: pythonfmu answers Fatal."""
-        self.error(f"{self.instance_name}: {message}")
-        raise_in_fmu(self, FMICallRejected(f"{self.instance_name}: {message}"))
-
-    def _require(self, function: str) -> None:
-        """Refuse function (Fatal, nothing changed) unless the state allows it; function
-        is the name without the version prefix ("DoStep")."""
-        if self.fmi_state not in ALLOWED[function]:
-            self.reject(self.not_allowed(function))
-
-    def not_allowed(self, function: str) -> str:
-        """The words for function (no prefix) called in the current state."""
-        return not_allowed(self.fmi.prefix + function, self.fmi.states[self.fmi_state])
-
-    def setup_experiment(self, start_time: float, stop_time: float | None = None,
-                         tolerance: float | None = None) -> None:
-        """Start the slave's clock at start_time."""
-        self._require("SetupExperiment")
-        if not math.isfinite(start_time):
-            self.reject(f"{self.fmi.prefix}SetupExperiment: startTime = {start_time!r} is not finite")
-        self.time = float(start_time)
-        self._start_given = True
-        self._dirty = True
-
-    def enter_initialization_mode(self) -> None:
-        self._require("EnterInitializationMode")
-        self.fmi_state = INITIALIZATION_MODE
-
-    def invalid_parameter(self) -> str | None:
-        """The first parameter outside its bound or codes, as a message, or None."""
-        for v in self.variables:
-            if v.causality == "parameter" and v.type != "Boolean":
-                value = getattr(self, _attr(v.name))
-                problem = validity(v, value)
-                if problem is not None:
-                    return f"parameter {v.name} = {value!r} {problem}"
-        return None
-
-    def exit_initialization_mode(self) -> None:
-        self._require("ExitInitializationMode")
-        try:
-            problem = self.invalid_parameter()
-            if problem is not None:
-                raise ValueError(problem)
-            self.initialize()
-        except ValueError as exc:
-            self.fmi_state = FATAL
-            self.reject(str(exc))
-        self.fmi_state = STEP_COMPLETE
-        self._awaiting_start = not self._start_given
-
-    def initialize(self) -> None:
-        """Check what the bounds cannot (ValueError) and build the model; subclasses."""
-
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.fmi_state not in ALLOWED["DoStep"]:
-            # pythonfmu's least severe non-OK answer for a step is Discard
-            self.error(f"{self.instance_name}: {self.not_allowed('DoStep')}")
-            return False
-        if self._awaiting_start:
-            self._take_start_time(current_time)
-        ok = self.check_step(current_time, step_size) and self.check_inputs(current_time) \
-            and self.step(current_time, step_size)
-        self.fmi_state = STEP_COMPLETE if ok else STEP_FAILED
-        return ok
-
-    def _take_start_time(self, current_time: float) -> None:
-        """The first step after initialization when no start time was given (pythonfmu3 0.3.4
-        does not pass fmi3EnterInitializationMode's startTime to the slave): its
-        currentCommunicationPoint is the start time. Only that step, only a finite time."""
-        self._awaiting_start = False
-        if not math.isfinite(current_time) or current_time == self.time:
-            return
-        self.log(f"{self.instance_name}: no start time was given to the FMU: the first "
-                 f"{self.fmi.prefix}DoStep's currentCommunicationPoint = {current_time!r} is taken "
-                 f"as the start time", self.status.ok)
-        self.time = float(current_time)
-        self._dirty = True
-
-    def step(self, current_time: float, step_size: float) -> bool:
-        """One communication step from current_time, arguments and inputs checked."""
-        raise NotImplementedError
-
-    def terminate(self) -> None:
-        self._require("Terminate")
-        self.fmi_state = TERMINATED
-
-    def check_inputs(self, current_time: float) -> bool:
-        """Reject a step whose inputs break their bounds, naming the input and value."""
-        for attr, text, bound in self._input_bounds:
-            value = getattr(self, attr)
-            if bound.violation(value) is not None:
-                self.error(f"{self.instance_name}: input {text.format(value)} at t = {current_time!r}")
-                return False
-        return True
-
-    # --- Get* / Set* ----------------------------------------------------------------------
-    # pythonfmu's own methods look up and type-check every variable on every call; these go
-    # straight to the registered getters and setters, and check the state and the variable.
-
-    def _no_variable(self, function: str, kind: str, vr: int) -> NoReturn:
-        v = self._var_of.get(vr)
-        if v is None:
-            self.reject(f"{function}: no variable has value reference {vr}")
-        if v.type != kind:
-            types = self.fmi.types
-            self.reject(f"{function}: {v.name} (value reference {vr}) is of type {types[v.type]}, "
-                        f"not {types[kind]}")
-        self.reject(f"{function}: {v.name} is an output: it cannot be set")
-
-    def _getter_values(self, kind: str, vrs: list[int]) -> list:
-        function = f"{self.fmi.prefix}Get{self.fmi.types[kind]}"
-        if self.fmi_state not in ALLOWED["Get"]:
-            self.reject(not_allowed(function, self.fmi.states[self.fmi_state]))
-        getters = self._get[kind]
-        out_names = self._real_out if kind == "Real" else {}
-        values = []
-        outputs = None
-        for vr in vrs:
-            name = out_names.get(vr)
-            if name is not None:
-                if outputs is None:
-                    outputs = self.outputs()
-                values.append(outputs[name])
-                continue
-            get = getters.get(vr)
-            if get is None:
-                self._no_variable(function, kind, vr)
-            values.append(_CAST[kind](get()))
-        return values
-
-    def _set_values(self, kind: str, vrs: list[int], values: list) -> None:
-        function = f"{self.fmi.prefix}Set{self.fmi.types[kind]}"
-        if self.fmi_state not in ALLOWED["Set"]:
-            self.reject(not_allowed(function, self.fmi.states[self.fmi_state]))
-        setters = self._set[kind]
-        checked = []
-        for vr, value in zip(vrs, values):
-            set_value = setters.get(vr)
-            if set_value is None:
-                self._no_variable(function, kind, vr)
-            v = self._var_of[vr]
-            if self.fmi_state not in self._set_states[vr]:
-                if v.causality == "parameter" and self.fmi_state == STEP_COMPLETE:
-                    self.reject(f"{function}: parameter {v.name} is {v.fmi_variability}: it cannot "
-                                f"be set in state {self.fmi.states[self.fmi_state]} (only before "
-                                f"{self.fmi.prefix}ExitInitializationMode)")
-                self.reject(f"{function}: {v.name} cannot be set in state "
-                            f"{self.fmi.states[self.fmi_state]}")
-            if v.causality == "parameter" and self.fmi_state == STEP_COMPLETE:
-                problem = validity(v, value)  # a tunable parameter is checked as it is set
-                if problem is not None:
-                    self.reject(f"{function}: parameter {v.name} = {value!r} {problem}")
-            checked.append((set_value, value))
-        for set_value, value in checked:  # all or nothing
-            set_value(value)
-
-    def _getter(self, v: Var):
-        attr = _attr(v.name)
-        if v.causality == "output":
-            return lambda: self.output(v.name)
-        return lambda: getattr(self, attr)
-
-    def _setter(self, v: Var):
-        attr = _attr(v.name)
-        cast = _CAST[v.type]
-
-        def setter(value) -> None:
-            setattr(self, attr, cast(value))
-            self._dirty = True  # outputs depend on what was set
-
-        return setter
-
-    def output(self, name: str) -> float:
-        """Value of output `name` at the current time."""
-        return self.outputs()[name]
-
-    def outputs(self) -> dict[str, float]:
-        """All outputs for the inputs, parameters and time now, computed once per change."""
-        if self._dirty:
-            self._outputs = self._compute()
-            self._dirty = False
-        return self._outputs
-
-    def _compute(self) -> dict[str, float]:
-        """All outputs, by name."""
-        raise NotImplementedError
-
-    def _nan_outputs(self) -> dict[str, float]:
-        """Every output NaN: what a slave reports when its outputs cannot be computed."""
-        return dict.fromkeys(self._real_out.values(), math.nan)
-
-    # --- FMU state (Get/Set FMU state, serialization) --------------------------------------
-
-    # Attributes beyond the FMI variables that a step depends on; subclasses extend it.
-    state_attributes: tuple[str, ...] = ("time", "fmi_state", "_start_given", "_awaiting_start")
-
-    @classmethod
-    def fmu_guid(cls) -> str:
-        """The FMU's GUID / instantiation token as its modelDescription has it (contract.fmu_guid)."""
-        return fmu_guid(cls.model_name)
-
-    @classmethod
-    def _function_name(cls, name: str) -> str:
-        """An FMU-state function's name in this FMI version ("DeserializeFMUState")."""
-        if cls.fmi.prefix == "fmi2":
-            name = name.replace("FMUState", "FMUstate").replace("Deserialize", "DeSerialize")
-        return cls.fmi.prefix + name
-
-    def _get_fmu_state(self) -> dict:
-        """Everything a later step depends on: inputs, parameters and internal state, and
-        the FMU's GUID."""
-        self._require("GetFMUState")
-        state = {v.name: getattr(self, _attr(v.name)) for v in self.variables
-                 if v.causality != "output"}
-        for name in self.state_attributes:
-            value = getattr(self, name)
-            state["_" + name] = list(value) if isinstance(value, tuple) else value
-        state[_STATE_KEY] = self.fmu_guid()
-        return state
-
-    def _set_fmu_state(self, state: dict) -> None:
-        self._require("SetFMUState")
-        function = self._function_name("SetFMUState")
-        if not isinstance(state, dict):
-            self.reject(f"{function}: the FMU state given is not one of this FMU")
-        refused = state.get(_REFUSED_KEY)
-        if refused is not None:
-            self.reject(f"{function}: the FMU state given was refused by "
-                        f"{self._function_name('DeserializeFMUState')}: {refused}")
-        if state.get(_STATE_KEY) != self.fmu_guid():
-            made_by = state.get(_STATE_KEY)
-            self.reject(f"{function}: the FMU state given is of another FMU "
-                        f"({made_by if isinstance(made_by, str) else 'unknown'}), this is "
-                        f"{self.fmu_guid()}")
-        for v in self.variables:
-            if v.causality != "output":
-                setattr(self, _attr(v.name), state[v.name])
-        for name in self.state_attributes:
-            value = state["_" + name]
-            setattr(self, name, tuple(value) if isinstance(value, list) else value)
-        self.restored()
-        self.log(f"{self.instance_name}: {function}: the FMU state of t = {self.time!r} restored "
-                 f"(state {self.fmi.states[self.fmi_state]})", self.status.ok)
-
-    # pythonfmu 0.7.0 and pythonfmu3 0.3.4 call these two on the slave class, not on an
-    # instance (PySlaveInstance: PyObject_CallMethod(pClass_, ...)).
-
-    @classmethod
-    def _fmu_state_to_bytes(cls, state: dict) -> bytes:
-        if not isinstance(state, dict) or state.get(_REFUSED_KEY) is not None:
-            raise FMICallRejected(f"{cls._function_name('SerializeFMUState')}: the FMU state "
-                                  f"given is not one of {cls.model_name}")
-        return state_to_bytes(cls.fmu_guid(), state)
-
-    @classmethod
-    def _fmu_state_from_bytes(cls, data: bytes) -> dict:
-        """The state dict of bytes of _fmu_state_to_bytes, checked before anything is decoded
-        (state_problem). Bytes that are not a state of this FMU are refused with words: the
-        wrapper calls this on the class, not on the instance the host called, so the words
-        go to that instance's log when it is the only slave of this FMU in the process (it
-        must then be the caller): logged as an error, then raised (the wrapper answers
-        Fatal). With several, which one called cannot be known here, and raising would
-        release the caller's references twice (raise_in_fmu compensates for a known slave
-        only): the bytes then give a refused state, which fmi*SetFMUState refuses with the
-        words, on the instance it is given to."""
-        problem, state = state_problem(cls.fmu_guid(), bytes(data))
-        if problem is None:
-            return state
-        function = cls._function_name("DeserializeFMUState")
-        if sum(isinstance(s, cls) for s in _LIVE) > 1:
-            gc.collect()  # slaves the wrapper has released, still alive in reference cycles
-        callers = [s for s in _LIVE if isinstance(s, cls)]
-        if len(callers) == 1:
-            slave = callers[0]
-            message = f"{slave.instance_name}: {function}: {problem}"
-            slave.error(message)
-            raise_in_fmu(slave, FMICallRejected(message))
-        return {_REFUSED_KEY: problem}
-
-    def restored(self) -> None:
-        """Rebuild what follows from parameters after a state was set."""
-        self._dirty = True
-
-    def plant_parameters(self) -> model.FingerParameters:
-        """The plant parameters as currently set."""
-        return model.FingerParameters(**{n: getattr(self, n) for n in PLANT_PARAMETER_NAMES})
-
-    def error(self, msg: str) -> None:
-        """Log msg with Error status (category logStatusError)."""
-        self.log(msg, self.status.error)
-
-    # pythonfmu3's log() marks a message as debug (sent only with logging on); pythonfmu's
-    # has no such flag (its wrapper sends nothing with logging off)
-    debug_flag: dict = {}
-
-    def log(self, msg: str, status=None, category: str | None = None) -> None:
-        """Queue msg for the host, as pythonfmu's log does. A message with status OK is
-        debug logging: the wrapper sends it only as loggingOn and the categories of
-        fmi*SetDebugLogging say. Warnings, discards and errors always reach the host: they
-        are handed to its logger at once (HostLog.deliver, with the messages queued before
-        them), whatever loggingOn and the categories say; where the host's logger cannot be
-        reached, they stay queued for the wrapper, which filters them as it does."""
-        status = self.status.ok if status is None else status
-        if int(status) < ALWAYS_SENT:
-            super().log(msg, status, category, **self.debug_flag)
-            return
-        super().log(msg, status, category)
-        host_log = getattr(self, "host_log", None)
-        if host_log is not None:
-            host_log.deliver(self.log_queue)
-
-    def check_step(self, current_time: float, step_size: float) -> bool:
-        """Reject a wrong communication point or a step <= 0, logging both values."""
-        if not (step_size > 0.0 and math.isfinite(step_size)):
-            self.error(f"{self.instance_name}: communicationStepSize = {step_size!r} must be > 0")
-            return False
-        if not time_matches(current_time, self.time, step_size):
-            self.error(
-                f"{self.instance_name}: currentCommunicationPoint = {current_time!r} "
-                f"but the FMU is at t = {self.time!r}"
-            )
-            return False
-        return True
-
-
-class PlantLogic(ContractLogic):
-    """Finger + slider + DC motor; integrates the reduced plant with E held per step."""
-
-    description = PLANT_DESCRIPTION
-    variables = PLANT_VARIABLES
-    state_attributes = (*ContractLogic.state_attributes, "x", "_slack")
-
-    def __init__(self, **kwargs) -> None:
-        super().__init__(**kwargs)
-        self.x: tuple | None = None  # (theta1, omega1, tau_a) once initialized
-        self._model: model.ReducedModel | None = None
-        self._integrator: model.HeldVoltageIntegrator | None = None
-        self._slack = False  # the tendon is currently slack (one warning per episode)
-
-    # --- initialization -----------------------------------------------------------------
-
-    def _build(self) -> tuple[model.ReducedModel, tuple]:
-        m = model.ReducedModel(self.plant_parameters())
-        th0 = self.theta1_start
-        tau0 = m.equilibrium_torque(th0) if self.start_at_equilibrium else 0.0
-        return m, (th0, self.omega1_start, tau0)
-
-    def initialize(self) -> None:
-        if abs(self.theta1_start) > self.theta1_limit:
-            raise ValueError(
-                f"parameter theta1_start = {self.theta1_start!r} rad is beyond "
-                f"theta1_limit = {self.theta1_limit!r} rad"
-            )
-        self._model, self.x = self._build()
-        self._integrator = model.HeldVoltageIntegrator(self._model)
-        self._dirty = True
-        self._slack = self._model.tendon_tension(*self.x) < 0.0
-        if self._slack:
-            self.log(
-                f"tendon tension {self._model.tendon_tension(*self.x):.6g} N < 0 at the start "
-                f"t = {self.time:.6g} s: the taut-tendon assumption of the model is violated",
-                self.status.warning,
-            )
-
-    def restored(self) -> None:
-        super().restored()
-        if self.x is not None:
-            self._model = model.ReducedModel(self.plant_parameters())
-            self._integrator = model.HeldVoltageIntegrator(self._model)
-
-    # --- outputs --------------------------------------------------------------------------
-
-    def _compute(self) -> dict[str, float]:
-        """All outputs now (in initialization mode: from the start parameters)."""
-        if self.x is None:
-            if self.invalid_parameter() is not None:
-                # exitInitializationMode reports it with name and value; the outputs of an
-                # invalid model are NaN
-                return self._nan_outputs()
-            m, x = self._build()
-        else:
-            m, x = self._model, self.x
-        th, w, tau = x
-        p = m.p
-        return {
-            "theta1": th,
-            "omega1": w,
-            "tau_a": tau,
-            "theta2": (p.r1 / p.r2) * th,
-            "current": m.current(tau),
-            "tendon_tension": m.tendon_tension(th, w, tau),
-            "slider_x": p.r1 * th,
-        }
-
-    # --- stepping -------------------------------------------------------------------------
-
-    def step(self, current_time: float, step_size: float) -> bool:
-        nsub = self._integrator.substeps(step_size)
-        if nsub > model.MAX_SUBSTEPS:
-            self.log(
-                f"{self.instance_name}: communicationStepSize = {step_size!r} s needs {nsub} inner "
-                f"steps, more than the {model.MAX_SUBSTEPS} one {self.fmi.prefix}DoStep takes (at most "
-                f"{model.MAX_SUBSTEPS * self._integrator.max_substep:g} s): nothing integrated, "
-                f"the FMU stays at t = {self.time!r} s",
-                self.status.discard,
-            )
-            return False
-        x = self._integrator.step(self.x, self.E, step_size)
-        t_end = current_time + step_size
-        if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])) \
-                or abs(x[0]) > self.theta1_limit:
-            self.log(
-                f"plant diverged in the step to t = {t_end:.6g} s: "
-                f"theta1 = {x[0]!r} rad, omega1 = {x[1]!r} rad/s, tau_a = {x[2]!r} N.m "
-                f"(|theta1| bound theta1_limit = {self.theta1_limit!r} rad, E = {self.E!r} V)",
-                self.status.discard,
-            )
-            return False
-        self.x = x
-        self.time = t_end
-        # The outputs follow from the state alone (no feedthrough of E, fixed parameters)
-        self._outputs = self._compute()
-        self._dirty = False
-        tension = self._outputs["tendon_tension"]
-        if tension < 0.0 and not self._slack:
-            self.log(
-                f"tendon tension {tension:.6g} N < 0 at t = {t_end:.6g} s: "
-                "the taut-tendon assumption of the model is violated",
-                self.status.warning,
-            )
-        self._slack = tension < 0.0
-        return True
-
-
-class ControllerLogic(ContractLogic):
-    """Backstepping voltage controller; E is computed from the inputs at the same instant."""
-
-    description = CONTROLLER_DESCRIPTION
-    variables = CONTROLLER_VARIABLES
-    state_attributes = (*ContractLogic.state_attributes, "_saturated", "_warned_step",
-                        "_initialized")
-
-    def __init__(self, **kwargs) -> None:
-        super().__init__(**kwargs)
-        self._law: model.SampledLaw | None = None
-        self._model: model.ReducedModel | None = None
-        self._gains: model.ControllerGains | None = None
-        self._refset: model.ReferenceSettings | None = None
-        self._warned_step = False
-        self._saturated = False  # E is at the limit (one warning per episode)
-        self._initialized = False
-
-    def _settings(self):
-        gains = model.ControllerGains(self.lam, self.k1, self.k2, self.Ts, self.E_max)
-        refset = model.ReferenceSettings(
-            self.reference, self.step_amplitude, self.step_time, self.cubic_a2, self.cubic_a3
-        )
-        return gains, refset
-
-    def initialize(self) -> None:
-        self._setup(*self._settings(), self.plant_parameters())
-
-    def _setup(self, gains: model.ControllerGains, refset: model.ReferenceSettings,
-               p: model.FingerParameters) -> None:
-        self._gains, self._refset = gains, refset
-        self._model = model.ReducedModel(p)
-        self._law = model.SampledLaw(self._model, gains)
-        self._initialized = True
-        self._dirty = True
-
-    def restored(self) -> None:
-        super().restored()
-        if self._initialized:
-            self._setup(*self._settings(), self.plant_parameters())
-        else:
-            self._model = None
-
-    def _compute(self) -> dict[str, float]:
-        if self._model is None:  # initialization mode: from the current parameters
-            if self.invalid_parameter() is not None:
-                return self._nan_outputs()  # reported with name and value at exit
-            gains, refset = self._settings()
-            m = model.ReducedModel(self.plant_parameters())
-            return self._outputs_for(gains, refset, m, model.SampledLaw(m, gains))
-        return self._outputs_for(self._gains, self._refset, self._model, self._law)
-
-    def _outputs_for(
-        self, gains: model.ControllerGains, refset: model.ReferenceSettings,
-        m: model.ReducedModel, law: model.SampledLaw,
-    ) -> dict[str, float]:
-        """All outputs at the current time and inputs."""
-        x = (self.theta1, self.omega1, self.tau_a)
-        if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])):
-            bad = next(n for n, v in zip(("theta1", "omega1", "tau_a"), x) if not math.isfinite(v))
-            if self._model is not None:
-                self.error(f"{self.instance_name}: input {bad} = {getattr(self, bad)!r} at "
-                           f"t = {self.time!r}: E is NaN")
-            return self._nan_outputs()
-        external = _NO_REFERENCE if refset.kind != model.REFERENCE_EXTERNAL else model.Reference(
-            self.theta1_ref, self.dtheta1_ref, self.ddtheta1_ref, self.dddtheta1_ref
-        )
-        ref = model.reference(refset, self.time, external)
-        bt = model.backstepping_terms(m, gains, x, ref)
-        try:
-            code = model.code_of(model.Law, "law", self.law)
-            demand = model.demanded_voltage(code, m, gains, law, x, bt, refset, self.time, ref)
-        except (ValueError, ArithmeticError):  # a math function out of its range
-            demand = math.nan
-        if not math.isfinite(demand):
-            if self._model is not None:
-                self.error(f"{self.instance_name}: the control law gives no finite voltage at "
-                           f"t = {self.time!r} (E_demand = {demand!r}): E is NaN")
-            return self._nan_outputs()
-        limited = model.limit(demand, gains.E_max)
-        saturated = limited != demand
-        if saturated and not self._saturated and self._model is not None:
-            self.log(
-                f"voltage limited at t = {self.time:.6g} s: the law asks E = {demand:.6g} V, "
-                f"beyond E_max = {gains.E_max!r} V (output E_demand shows the demand)",
-                self.status.warning,
-            )
-        if self._model is not None:
-            self._saturated = saturated
-        return {
-            "E": limited,
-            "E_demand": demand,
-            "theta1_d": ref.theta,
-            "e": bt.e,
-            "s": bt.s,
-            "eta": bt.eta,
-            "x3d": bt.x3d,
-        }
-
-    def step(self, current_time: float, step_size: float) -> bool:
-        if not self._warned_step and not math.isclose(step_size, self.Ts, rel_tol=1e-9):
-            self.log(
-                f"{self.instance_name}: communication step {step_size!r} s differs from "
-                f"Ts = {self.Ts!r} s that law 2 holds the voltage for",
-                self.status.warning,
-            )
-            self._warned_step = True
-        self.time = current_time + step_size
-        self._dirty = True
-        return True
+class Var:
+    """One FMI scalar variable of the contract."""
+
+    name: str
+    type: str  # "Real", "Integer" or "Boolean"
+    causality: str  # "parameter", "input" or "output"
+    description: str
+    start: float | int | bool | None = None
+    unit: str | None = None
+    variability: str | None = None  # None: "fixed" for parameters, "continuous" else
+    depends: tuple[str, ...] = ()  # outputs: the inputs they depend on at an instant
+    init_depends: tuple[str, ...] = ()  # outputs: extra exact-initial variables at init
+    bound: Bound | None = None  # Real parameters and checked inputs: what values are valid
+    codes: type[IntEnum] | None = None  # Integer parameters: the registry of valid codes
+    derivative_of: str | None = None  # a state derivative (Model Exchange): of that state
+
+    @property
+    def min(self) -> float | int | None:
+        """The modelDescription's min (a strict lower bound is written as the bound)."""
+        if self.codes is not None:
+            return min(int(c) for c in self.codes)
+        return self.bound.lower if self.bound is not None else None
+
+    @property
+    def max(self) -> float | int | None:
+        """The modelDescription's max."""
+        if self.codes is not None:
+            return max(int(c) for c in self.codes)
+        return self.bound.upper if self.bound is not None else None
+
+    @property
+    def rule(self) -> str | None:
+        """The validity rule in words, as the description states it."""
+        if self.codes is not None:
+            return describe_codes(self.codes)
+        return self.bound.text() if self.bound is not None else None
+
+    @property
+    def full_description(self) -> str:
+        """The description with the validity rule appended, as written for hosts."""
+        return self.description if self.rule is None else f"{self.description} ({self.rule})"
+
+    @property
+    def display_unit(self) -> str | None:
+        """The unit's first display unit (deg for rad), or None."""
+        if self.unit is None:
+            return None
+        shown = UNITS[self.unit][1]
+        return shown[0][0] if shown else None
+
+    @property
+    def fmi_variability(self) -> str:
+        """FMI variability: fixed for parameters unless set, continuous for Reals."""
+        if self.variability is not None:
+            return self.variability
+        if self.causality == "parameter":
+            return "fixed"
+        return "continuous" if self.type == "Real" else "discrete"
+
+
+# Plant parameter units and descriptions, in FingerParameters' field order.
+_PLANT_PARAMS: dict[str, tuple[str, str]] = {
+    "m1": ("kg", "proximal link mass"),
+    "m2": ("kg", "distal link mass"),
+    "l1": ("m", "proximal link length"),
+    "l2": ("m", "distal link length"),
+    "r1": ("m", "proximal joint pulley radius"),
+    "r2": ("m", "distal joint pulley radius (theta2 = (r1/r2)*theta1)"),
+    "ra": ("m", "motor pulley radius"),
+    "J": ("kg.m2", "motor rotor inertia"),
+    "B": ("N.m.s/rad", "motor viscous damping"),
+    "m_slider": ("kg", "slider mass"),
+    "k_s1": ("N.m/rad", "proximal joint torsional spring stiffness"),
+    "k_s2": ("N.m/rad", "distal joint torsional spring stiffness"),
+    "g": ("m/s2", "gravity along -y in the finger plane (0 for a horizontal finger)"),
+    "L": ("H", "armature inductance"),
+    "Ra": ("Ohm", "armature resistance"),
+    "Kt": ("N.m/A", "motor torque constant"),
+    "Kb": ("V.s/rad", "back-EMF constant"),
+}
+assert tuple(_PLANT_PARAMS) == tuple(f.name for f in fields(FingerParameters))
+
+PLANT_PARAMETER_NAMES = tuple(_PLANT_PARAMS)
+_DEFAULT_PLANT = FingerParameters()
+
+
+def bound_of(cls: type, name: str) -> Bound:
+    """The bound a model parameter dataclass declares for its FMI variable `name`."""
+    return next(f.metadata["bound"] for f in fields(cls) if fmi_name(f) == name)
+
+
+def _plant_parameters(prefix: str = "") -> list[Var]:
+    return [
+        Var(name, "Real", "parameter", f"{prefix}{text}", getattr(_DEFAULT_PLANT, name), unit,
+            bound=bound_of(FingerParameters, name))
+        for name, (unit, text) in _PLANT_PARAMS.items()
+    ]
+
+
+# Which plant parameters each initial output depends on (through the initial state).
+_GEOMETRY = ("m1", "m2", "l1", "l2", "r1", "r2", "ra", "k_s1", "k_s2", "g")
+_START = ("theta1_start", "omega1_start", "start_at_equilibrium")
+_INIT_TAU = ("theta1_start", "start_at_equilibrium") + _GEOMETRY
+_ELECTRICAL = ("L", "Ra", "Kt", "Kb")  # enter the torque's rate only, not the tension
+# the tension and the acceleration: the start and the mechanics, not the electrics
+_INIT_TENSION = _START + tuple(n for n in PLANT_PARAMETER_NAMES if n not in _ELECTRICAL)
+
+THETA1_LIMIT_BOUND = Bound(lower=0.0, lower_strict=True, allow_inf=True)
+
+PLANT_VARIABLES: tuple[Var, ...] = (
+    Var("E", "Real", "input", "motor input voltage, held over the communication step", 0.0, "V",
+        bound=FINITE),
+    Var("theta1", "Real", "output", "proximal joint angle from the x axis", None, "rad",
+        init_depends=("theta1_start",)),
+    Var("omega1", "Real", "output", "proximal joint angular velocity", None, "rad/s",
+        init_depends=("omega1_start",)),
+    Var("tau_a", "Real", "output", "motor torque Kt*i", None, "N.m", init_depends=_INIT_TAU),
+    Var("theta2", "Real", "output", "distal joint angle relative to link 1", None, "rad",
+        init_depends=("theta1_start", "r1", "r2")),
+    Var("current", "Real", "output", "armature current", None, "A",
+        init_depends=_INIT_TAU + ("Kt",)),
+    Var("tendon_tension", "Real", "output",
+        "tendon tension f1 + f2; negative means the tendon would go slack", None, "N",
+        init_depends=_INIT_TENSION),
+    Var("slider_x", "Real", "output", "slider displacement r1*theta1", None, "m",
+        init_depends=("theta1_start", "r1")),
+    *_plant_parameters(),
+    Var("theta1_start", "Real", "parameter",
+        "initial proximal joint angle, within +-theta1_limit", 0.0, "rad", bound=FINITE),
+    Var("omega1_start", "Real", "parameter", "initial proximal joint velocity", 0.0, "rad/s",
+        bound=FINITE),
+    Var("start_at_equilibrium", "Boolean", "parameter",
+        "start with the motor torque that holds the finger at rest at theta1_start "
+        "(false: start with zero current)", True),
+    Var("theta1_limit", "Real", "parameter",
+        "joint-angle bound: a step that leaves |theta1| <= theta1_limit is discarded "
+        "(inf: only a non-finite state is; tunable between steps)",
+        math.pi, "rad", variability="tunable", bound=THETA1_LIMIT_BOUND),
+)
+
+# Model Exchange (the native plant): the continuous states are the outputs theta1, omega1,
+# tau_a; their derivatives are local variables, after all the variables above (so value
+# references of the co-simulation contract stay the same in every FMU). `depends`: the
+# states and inputs a derivative depends on; `init_depends`: what it depends on at init.
+PLANT_STATES = ("theta1", "omega1", "tau_a")
+# In Model Exchange the states are knowns too: the plant's outputs are made from these
+OUTPUT_STATE_DEPENDS = {
+    "theta1": ("theta1",), "omega1": ("omega1",), "tau_a": ("tau_a",), "theta2": ("theta1",),
+    "current": ("tau_a",), "tendon_tension": PLANT_STATES, "slider_x": ("theta1",),
+}
+STATE_NOMINALS = {"theta1": 1.0, "omega1": 10.0, "tau_a": 0.1}  # rad, rad/s, N.m
+PLANT_DERIVATIVES: tuple[Var, ...] = (
+    Var("der(theta1)", "Real", "local", "time derivative of theta1", None, "rad/s",
+        derivative_of="theta1", depends=("omega1",), init_depends=("omega1_start",)),
+    Var("der(omega1)", "Real", "local", "time derivative of omega1", None, "rad/s2",
+        derivative_of="omega1", depends=("theta1", "omega1", "tau_a"), init_depends=_INIT_TENSION),
+    Var("der(tau_a)", "Real", "local", "time derivative of tau_a (eq. 17)", None, "N.m/s",
+        derivative_of="tau_a", depends=("omega1", "tau_a", "E"),
+        init_depends=("omega1_start",) + _INIT_TAU + _ELECTRICAL),
+)
+
+_DEFAULT_GAINS = ControllerGains()
+DEFAULT_LAW = Law.SAMPLED
+_DEFAULT_REF = ReferenceSettings()
+_SENSORS = ("theta1", "omega1", "tau_a")
+_REF_INPUTS = ("theta1_ref", "dtheta1_ref", "ddtheta1_ref", "dddtheta1_ref")
+_CTRL_ALL_PARAMS = (
+    "lambda", "k1", "k2", *PLANT_PARAMETER_NAMES, "law", "Ts", "E_max",
+    "reference", "step_amplitude", "step_time", "cubic_a2", "cubic_a3",
+)
+_REF_PARAMS = ("reference", "step_amplitude", "step_time", "cubic_a2", "cubic_a3")
+_E_DEPENDS = _SENSORS + _REF_INPUTS
+# The demand before the limit: everything but the limit
+_DEMAND_PARAMS = tuple(n for n in _CTRL_ALL_PARAMS if n != "E_max")
+# eq. (23): the mechanical model, lambda, k1 and the reference; not the motor's electrics,
+# the law, Ts, k2 or the limit
+_X3D_PARAMS = ("lambda", "k1", *(n for n in PLANT_PARAMETER_NAMES if n not in _ELECTRICAL),
+               *_REF_PARAMS)
+
+CONTROLLER_VARIABLES: tuple[Var, ...] = (
+    Var("theta1", "Real", "input", "measured proximal joint angle", 0.0, "rad", bound=FINITE),
+    Var("omega1", "Real", "input", "measured proximal joint velocity", 0.0, "rad/s",
+        bound=FINITE),
+    Var("tau_a", "Real", "input", "measured motor torque", 0.0, "N.m", bound=FINITE),
+    Var("theta1_ref", "Real", "input", "external reference angle (reference = 0)", 0.0, "rad"),
+    Var("dtheta1_ref", "Real", "input", "first derivative of the external reference",
+        0.0, "rad/s"),
+    Var("ddtheta1_ref", "Real", "input", "second derivative of the external reference",
+        0.0, "rad/s2"),
+    Var("dddtheta1_ref", "Real", "input", "third derivative of the external reference",
+        0.0, "rad/s3"),
+    Var("E", "Real", "output", "motor voltage command, limited to +-E_max", None, "V",
+        depends=_E_DEPENDS, init_depends=_CTRL_ALL_PARAMS),
+    Var("E_demand", "Real", "output", "voltage the law asks for before the +-E_max limit",
+        None, "V", depends=_E_DEPENDS, init_depends=_DEMAND_PARAMS),
+    Var("theta1_d", "Real", "output", "reference angle in use", None, "rad",
+        depends=("theta1_ref",), init_depends=_REF_PARAMS),
+    Var("e", "Real", "output", "tracking error theta1 - theta1_d", None, "rad",
+        depends=("theta1", "theta1_ref"), init_depends=_REF_PARAMS),
+    Var("s", "Real", "output", "error surface de/dt + lambda*e", None, "rad/s",
+        depends=("theta1", "omega1", "theta1_ref", "dtheta1_ref"),
+        init_depends=("lambda",) + _REF_PARAMS),
+    Var("eta", "Real", "output", "error in virtual control tau_a - x3d", None, "N.m",
+        depends=_SENSORS + _REF_INPUTS[:3], init_depends=_X3D_PARAMS),
+    Var("x3d", "Real", "output", "virtual control, the desired motor torque (eq. 23)", None,
+        "N.m", depends=_SENSORS[:2] + _REF_INPUTS[:3], init_depends=_X3D_PARAMS),
+    Var("lambda", "Real", "parameter", "error surface slope", _DEFAULT_GAINS.lam, "1/s",
+        bound=bound_of(ControllerGains, "lambda")),
+    Var("k1", "Real", "parameter", "decay rate of s", _DEFAULT_GAINS.k1, "1/s",
+        bound=bound_of(ControllerGains, "k1")),
+    Var("k2", "Real", "parameter", "decay rate of eta (law 1)", _DEFAULT_GAINS.k2, "1/s",
+        bound=bound_of(ControllerGains, "k2")),
+    *_plant_parameters("controller model: "),
+    Var("law", "Integer", "parameter", "control law", int(DEFAULT_LAW), codes=Law),
+    Var("Ts", "Real", "parameter", "sampling period law 2 holds the voltage for",
+        _DEFAULT_GAINS.Ts, "s", bound=bound_of(ControllerGains, "Ts")),
+    Var("E_max", "Real", "parameter", "voltage limit", _DEFAULT_GAINS.E_max, "V",
+        bound=bound_of(ControllerGains, "E_max")),
+    Var("reference", "Integer", "parameter", "reference in use", int(_DEFAULT_REF.kind),
+        codes=ReferenceKind),
+    Var("step_amplitude", "Real", "parameter", "step reference amplitude",
+        _DEFAULT_REF.step_amplitude, "rad", bound=bound_of(ReferenceSettings, "step_amplitude")),
+    Var("step_time", "Real", "parameter", "step reference time", _DEFAULT_REF.step_time, "s",
+        bound=bound_of(ReferenceSettings, "step_time")),
+    Var("cubic_a2", "Real", "parameter", "cubic reference a2 in a2*t^2 + a3*t^3",
+        _DEFAULT_REF.cubic_a2, "rad/s2", bound=bound_of(ReferenceSettings, "cubic_a2")),
+    Var("cubic_a3", "Real", "parameter", "cubic reference a3 in a2*t^2 + a3*t^3",
+        _DEFAULT_REF.cubic_a3, "rad/s3", bound=bound_of(ReferenceSettings, "cubic_a3")),
+)
+
+PLANT_DESCRIPTION = (
+    "Two-link tendon-driven finger with slider and DC motor, reduced by the tendon "
+    "constraint theta1 = (r2/r1)*theta2; input: motor voltage held over each step"
+)
+CONTROLLER_DESCRIPTION = (
+    "Backstepping controller for the motor voltage of the tendon-driven finger "
+    "(law 1: the paper's eq. 31; law 2: sampled-data variant for a held voltage)"
+)
+
+
+# (startTime, stopTime, stepSize) [s] of both FMUs' DefaultExperiment
+DEFAULT_EXPERIMENT = (0.0, 10.0, 0.01)
+
+
+def variable(variables: tuple[Var, ...], name: str) -> Var:
+    """The contract variable `name` of a variable list."""
+    return next(v for v in variables if v.name == name)
+
+
+def validity(v: Var, value: float | int | bool) -> str | None:
+    """What is wrong with value for variable v in words ('must be > 0'), or None."""
+    if v.codes is not None:
+        return None if value in {int(c) for c in v.codes} else (
+            f"is not a known code ({describe_codes(v.codes)})")
+    if v.bound is not None:
+        return v.bound.violation(value)
+    return None
+
+
+# --- the FMI 2.0 co-simulation state machine (names shared by the Python and C FMUs) ------
+
+FMI_STATES = ("instantiated", "initialization mode", "step complete", "step failed",
+              "terminated", "error", "fatal")
+
+
+def allowed_set_states(v: Var) -> tuple[str, ...]:
+    """States in which fmi2Set* may change variable v (FMI 2.0, table of 4.2.4)."""
+    if v.causality == "output":
+        return ()
+    if v.causality == "input" or v.fmi_variability == "tunable":
+        return ("instantiated", "initialization mode", "step complete")
+    return ("instantiated", "initialization mode")

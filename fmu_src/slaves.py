@@ -1,6 +1,6 @@
 """pythonfmu slave classes: FingerPlant and BacksteppingController (FMI 2.0).
 
-The contract, the state machine and the checks are in fmu_src.contract, shared with the
+The contract, the state machine and the checks are in fmu_src.slave_logic, shared with the
 FMI 3.0 twins (fmu_src.slaves3); here is only what pythonfmu's FMI 2.0 API names: the
 base class, how a variable is registered, the get/set method names and the statuses.
 """
@@ -12,10 +12,12 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from .contract import (
+from .contract import DEFAULT_EXPERIMENT, Var
+from .pythonfmu_fixes import HostLog
+from .slave_logic import (
     ALLOWED as _ALLOWED,
 )
-from .contract import (
+from .slave_logic import (
     FATAL,
     FMI2,
     INITIALIZATION_MODE,
@@ -31,8 +33,6 @@ from .contract import (
     raise_in_fmu,
     time_matches,
 )
-from .interface import DEFAULT_EXPERIMENT, Var
-from .pythonfmu_fixes import HostLog
 
 __all__ = ["FATAL", "INITIALIZATION_MODE", "INSTANTIATED", "STEP_COMPLETE", "STEP_FAILED", "TERMINATED",
            "ALLOWED", "BacksteppingController", "FMICallRejected", "FingerPlant", "not_allowed",

@@ -1,6 +1,6 @@
 """pythonfmu3 slave classes: FingerPlant3 and BacksteppingController3 (FMI 3.0 twins).
 
-The contract, the state machine and the checks are in fmu_src.contract, shared with the
+The contract, the state machine and the checks are in fmu_src.slave_logic, shared with the
 FMI 2.0 classes (fmu_src.slaves); here is only what pythonfmu3's FMI 3.0 API names or
 answers differently: the base class, how a variable is registered (Float64, Int32,
 Boolean, and the independent variable time after the contract's variables), the get/set
@@ -18,7 +18,9 @@ from pythonfmu3.enums import Fmi3Causality, Fmi3Status, Fmi3Variability
 from pythonfmu3.fmi3slave import Fmi3StepResult
 from pythonfmu3.variables import Boolean, Float64, Int32, String
 
-from .contract import (
+from .contract import DEFAULT_EXPERIMENT, Var
+from .pythonfmu3_fixes import HostLog3
+from .slave_logic import (
     ALLOWED,
     FMI3,
     ContractLogic,
@@ -26,8 +28,6 @@ from .contract import (
     PlantLogic,
     not_allowed,
 )
-from .interface import DEFAULT_EXPERIMENT, Var
-from .pythonfmu3_fixes import HostLog3
 
 _TYPES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
 TIME = "time"  # FMI 3.0's independent variable

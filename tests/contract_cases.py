@@ -1,4 +1,4 @@
-"""Bad-input cases generated from the contract's bounds (fmu_src.interface), for every FMU.
+"""Bad-input cases generated from the contract's bounds (fmu_src.contract), for every FMU.
 
 One generator: for each parameter, the values its declared bound or codes exclude, with
 the words the FMU must answer them with, written here from the bound's meaning (not with
@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from fmu_src.interface import CONTROLLER_VARIABLES, PLANT_VARIABLES, Var
+from fmu_src.contract import CONTROLLER_VARIABLES, PLANT_VARIABLES, Var
 
 
 @dataclass(frozen=True)

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import pytest
 
-from cosim.connections import Connection
-from cosim.master import Get, Set, Source, VariableTypeError, VarInfo, plan_calls
+from cosim.master.connections import Connection
+from cosim.master.plan import Get, Set, Source, VariableTypeError, VarInfo, plan_calls
 
 
 def _vars(*rows):

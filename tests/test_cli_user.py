@@ -17,7 +17,7 @@ import pytest
 
 from cosim import cli
 from cosim.api import simulate
-from cosim.scenarios import run_scenario
+from cosim.studies.scenarios import run_scenario
 
 
 def _run(fmus, tmp_path, *extra: str) -> int:
@@ -159,7 +159,7 @@ def test_reference_and_cosim_csvs_share_names_and_units(fmus, tmp_path):
 
 
 def test_references_are_cached_by_all_they_depend_on(fmus, tmp_path, capsys):
-    from cosim import monolithic
+    from cosim.studies import monolithic
     from fmu_src import model
 
     setup = monolithic.Setup(reference=model.ReferenceSettings(kind=model.REFERENCE_STEP))
@@ -213,7 +213,7 @@ def test_python_api_in_a_few_lines(fmus, tmp_path):
 def test_ctrl_c_handler_does_not_raise_inside_the_loop():
     """The handler only sets the flag (a KeyboardInterrupt inside pythonfmu's code would
     become fmi2Fatal); a second Ctrl-C raises as usual."""
-    from cosim.interrupt import INTERRUPTED, deferred_sigint
+    from cosim.master.interrupt import INTERRUPTED, deferred_sigint
 
     try:
         with deferred_sigint():
@@ -250,7 +250,7 @@ def test_sweep_figures_are_drawn_against_what_was_varied(tmp_path):
     against lambda, and a settling panel only when some run settles."""
     import matplotlib.pyplot as plt
 
-    from cosim import sweep
+    from cosim.studies import sweep
 
     drawn = []
     real = plt.Figure.savefig

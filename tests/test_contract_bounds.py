@@ -17,9 +17,9 @@ from contract_cases import (
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
-from cosim.fmubuild import NATIVE_CONTROLLER_NAME, build_native
-from cosim.master import Slave
-from fmu_src.interface import CONTROLLER_VARIABLES, PLANT_VARIABLES
+from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, build_native
+from cosim.master.fmi2 import Slave
+from fmu_src.contract import CONTROLLER_VARIABLES, PLANT_VARIABLES
 
 HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
 

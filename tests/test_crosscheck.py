@@ -8,7 +8,7 @@ from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 from fmpy.util import read_csv, read_ref_opt_file
 
-from cosim.crosscheck import generate, simulate
+from cosim.build.crosscheck import generate, simulate
 
 
 @pytest.fixture(scope="module")

@@ -42,8 +42,8 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from cosim.fmubuild import NATIVE_CONTROLLER_NAME, build_native
-from cosim.master import Slave
+from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, build_native
+from cosim.master.fmi2 import Slave
 
 DELTA = 1e-4  # relative perturbation of a Real (absolute for |x| < 1)
 NOISE = 1e3 * 2.0 ** -52  # a change below this, relative to the output, is not a dependency

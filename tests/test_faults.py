@@ -17,8 +17,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.master import Slave
-from cosim.scenarios import run_scenario
+from cosim.master.fmi2 import Slave
+from cosim.studies.scenarios import run_scenario
 
 
 def _init(slave: Slave, values: dict) -> int:
@@ -180,7 +180,7 @@ def test_1000_lifecycles_keep_memory_flat(fmus):
     """instantiate, initialize, step, terminate, free: 1000 times; RSS growth < 8 MB.
 
     The growth is linear, not flat: about 1.3 kB per lifecycle measured in a plain process
-    before the FMI 3.0 twins shared the slave code (contract.py), 1.7 kB after, and up to
+    before the FMI 3.0 twins shared the slave code (slave_logic.py), 1.7 kB after, and up to
     5.2 kB inside pytest (pythonfmu 0.7.0 keeps a reference per instantiation, see
     test_python_versions.py); the bound catches a leak of the model or the integrator
     (tens of kB per lifecycle), not this one."""
@@ -301,7 +301,7 @@ def test_negative_gravity_is_a_valid_orientation(fmus):
 
 EXIT_CHECK = """
 import sys
-from cosim.scenarios import run_scenario
+from cosim.studies.scenarios import run_scenario
 run = run_scenario(sys.argv[1], sys.argv[2], "step", 2, stop_time=0.05, echo=None)
 print(run.result.status, len(run.result.recorder.rows))
 """
@@ -314,10 +314,10 @@ def test_a_process_that_ran_pythonfmu_fmus_exits_without_touching_freed_memory(f
     destructor that runs at exit after that state's static is destroyed (valgrind: "Invalid
     read ... finalizePythonInterpreter", in every process that loaded one; now and then an
     abort, "corrupted double-linked list", after a good run). The master releases it when it
-    frees a slave (cosim.master.release_embedded_python). Under valgrind, a child process
+    frees a slave (cosim.master.fmi2.release_embedded_python). Under valgrind, a child process
     runs the FMI 2.0 plant with the FMI 3.0 controller (both kinds of library) and exits:
     no error in that function. (Without the release the same run shows two.)"""
-    from cosim.fmubuild3 import build_fmu3
+    from cosim.build.fmi3 import build_fmu3
 
     controller3 = build_fmu3("BacksteppingController3", fmus["dir"])
     log = tmp_path / "valgrind.log"
@@ -337,7 +337,7 @@ def test_a_process_that_ran_pythonfmu_fmus_exits_without_touching_freed_memory(f
 _TWO_SLAVES = r"""
 import json, sys
 from fmpy.fmi1 import FMICallException
-from cosim.master import Slave
+from cosim.master.fmi2 import Slave
 plant, ctrl = Slave(sys.argv[1], "plant", None), Slave(sys.argv[2], "controller", None)
 plant.set_start_values({"m1": -1.0})
 plant.fmu.setupExperiment(startTime=0.0)
@@ -380,8 +380,8 @@ def test_each_fmi2_slave_keeps_its_own_messages_while_another_is_alive_or_gone(f
 _FOREIGN_PROXY = r"""
 import gc, json, sys
 import fmpy
-from cosim.scenarios import run_scenario
-from cosim.master import SlaveCache
+from cosim.studies.scenarios import run_scenario
+from cosim.master.slaves import SlaveCache
 cache = SlaveCache()
 first = run_scenario(sys.argv[1], sys.argv[2], "step", 2, stop_time=0.05, echo=None, cache=cache)
 # another user of fmpy's logger proxy in the process, its callback gone afterwards

@@ -3,7 +3,7 @@
 Twins: FingerPlant3 / BacksteppingController3 (pythonfmu3) and FingerPlantNative3 /
 BacksteppingControllerNative3 (fmi3_glue.c), from the same contract and the same model.
 The twin loops below are written here with fmpy's FMU2Slave and FMU3Slave, not with the
-master, so that the master's own FMI 3.0 path (cosim/fmi3.py) is tested against them.
+master, so that the master's own FMI 3.0 path (cosim/master/fmi3.py) is tested against them.
 """
 
 from __future__ import annotations
@@ -30,18 +30,11 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
-from cosim.fmi3 import Slave3
-from cosim.fmubuild import NATIVE_FMUS, build_native
-from cosim.fmubuild3 import (
-    FMUS3,
-    NATIVE3_FMUS,
-    build_fmu3,
-    build_native3,
-    fmi3_name,
-    model_description3,
-)
-from cosim.scenarios import run_scenario
-from fmu_src.interface import CONTROLLER_VARIABLES, PLANT_VARIABLES
+from cosim.build.fmi2 import NATIVE_FMUS, build_native
+from cosim.build.fmi3 import FMUS3, NATIVE3_FMUS, build_fmu3, build_native3, fmi3_name, model_description3
+from cosim.master.fmi3 import Slave3
+from cosim.studies.scenarios import run_scenario
+from fmu_src.contract import CONTROLLER_VARIABLES, PLANT_VARIABLES
 
 HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
 TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
@@ -283,7 +276,7 @@ def test_each_fmi3_pair_equals_its_fmi2_twin_bit_for_bit(fmi3, tmp_path, scenari
 
 @pytest.mark.parametrize("scenario", ["step", "cubic"])
 def test_the_master_runs_fmi3_and_mixed_pairs_as_the_fmi2_pair(fmi3, scenario):
-    """cosim's master on FMI 3.0 FMUs (cosim/fmi3.py) and on a mixture of versions gives
+    """cosim's master on FMI 3.0 FMUs (cosim/master/fmi3.py) and on a mixture of versions gives
     the FMI 2.0 pair's recording bit for bit; pythonfmu and pythonfmu3 FMUs share one
     interpreter in this process."""
     pairs = [("FingerPlant3", "BacksteppingController3"), ("FingerPlant", "BacksteppingController3"),
@@ -667,7 +660,7 @@ def test_fmu_state_restores_and_serializes_bit_for_bit(fmi3, name):
 
 _HOST = textwrap.dedent("""
     import ctypes, gc, json, sys
-    from cosim.fmi3 import Slave3
+    from cosim.master.fmi3 import Slave3
     from fmpy.fmi1 import FMICallException
 
     fmu, mode, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
@@ -765,8 +758,8 @@ def test_fmi3_sources_compile_without_warnings(tmp_path, cc, target, name):
     """fmi3_glue.c, glue.c and the model files: -Wall -Wextra -pedantic -Werror."""
     import fmpy
 
-    from cosim.fmubuild import compile_native, config_header
-    from cosim.fmubuild3 import FMI3_HEADERS, NATIVE_DIR
+    from cosim.build.fmi2 import compile_native, config_header
+    from cosim.build.fmi3 import FMI3_HEADERS, NATIVE_DIR
 
     if shutil.which(cc) is None:
         pytest.skip(f"{cc} is not installed (.ci/run installs it)")
@@ -838,9 +831,10 @@ def test_int32_and_boolean_variables_are_recorded_as_the_fmi2_pairs(fmi3, equili
     """The master's Integer and Boolean kinds through fmi3GetInt32 and fmi3GetBoolean (C
     bool, copied into the plan's fmi2Boolean staging array) and fmi3SetBoolean at start:
     the typed recording of the FMI 3.0 pair equals the FMI 2.0 pair's."""
-    from cosim.connections import CONTROLLER, PLANT, loop_connections
-    from cosim.master import Master, loaded
-    from cosim.recording import Recorder
+    from cosim.master.connections import CONTROLLER, PLANT, loop_connections
+    from cosim.master.loop import Master
+    from cosim.master.recording import Recorder
+    from cosim.master.slaves import loaded
 
     record = [(PLANT, "theta1"), (CONTROLLER, "law"), (PLANT, "start_at_equilibrium"),
               (CONTROLLER, "reference"), (CONTROLLER, "E")]

@@ -17,11 +17,11 @@ from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 from fmpy.ssp.ssd import read_ssd
 from fmpy.util import read_csv, read_ref_opt_file
 
+from cosim.build.crosscheck import generate, simulate
+from cosim.build.fmi3 import build_all3
 from cosim.cli import main
-from cosim.crosscheck import generate, simulate
-from cosim.fmubuild3 import build_all3
-from cosim.scenarios import start_values
-from cosim.ssp import SSD, export_ssp, run_ssp
+from cosim.studies.scenarios import start_values
+from cosim.studies.ssp import SSD, export_ssp, run_ssp
 
 
 def _same(a, b) -> bool:

@@ -15,10 +15,11 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
-from cosim import cli, monolithic
-from cosim.connections import AlgebraicLoopError, Connection, evaluation_order
-from cosim.master import Slave
-from cosim.scenarios import run_scenario
+from cosim import cli
+from cosim.master.connections import AlgebraicLoopError, Connection, evaluation_order
+from cosim.master.fmi2 import Slave
+from cosim.studies import monolithic
+from cosim.studies.scenarios import run_scenario
 from fmu_src import model
 
 
@@ -239,7 +240,7 @@ def test_builds_are_reproducible(fmus, tmp_path):
     import shutil
     import zipfile
 
-    from cosim.fmubuild import build_all, build_native
+    from cosim.build.fmi2 import build_all, build_native
 
     again = build_all(tmp_path)
     for first, second in zip((fmus["plant"], fmus["controller"]), again):

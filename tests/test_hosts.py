@@ -45,11 +45,11 @@ from hosts_support import (
     write_input_csv,
 )
 
-from cosim.crosscheck import plant_inputs
-from cosim.fmubuild import NATIVE_FMUS, build_native
-from cosim.fmubuild3 import FMUS3, NATIVE3_FMUS, build_fmu3, build_native3
-from cosim.scenarios import SCENARIOS, run_scenario
-from fmu_src.interface import PLANT_VARIABLES, variable
+from cosim.build.crosscheck import plant_inputs
+from cosim.build.fmi2 import NATIVE_FMUS, build_native
+from cosim.build.fmi3 import FMUS3, NATIVE3_FMUS, build_fmu3, build_native3
+from cosim.studies.scenarios import SCENARIOS, run_scenario
+from fmu_src.contract import PLANT_VARIABLES, variable
 
 HOSTS, WHY_SKIPPED = hosts_dir()
 pytestmark = pytest.mark.skipif(HOSTS is None, reason=WHY_SKIPPED)

@@ -16,9 +16,9 @@ import re
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from cosim.master import Slave
+from cosim.master.fmi2 import Slave
 from fmu_src import model
-from fmu_src.interface import CONTROLLER_VARIABLES, PLANT_VARIABLES, UNITS
+from fmu_src.contract import CONTROLLER_VARIABLES, PLANT_VARIABLES, UNITS
 
 # SI base units (and rad) of each unit symbol used, from their definitions
 _N = {"kg": 1, "m": 1, "s": -2}  # newton = kg·m/s²

@@ -8,8 +8,8 @@ import pytest
 from fmpy import read_model_description
 
 from cosim import cli
-from cosim.scenarios import run_scenario, start_values
-from cosim.ssp import export_ssp
+from cosim.studies.scenarios import run_scenario, start_values
+from cosim.studies.ssp import export_ssp
 
 libcosim = pytest.importorskip("libcosimpy")
 

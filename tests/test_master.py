@@ -11,9 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.connections import CONTROLLER, PLANT, loop_connections
-from cosim.master import Master, loaded
-from cosim.recording import Recorder
+from cosim.master.connections import CONTROLLER, PLANT, loop_connections
+from cosim.master.loop import Master
+from cosim.master.recording import Recorder
+from cosim.master.slaves import loaded
 
 RECORD = {
     PLANT: ["theta1", "E", "tendon_tension", "theta1_limit"],  # output, connected input, parameter
@@ -107,8 +108,8 @@ def test_kept_slaves_give_the_runs_of_fresh_ones(fmus):
     """A cache resets kept FMUs (fmi2Reset) for the next run: a run after a run with other
     controller parameters equals a run on freshly loaded FMUs, bit for bit, and so does
     the 200th reuse (pythonfmu re-creates the slave object at each reset)."""
-    from cosim.master import SlaveCache
-    from cosim.scenarios import run_scenario
+    from cosim.master.slaves import SlaveCache
+    from cosim.studies.scenarios import run_scenario
 
     def rows(**kw):
         run = run_scenario(fmus["plant"], fmus["controller"], "step", 2, stop_time=0.3,

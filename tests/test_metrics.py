@@ -1,4 +1,4 @@
-"""cosim.metrics.compute against known answers and against python-control's step_info.
+"""cosim.studies.metrics.compute against known answers and against python-control's step_info.
 
 The metrics decide the paper's acceptance (settling within 1.5 s, no overshoot, 0.01 deg
 on the cubic), so they are checked on signals whose answers are known in closed form:
@@ -33,8 +33,8 @@ import math
 import numpy as np
 import pytest
 
-from cosim import metrics
-from cosim.scenarios import run_scenario
+from cosim.studies import metrics
+from cosim.studies.scenarios import run_scenario
 
 DT = 0.01  # s, the co-simulation's communication step
 ROUNDING = 1e-12  # relative: a handful of double operations on values of order 1

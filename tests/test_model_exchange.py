@@ -20,12 +20,13 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
 from fmpy.validation import validate_fmu
 
-from cosim.fmi3 import Slave3, open_slave
-from cosim.fmubuild import build_native
-from cosim.fmubuild3 import build_native3
-from cosim.model_exchange import ModelExchangeStepper
+from cosim.build.fmi2 import build_native
+from cosim.build.fmi3 import build_native3
+from cosim.master.fmi3 import Slave3
+from cosim.master.model_exchange import ModelExchangeStepper
+from cosim.master.slaves import open_slave
 from fmu_src import model
-from fmu_src.interface import PLANT_DERIVATIVES, PLANT_STATES
+from fmu_src.contract import PLANT_DERIVATIVES, PLANT_STATES
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
                                 reason="no C compiler")
@@ -426,7 +427,7 @@ def test_a_model_exchange_fmu_written_apart_gives_its_known_answer(lag, tmp_path
 
 @pytest.fixture(scope="module")
 def native_controller(fmus):
-    from cosim.fmubuild import NATIVE_CONTROLLER_NAME
+    from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME
 
     return build_native(fmus["dir"], name=NATIVE_CONTROLLER_NAME)
 
@@ -435,7 +436,7 @@ def test_master_runs_the_plant_as_model_exchange_within_1e_7_rad(native, native_
     """The same plant through two integrators: fmi2DoStep's ETDRK4 and the master's CVode
     (relative tolerance 1e-10; measured: 1e-7 leaves 2.3e-6 rad, 1e-8 1.5e-8 rad, 1e-10
     1.1e-9 rad, which is what the co-simulation plant itself is off the exact solution)."""
-    from cosim.scenarios import run_scenario
+    from cosim.studies.scenarios import run_scenario
 
     cs = run_scenario(native, native_controller, "cubic", 2, echo=None)
     me = run_scenario(native, native_controller, "cubic", 2, echo=None, interface="me")
@@ -454,7 +455,7 @@ def test_the_fmi3_plant_as_model_exchange_gives_the_fmi2_plants_numbers(native, 
     """The same loop with the FMI 3.0 plant's Model Exchange interface: every recorded value
     equal to the FMI 2.0 plant's bit for bit (the same model and glue under both APIs, the
     same stepper), and so as close to the co-simulation plant."""
-    from cosim.scenarios import run_scenario
+    from cosim.studies.scenarios import run_scenario
 
     for scenario in ("step", "cubic"):
         a = run_scenario(native, native_controller, scenario, 2, echo=None, interface="me")
@@ -509,9 +510,10 @@ def test_a_loop_with_a_model_exchange_fmu_written_apart_has_its_known_answer(lag
     y_{k+1} = a*y_k + (1 - a)*u_k, a = exp(-h/T): a geometric sequence."""
     from pythonfmu import FmuBuilder
 
-    from cosim.connections import Connection
-    from cosim.master import Master, loaded
-    from cosim.recording import Recorder
+    from cosim.master.connections import Connection
+    from cosim.master.loop import Master
+    from cosim.master.recording import Recorder
+    from cosim.master.slaves import loaded
 
     script = tmp_path / "pcontroller.py"
     script.write_text(PROPORTIONAL)

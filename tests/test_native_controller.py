@@ -16,9 +16,9 @@ from fmpy import extract, read_model_description
 from fmpy.validation import validate_fmu
 
 from cosim import cli
-from cosim.fmubuild import NATIVE_CONTROLLER_NAME, NATIVE_NAME, WIN64_CC, build_natives
-from cosim.master import Slave
-from cosim.scenarios import run_scenario
+from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, NATIVE_NAME, WIN64_CC, build_natives
+from cosim.master.fmi2 import Slave
+from cosim.studies.scenarios import run_scenario
 
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
                                 reason="no C compiler")

@@ -24,8 +24,8 @@ import fmpy
 import pytest
 from fmpy import extract, read_model_description
 
-from cosim.fmubuild import NATIVE_FMUS, WIN64_CC, build_natives
-from cosim.fmubuild3 import NATIVE3_FMUS, build_natives3
+from cosim.build.fmi2 import NATIVE_FMUS, WIN64_CC, build_natives
+from cosim.build.fmi3 import NATIVE3_FMUS, build_natives3
 
 CC = shutil.which("cc") or shutil.which("gcc")
 pytestmark = pytest.mark.skipif(CC is None or shutil.which("nm") is None,

@@ -17,8 +17,8 @@ import sys
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from cosim.master import Slave
-from cosim.scenarios import run_scenario
+from cosim.master.fmi2 import Slave
+from cosim.studies.scenarios import run_scenario
 
 FAILURES = 100
 BAD_VALUES = (math.nan, math.inf, -math.inf, 0.0, -1.0)
@@ -26,8 +26,8 @@ BAD_VALUES = (math.nan, math.inf, -math.inf, 0.0, -1.0)
 CHILD = r'''
 import ctypes, gc, json, math, sys
 from fmpy.fmi1 import FMICallException
-from cosim.master import Slave
-from cosim.scenarios import run_scenario
+from cosim.master.fmi2 import Slave
+from cosim.studies.scenarios import run_scenario
 
 plant, controller, failures = sys.argv[1], sys.argv[2], int(sys.argv[3])
 bad_values = json.loads(sys.argv[4])

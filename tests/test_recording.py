@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from fmpy.util import write_csv as fmpy_write_csv
 
-from cosim import recording
-from cosim.metrics import Accumulator, Tracker, compute
-from cosim.plots import decimate, plot_run
-from cosim.recording import Recorder, expected_sizes, read_chunks, write_csv
+from cosim.master import recording
+from cosim.master.recording import Recorder, expected_sizes, read_chunks, write_csv
+from cosim.studies.metrics import Accumulator, Tracker, compute
+from cosim.studies.plots import decimate, plot_run
 
 
 def _feed(rec: Recorder, rows: int, check=None):
@@ -274,8 +274,8 @@ def test_plot_from_the_file_reads_it_in_chunks(tmp_path, monkeypatch):
             reads.append(len(chunk))
             yield chunk
 
-    monkeypatch.setattr("cosim.plots.read_chunks", counting)
-    monkeypatch.setattr("cosim.plots.READ_ROWS", 5000)
+    monkeypatch.setattr("cosim.studies.plots.read_chunks", counting)
+    monkeypatch.setattr("cosim.studies.plots.READ_ROWS", 5000)
     png = plot_run(path, "t", tmp_path / "run.png", max_points=1000)
     assert png.stat().st_size > 10_000
     assert sum(reads) == 30_000 and max(reads) <= 5000

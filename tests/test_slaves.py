@@ -7,7 +7,7 @@ import math
 import pytest
 
 from fmu_src import model
-from fmu_src.interface import CONTROLLER_VARIABLES, PLANT_VARIABLES
+from fmu_src.contract import CONTROLLER_VARIABLES, PLANT_VARIABLES
 from fmu_src.slaves import BacksteppingController, FingerPlant, FMICallRejected
 
 

@@ -25,11 +25,11 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.fmubuild import NATIVE_CONTROLLER_NAME, build_native
-from cosim.fmubuild3 import build_all3, build_native3, fmi3_name
-from cosim.master import release_embedded_python
-from cosim.scenarios import run_scenario, start_values
-from cosim.ssp import PARAMETER_SET, export_ssp, package_experiment, package_parameters
+from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, build_native
+from cosim.build.fmi3 import build_all3, build_native3, fmi3_name
+from cosim.master.fmi2 import release_embedded_python
+from cosim.studies.scenarios import run_scenario, start_values
+from cosim.studies.ssp import PARAMETER_SET, export_ssp, package_experiment, package_parameters
 
 HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
 STEPS = 1000  # 10 s at 0.01 s
@@ -108,7 +108,7 @@ def _mapped_libraries() -> set[str]:
 
 class _ReleasePythonFMUs:
     """Release the embedded Python of the pythonfmu libraries a foreign host loaded (as
-    cosim's master does for its own, cosim.master.release_embedded_python), once the host
+    cosim's master does for its own, cosim.master.fmi2.release_embedded_python), once the host
     has freed its instances: pythonfmu 0.7.0 and pythonfmu3 0.3.4 otherwise free it at exit
     after its static is gone."""
 
@@ -169,7 +169,7 @@ def test_both_parameter_sets_carry_one_name_and_the_scenario(cases):
 def test_run_ssp_sets_a_boolean_parameter_to_false(fmus, tmp_path):
     """cosim's own reader takes the bindings typed: `start_at_equilibrium = false` in the
     package is false in the plant (it was true when the text went through bool())."""
-    from cosim.ssp import run_ssp
+    from cosim.studies.ssp import run_ssp
 
     off = {"plant": {"start_at_equilibrium": False}}
     values = start_values("cubic", 2, None, off)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cosim.master import Slave
+from cosim.master.fmi2 import Slave
 
 H = 0.01
 

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import pytest
 
-from cosim.scenarios import run_scenario
-from cosim.sweep import (
+from cosim.studies.scenarios import run_scenario
+from cosim.studies.sweep import (
     TIMEOUTS,
     FmuFile,
     RunSpec,

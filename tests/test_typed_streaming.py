@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from cosim import cli
-from cosim.connections import CONTROLLER, PLANT, Connection, loop_connections
-from cosim.fmubuild import build_native
-from cosim.master import Master, VariableTypeError, loaded
-from cosim.recording import Recorder, _fmt_bytes, expected_sizes
-from cosim.scenarios import run_scenario
+from cosim.build.fmi2 import build_native
+from cosim.master.connections import CONTROLLER, PLANT, Connection, loop_connections
+from cosim.master.loop import Master
+from cosim.master.plan import VariableTypeError
+from cosim.master.recording import Recorder, _fmt_bytes, expected_sizes
+from cosim.master.slaves import loaded
+from cosim.studies.scenarios import run_scenario
 
 STEPS = 20
 

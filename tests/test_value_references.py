@@ -16,9 +16,9 @@ from xml.etree import ElementTree
 import pytest
 from fmpy import read_model_description
 
-from cosim.fmubuild import NATIVE_FMUS, model_description
-from cosim.fmubuild3 import NATIVE3_FMUS, build_all3, model_description3
-from fmu_src import interface
+from cosim.build.fmi2 import NATIVE_FMUS, model_description
+from cosim.build.fmi3 import NATIVE3_FMUS, build_all3, model_description3
+from fmu_src import contract
 from fmu_src.slaves import BacksteppingController, FingerPlant
 from fmu_src.slaves3 import BacksteppingController3, FingerPlant3
 
@@ -92,9 +92,9 @@ def test_fmi2_and_fmi3_twins_share_every_value_reference(descriptions, tmp_path)
 @pytest.mark.parametrize("cls", [FingerPlant, BacksteppingController, FingerPlant3, BacksteppingController3])
 def test_slaves_register_the_value_references_the_descriptions_name(cls):
     slave = cls(instance_name="s")
-    variables = interface.PLANT_VARIABLES if "Plant" in cls.__name__ else interface.CONTROLLER_VARIABLES
+    variables = contract.PLANT_VARIABLES if "Plant" in cls.__name__ else contract.CONTROLLER_VARIABLES
     registered = {v.name: v.value_reference for v in slave.vars.values()}
-    expected = {v.name: interface.value_reference(i) for i, v in enumerate(variables)}
+    expected = {v.name: contract.value_reference(i) for i, v in enumerate(variables)}
     if cls in (FingerPlant3, BacksteppingController3):
-        expected["time"] = interface.value_reference(len(variables))
+        expected["time"] = contract.value_reference(len(variables))
     assert registered == expected

@@ -2,7 +2,7 @@
  *
  * The Python twin is FingerPlant in fmu_src/slaves.py; the equations and the integrator
  * are in finger_model.c, ported from fmu_src/model.py. Value references come from
- * config.h, which the build writes from fmu_src/interface.py.
+ * config.h, which the build writes from fmu_src/contract.py.
  */
 #include <math.h>
 #include <string.h>

@@ -2,7 +2,7 @@
  *
  * In the manner of the FMI Reference FMUs: the model file holds only the equations (one
  * calculate_values behind a dirty flag, initialize, do_step); the glue, driven by the
- * variable table the build writes from fmu_src/interface.py (config.h), holds the state
+ * variable table the build writes from fmu_src/contract.py (config.h), holds the state
  * machine, the checks of calls and values, logging and the FMI functions.
  */
 #ifndef MODEL_H

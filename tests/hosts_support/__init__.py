@@ -149,7 +149,7 @@ def fmpy_run(fmu: Path, inputs: np.ndarray, stop_time: float, step: float,
     from fmpy.fmi2 import FMU2Slave
     from fmpy.fmi3 import FMU3Slave
 
-    from cosim.master import release_embedded_python
+    from cosim.master.fmi2 import release_embedded_python
 
     md = read_model_description(str(fmu))
     fmi3 = md.fmiVersion.startswith("3")

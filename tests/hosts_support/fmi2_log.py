@@ -5,7 +5,7 @@ proxy (fmpy.logging.addLoggerProxy) formats them in C, but it keeps one logger f
 process, the last one given to it. A logger per instance therefore sends every instance's
 messages to the last instance made (and, once that one is gone, to a freed callback). So a
 test instance uses the process's one FMI 2.0 logger, the project master's router
-(cosim.master.FMI2_LOGGER), with a componentEnvironment of its own that names its log:
+(cosim.master.fmi2.FMI2_LOGGER), with a componentEnvironment of its own that names its log:
 master slaves and test instances in the same process share that one logger, and each
 message lands in the log of the instance that sent it.
 """
@@ -23,7 +23,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from cosim.master import FMI2_LOGGER, forget_log_target, register_log_target
+from cosim.master.fmi2 import FMI2_LOGGER, forget_log_target, register_log_target
 
 
 def _text(b: bytes | None) -> str:

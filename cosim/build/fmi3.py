@@ -3,7 +3,7 @@
 The FMI 3.0 twins carry the same variables (names, units with display units, bounds,
 descriptions, causality, variability, initial), the same output and initial dependencies,
 DefaultExperiment and log categories as the FMI 2.0 FMUs, written here by an FMI 3.0
-writer from fmu_src.interface. The native plant offers Model Exchange beside co-
+writer from fmu_src.contract. The native plant offers Model Exchange beside co-
 simulation, as its FMI 2.0 twin does (states, nominals, derivatives and their
 dependencies). fmpy's own modelDescription template (fmpy/templates/modelDescription.xml)
 writes Float64 variables only, without units, bounds, display units or dependencies, so it
@@ -29,11 +29,11 @@ from pathlib import Path
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
 
-from fmu_src import interface
-from fmu_src.contract import stable_guid
-from fmu_src.interface import UNITS, Var
+from fmu_src import contract
+from fmu_src.contract import UNITS, Var
+from fmu_src.slave_logic import stable_guid
 
-from .fmubuild import (
+from .fmi2 import (
     FMUS,
     LOG_CATEGORIES,
     NATIVE_DIR,
@@ -119,12 +119,12 @@ def model_description3(
     cats = SubElement(root, "LogCategories")
     for name, text in LOG_CATEGORIES3.items():
         SubElement(cats, "Category", {"name": name, "description": text})
-    start, stop, step = interface.DEFAULT_EXPERIMENT
+    start, stop, step = contract.DEFAULT_EXPERIMENT
     SubElement(root, "DefaultExperiment", {
         "startTime": repr(start), "stopTime": repr(stop), "stepSize": repr(step),
     })
     mv = SubElement(root, "ModelVariables")
-    vr_of = {v.name: interface.value_reference(i) for i, v in enumerate(variables)}
+    vr_of = {v.name: contract.value_reference(i) for i, v in enumerate(variables)}
     for v in variables:
         attrs = {
             "name": v.name,
@@ -139,8 +139,8 @@ def model_description3(
             attrs["unit"] = v.unit
             if v.display_unit is not None:
                 attrs["displayUnit"] = v.display_unit
-        if model_exchange and v.name in interface.STATE_NOMINALS:
-            attrs["nominal"] = _fmt3(interface.STATE_NOMINALS[v.name])
+        if model_exchange and v.name in contract.STATE_NOMINALS:
+            attrs["nominal"] = _fmt3(contract.STATE_NOMINALS[v.name])
         if v.derivative_of is not None:  # FMI 3.0: the state's value reference
             attrs["derivative"] = str(vr_of[v.derivative_of])
         if v.min is not None:
@@ -151,8 +151,8 @@ def model_description3(
             attrs["start"] = _fmt3(v.start)
         SubElement(mv, FMI3_TYPES[v.type], attrs)
     # FMI 3.0 declares the independent variable: last, so that its value reference too is
-    # its position (interface.value_reference)
-    SubElement(mv, "Float64", {"name": TIME, "valueReference": str(interface.value_reference(len(variables))),
+    # its position (contract.value_reference)
+    SubElement(mv, "Float64", {"name": TIME, "valueReference": str(contract.value_reference(len(variables))),
                                "description": "simulation time", "causality": "independent",
                                "variability": "continuous", "unit": "s"})
     ms = SubElement(root, "ModelStructure")
@@ -250,7 +250,7 @@ def build_natives3(out_dir: Path, cc: str | None = None) -> list[Path]:
 
 # --- pythonfmu3 twins: the same contract logic under the FMI 3.0 API ---------------------
 
-SOURCE_FILES3 = ("__init__.py", "model.py", "interface.py", "contract.py", "slaves3.py",
+SOURCE_FILES3 = ("__init__.py", "model.py", "contract.py", "slave_logic.py", "slaves3.py",
                  "pythonfmu_fixes.py", "pythonfmu3_fixes.py")
 FMUS3 = {fmi3_name(name): spec for name, spec in FMUS.items()}
 

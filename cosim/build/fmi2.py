@@ -1,7 +1,7 @@
 """Builds the FingerPlant and BacksteppingController FMUs with pythonfmu.
 
 pythonfmu packs the slave class; this module then replaces its modelDescription.xml by
-one written from fmu_src.interface (units, descriptions, variability, real output and
+one written from fmu_src.contract (units, descriptions, variability, real output and
 initial dependencies, DefaultExperiment), which validates with fmpy. Each FMU carries
 its model code as a package whose name is unique to that FMU and that source version,
 because all pythonfmu FMUs in one process share one interpreter and import by name.
@@ -10,7 +10,6 @@ because all pythonfmu FMUs in one process share one interpreter and import by na
 from __future__ import annotations
 
 import hashlib
-import math
 import shutil
 import subprocess
 import tempfile
@@ -21,17 +20,19 @@ from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
 
 import fmu_src
-from fmu_src import interface
-from fmu_src.contract import stable_guid
-from fmu_src.interface import UNITS, Var
+from fmu_src import contract
+from fmu_src.contract import UNITS, Var
+from fmu_src.slave_logic import stable_guid
+
+from .cheader import LOG_CATEGORIES, config_header
 
 SOURCE_DIR = Path(fmu_src.__file__).parent
-SOURCE_FILES = ("__init__.py", "model.py", "interface.py", "contract.py", "slaves.py",
+SOURCE_FILES = ("__init__.py", "model.py", "contract.py", "slave_logic.py", "slaves.py",
                 "pythonfmu_fixes.py")
 
 FMUS = {
-    "FingerPlant": (interface.PLANT_VARIABLES, interface.PLANT_DESCRIPTION),
-    "BacksteppingController": (interface.CONTROLLER_VARIABLES, interface.CONTROLLER_DESCRIPTION),
+    "FingerPlant": (contract.PLANT_VARIABLES, contract.PLANT_DESCRIPTION),
+    "BacksteppingController": (contract.CONTROLLER_VARIABLES, contract.CONTROLLER_DESCRIPTION),
 }
 
 # The script pythonfmu loads. pythonfmu 0.7.0 evaluates this file again in the module's
@@ -48,15 +49,6 @@ ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
 __all__ = ["{model}"]
 '''
 
-LOG_CATEGORIES = {
-    "logStatusWarning": "Log messages with fmi2Warning status.",
-    "logStatusDiscard": "Log messages with fmi2Discard status.",
-    "logStatusError": "Log messages with fmi2Error status.",
-    "logStatusFatal": "Log messages with fmi2Fatal status.",
-    "logAll": "Log all messages.",
-}
-
-
 def source_digest() -> str:
     """Short hash of what goes into an FMU (model sources, this builder, the pythonfmu
     version), part of the in-FMU package name."""
@@ -66,6 +58,7 @@ def source_digest() -> str:
     for name in SOURCE_FILES:
         h.update((SOURCE_DIR / name).read_bytes())
     h.update(Path(__file__).read_bytes())
+    h.update((Path(__file__).parent / "cheader.py").read_bytes())
     h.update(pythonfmu_version.encode())
     return h.hexdigest()[:10]
 
@@ -97,7 +90,7 @@ def model_structure(variables: tuple[Var, ...], model_exchange: bool
     def sort(names) -> tuple[str, ...]:
         return tuple(sorted(set(names), key=order.__getitem__))
 
-    outputs = [(v, sort((*v.depends, *(interface.OUTPUT_STATE_DEPENDS.get(v.name, ())
+    outputs = [(v, sort((*v.depends, *(contract.OUTPUT_STATE_DEPENDS.get(v.name, ())
                                        if model_exchange else ())))) for v in outs]
     derivatives = [(v, sort(v.depends)) for v in ders]
     initial = []
@@ -167,7 +160,7 @@ def model_description(
     cats = SubElement(root, "LogCategories")
     for name, text in LOG_CATEGORIES.items():
         SubElement(cats, "Category", {"name": name, "description": text})
-    start, stop, step = interface.DEFAULT_EXPERIMENT
+    start, stop, step = contract.DEFAULT_EXPERIMENT
     SubElement(root, "DefaultExperiment", {
         "startTime": repr(start), "stopTime": repr(stop), "stepSize": repr(step),
     })
@@ -176,7 +169,7 @@ def model_description(
     for i, v in enumerate(variables):
         attrs = {
             "name": v.name,
-            "valueReference": str(interface.value_reference(i)),
+            "valueReference": str(contract.value_reference(i)),
             "description": v.full_description,
             "causality": v.causality,
             "variability": v.fmi_variability,
@@ -191,8 +184,8 @@ def model_description(
                 tattrs["displayUnit"] = v.display_unit
         if v.derivative_of is not None:
             tattrs["derivative"] = str(index[v.derivative_of])
-        if model_exchange and v.name in interface.STATE_NOMINALS:
-            tattrs["nominal"] = _fmt(interface.STATE_NOMINALS[v.name])
+        if model_exchange and v.name in contract.STATE_NOMINALS:
+            tattrs["nominal"] = _fmt(contract.STATE_NOMINALS[v.name])
         if v.min is not None:
             tattrs["min"] = _fmt(v.min)
         if v.max is not None:
@@ -290,14 +283,14 @@ class NativeSpec:
 _COMMON_HEADERS = ("model.h", "glue.h", "visibility.h", "finger_model.h", "finger_parameters.h")
 NATIVE_FMUS: dict[str, NativeSpec] = {
     "FingerPlantNative": NativeSpec(
-        interface.PLANT_VARIABLES + interface.PLANT_DERIVATIVES,
-        interface.PLANT_DESCRIPTION + " (native C implementation, no Python; co-simulation and "
+        contract.PLANT_VARIABLES + contract.PLANT_DERIVATIVES,
+        contract.PLANT_DESCRIPTION + " (native C implementation, no Python; co-simulation and "
         "Model Exchange)",
         ("fmi2_glue.c", "glue.c", "finger_model.c", "finger_plant.c"),
         (*_COMMON_HEADERS, "finger_plant.h"), "finger_plant.h", model_exchange=True),
     "BacksteppingControllerNative": NativeSpec(
-        interface.CONTROLLER_VARIABLES,
-        interface.CONTROLLER_DESCRIPTION + " (native C implementation, no Python)",
+        contract.CONTROLLER_VARIABLES,
+        contract.CONTROLLER_DESCRIPTION + " (native C implementation, no Python)",
         ("fmi2_glue.c", "glue.c", "finger_model.c", "backstepping.c", "backstepping_controller.c"),
         (*_COMMON_HEADERS, "backstepping.h", "backstepping_controller.h"),
         "backstepping_controller.h"),
@@ -305,10 +298,10 @@ NATIVE_FMUS: dict[str, NativeSpec] = {
 # The FMI call floor of a native pair for the benchmark: the glue with no equations
 _TRIVIAL_HEADERS = ("model.h", "glue.h", "visibility.h", "trivial_model.h")
 TRIVIAL_NATIVE: dict[str, NativeSpec] = {
-    "TrivialPlantNative": NativeSpec(interface.PLANT_VARIABLES, "no equations (benchmark floor)",
+    "TrivialPlantNative": NativeSpec(contract.PLANT_VARIABLES, "no equations (benchmark floor)",
                                      ("fmi2_glue.c", "glue.c", "trivial_model.c"),
                                      _TRIVIAL_HEADERS, "trivial_model.h"),
-    "TrivialControllerNative": NativeSpec(interface.CONTROLLER_VARIABLES,
+    "TrivialControllerNative": NativeSpec(contract.CONTROLLER_VARIABLES,
                                           "no equations (benchmark floor)",
                                           ("fmi2_glue.c", "glue.c", "trivial_model.c"),
                                           _TRIVIAL_HEADERS, "trivial_model.h"),
@@ -322,104 +315,15 @@ WIN64_CC = "x86_64-w64-mingw32-gcc"
 C_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-pedantic")
 
 
-def _c_double(x: float) -> str:
-    if math.isnan(x):
-        return "NAN"
-    if math.isinf(x):
-        return "INFINITY" if x > 0 else "(-INFINITY)"
-    return repr(float(x))
-
-
-def _c_string(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
-def _c_ident(name: str) -> str:
-    """A C identifier for a variable name: der(theta1) -> der_theta1."""
-    return name.replace("(", "_").replace(")", "").replace(".", "_")
-
-
-def config_header(variables: tuple[Var, ...], guid: str, data_header: str,
-                  model_exchange: bool = False) -> str:
-    """config.h of a native FMU: the variable table (names, types, causality, variability,
-    start, bounds, units, codes), the GUID, the log categories and the integrator's limits,
-    all written from fmu_src (the C code has no list of its own)."""
-    from fmu_src import model
-
-    flag = {"min": "VAR_HAS_MIN", "max": "VAR_HAS_MAX", "strict": "VAR_MIN_STRICT",
-            "inf": "VAR_ALLOW_INF", "checked": "VAR_CHECKED", "codes": "VAR_CODES"}
-
-    def row(v: Var) -> str:
-        flags = []
-        if v.bound is not None or v.codes is not None:
-            flags.append(flag["checked"])
-        if v.codes is not None:
-            flags += [flag["codes"], flag["min"], flag["max"]]
-        elif v.bound is not None:
-            if v.bound.lower is not None:
-                flags.append(flag["min"])
-            if v.bound.upper is not None:
-                flags.append(flag["max"])
-            if v.bound.lower_strict:
-                flags.append(flag["strict"])
-            if v.bound.allow_inf:
-                flags.append(flag["inf"])
-        start = float(v.start) if v.start is not None else math.nan
-        lo, hi = v.min, v.max
-        codes = model.describe_codes(v.codes) if v.codes is not None else ""
-        return ("    {" + ", ".join([
-            _c_string(v.name), f"'{v.type[0]}'", f"'{v.causality[0]}'", f"'{v.fmi_variability[0]}'",
-            _c_double(start), _c_double(lo if lo is not None else math.nan),
-            _c_double(hi if hi is not None else math.nan), " | ".join(flags) or "0",
-            _c_string(v.unit or ""), _c_string(codes)]) + "}")
-
-    cats = list(LOG_CATEGORIES)
-    lines = [
-        "/* Written by cosim/fmubuild.py from fmu_src/interface.py: do not edit. */",
-        "#ifndef CONFIG_H",
-        "#define CONFIG_H",
-        "#include <math.h>",
-        f'#define MODEL_GUID "{guid}"',
-        f'#define MODEL_DATA_HEADER "{data_header}"',
-        f"#define N_VARS {len(variables) + 1} /* the table's rows: value references 1..N_VARS-1 */",
-        f"#define MAX_SUBSTEP {model.MAX_SUBSTEP!r}",
-        f"#define MAX_SUBSTEPS {model.MAX_SUBSTEPS}",
-        f"#define N_LOG_CATEGORIES {len(cats)}",
-        "#define LOG_CATEGORY_NAMES {" + ", ".join(_c_string(c) for c in cats) + "}",
-        f"#define LOG_CATEGORY_LIST {_c_string(', '.join(cats))}",
-    ]
-    assert cats[-1] == "logAll"
-    # value reference = 1-based position (interface.value_reference); row 0 of the table is
-    # a placeholder that no value reference names
-    assert interface.value_reference(0) == 1
-    lines += [f"#define VR_{_c_ident(v.name)} {interface.value_reference(i)}"
-              for i, v in enumerate(variables)]
-    ders = [v for v in variables if v.derivative_of is not None]
-    lines.append(f"#define HAS_MODEL_EXCHANGE {1 if model_exchange else 0}")
-    lines.append(f"#define N_STATES {len(ders)}")
-    if ders:
-        lines.append("#define STATE_VRS {" + ", ".join(f"VR_{d.derivative_of}" for d in ders) + "}")
-        lines.append("#define DERIVATIVE_VRS {" + ", ".join(f"VR_{_c_ident(d.name)}" for d in ders)
-                     + "}")
-        lines.append("#define STATE_NOMINALS {" + ", ".join(
-            repr(interface.STATE_NOMINALS[d.derivative_of]) for d in ders) + "}")
-    lines.append("/* the variable table, by value reference (VarInfo of model.h) */")
-    lines.append("#define VAR_TABLE { \\")
-    lines.append('    {"", 0, 0, 0, 0.0, NAN, NAN, 0, "", ""}, /* value reference 0: none */ \\')
-    lines += [row(v) + ", \\" for v in variables]
-    lines.append("}")
-    lines.append("#endif")
-    return "\n".join(lines) + "\n"
-
-
 def native_digest(spec: NativeSpec) -> str:
     """Hash of what a native FMU is built from: its C sources, the contract, this builder."""
     h = hashlib.sha256()
     for name in spec.sources + spec.headers:
         h.update((NATIVE_DIR / name).read_bytes())
-    for name in ("interface.py", "model.py"):
+    for name in ("contract.py", "model.py"):
         h.update((SOURCE_DIR / name).read_bytes())
     h.update(Path(__file__).read_bytes())
+    h.update((Path(__file__).parent / "cheader.py").read_bytes())
     h.update(repr(spec.variables).encode())
     return h.hexdigest()[:16]
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from .recording import READ_ROWS, npy_layout, read_chunks
+from cosim.master.recording import READ_ROWS, npy_layout, read_chunks
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402

@@ -66,7 +66,7 @@ def _declare_dependencies(fmu: Path, feedthrough: bool) -> None:
     import zipfile
     from xml.etree import ElementTree
 
-    from .fmubuild import _replace_in_zip
+    from cosim.build.fmi2 import _replace_in_zip
 
     with zipfile.ZipFile(fmu) as z:
         root = ElementTree.fromstring(z.read("modelDescription.xml"))
@@ -108,7 +108,7 @@ def _peak_memory(fn) -> float:
 
 def trivial_native_pair(out_dir: Path) -> tuple[Path, Path] | None:
     """Native plant and controller stand-ins: the generic glue with no equations."""
-    from .fmubuild import TRIVIAL_NATIVE, build_native
+    from cosim.build.fmi2 import TRIVIAL_NATIVE, build_native
 
     try:
         return tuple(build_native(out_dir, name=n, win64=False, spec=spec)
@@ -205,7 +205,7 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
 def master_costs(plant: Path, controller: Path, rounds: int = 20000) -> str:
     """The master's own cost: one step of the loop, and one FMI call through it, measured
     on the native pair (C calls that take well under a microsecond)."""
-    from .master import loaded
+    from cosim.master.slaves import loaded
 
     with loaded({"plant": str(plant), "controller": str(controller)}, echo=None) as slaves:
         p = slaves["plant"]
@@ -235,12 +235,17 @@ INTEGRATOR = {"step", "_linear_part", "_matrix_functions", "_etd_weights", "_phi
               "voltage_gain"}
 LAW = {"voltage", "_s_after", "backstepping_terms", "reference", "reference_ahead", "limit",
        "paper_law"}
+def _in_master(filename: str) -> bool:
+    """Whether filename is one of the master's modules (recording aside)."""
+    return "cosim/master/" in filename and not filename.endswith("recording.py")
+
+
 FMI_DISPATCH = {"get_real", "set_real", "setter", "<lambda>", "_checked", "outputs", "output"}
 GROUPS = (
     ("FMI calls (ctypes, pythonfmu, get/set)",
-     lambda f, fmu, n: (f.endswith("cosim/master.py") and n in {"read", "write", "step"})
+     lambda f, fmu, n: (_in_master(f) and n in {"read", "write", "step"})
      or (fmu is not None and (f.endswith("fmi2slave.py")
-                              or (f.endswith(("slaves.py", "contract.py")) and n in FMI_DISPATCH)))),
+                              or (f.endswith(("slaves.py", "slave_logic.py")) and n in FMI_DISPATCH)))),
     ("plant integrator", lambda f, fmu, n: fmu == "plant" and f.endswith("model.py")
      and n in INTEGRATOR),
     ("plant model equations", lambda f, fmu, n: fmu == "plant" and f.endswith("model.py")),
@@ -251,8 +256,8 @@ GROUPS = (
     ("controller model equations", lambda f, fmu, n: fmu == "controller"
      and f.endswith("model.py")),
     ("slave checks and bookkeeping", lambda f, fmu, n: fmu is not None),
-    ("master loop", lambda f, fmu, n: f.endswith("cosim/master.py")),
-    ("recording", lambda f, fmu, n: f.endswith("cosim/recording.py")),
+    ("master loop", lambda f, fmu, n: _in_master(f)),
+    ("recording", lambda f, fmu, n: f.endswith("cosim/master/recording.py")),
 )
 
 
@@ -285,7 +290,7 @@ def profile_report(plant: Path, controller: Path, per_step_us: float | None = No
 
     def group_of(func: tuple) -> str | None:
         filename, _, name = func
-        if filename.endswith("cosim/master.py") and name not in loop_funcs:
+        if _in_master(filename) and name not in loop_funcs:
             return None  # loading and initialization, not the stepping loop
         fmu = _fmu_of(filename)
         for group, match in GROUPS:

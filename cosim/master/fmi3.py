@@ -16,7 +16,6 @@ import ctypes
 import dataclasses
 from collections.abc import Callable
 
-from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import (
     FMU3Model,
@@ -27,7 +26,8 @@ from fmpy.fmi3 import (
     fmi3Warning,
 )
 
-from .master import Slave, VarInfo
+from .fmi2 import Slave
+from .plan import VarInfo
 
 _DISCARD = 2
 _FMI2_TYPES = {"Float64": "Real", "Int32": "Integer"}  # the call plan's kinds
@@ -38,20 +38,6 @@ def ssp_type(fmi_type: str) -> str:
     """The SSP 1.0 connector and parameter type of an FMI 2.0 or 3.0 variable type (SSP 1.0
     knows FMI 2.0's names: FMI 3.0's Float64 and Int32 are its Real and Integer)."""
     return _FMI2_TYPES.get(fmi_type, fmi_type)
-
-
-def fmi_version(filename: str) -> str:
-    """The fmiVersion of an FMU ("2.0", "3.0")."""
-    return read_model_description(str(filename)).fmiVersion
-
-
-def open_slave(filename: str, instance_name: str, echo: Callable[[str], None] | None = print,
-               prefer: str = "cs") -> Slave:
-    """A Slave for an FMI 2.0 FMU, a Slave3 for an FMI 3.0 one (prefer: the interface,
-    "cs" or "me", of an FMU that offers both)."""
-    if fmi_version(filename).startswith("3"):
-        return Slave3(filename, instance_name, echo, prefer)
-    return Slave(filename, instance_name, echo, prefer)
 
 
 class Slave3(Slave):

@@ -4,7 +4,7 @@ modelDescription before anything runs.
 The name is the contract name (a name map applies, as for the connections); the value is
 read by the variable's type (Real, Integer or Enumeration, Boolean), must lie within the
 declared min and max, and, for a variable of this project's contract, within its bound or
-codes (fmu_src.interface: strict bounds and codes that a modelDescription cannot state).
+codes (fmu_src.contract: strict bounds and codes that a modelDescription cannot state).
 """
 
 from __future__ import annotations
@@ -14,13 +14,12 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from fmu_src import interface
-
-from .connections import CONTROLLER, PLANT, fmu_name
+from cosim.master.connections import CONTROLLER, PLANT, fmu_name
+from fmu_src import contract
 
 ROLES = (PLANT, CONTROLLER)
-_CONTRACT = {PLANT: {v.name: v for v in interface.PLANT_VARIABLES},
-             CONTROLLER: {v.name: v for v in interface.CONTROLLER_VARIABLES}}
+_CONTRACT = {PLANT: {v.name: v for v in contract.PLANT_VARIABLES},
+             CONTROLLER: {v.name: v for v in contract.CONTROLLER_VARIABLES}}
 
 
 class SettingError(ValueError):
@@ -91,9 +90,9 @@ def check_sets(items: list[str] | None, fmus: dict[str, str | Path],
         if v.max is not None and value > float(v.max):
             raise SettingError(f"--set {item}: {role}.{fname} = {value!r} is above its max "
                                f"{v.max} (declared by the FMU)")
-        contract = _CONTRACT.get(role, {}).get(name)
-        if contract is not None and v.causality == "parameter" and contract.type != "Boolean":
-            problem = interface.validity(contract, value)
+        declared = _CONTRACT.get(role, {}).get(name)
+        if declared is not None and v.causality == "parameter" and declared.type != "Boolean":
+            problem = contract.validity(declared, value)
             if problem is not None:
                 raise SettingError(f"--set {item}: {role}.{fname} = {value!r} {problem}")
         out[role][name] = value

@@ -8,12 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.master.connections import CONTROLLER, PLANT, fmu_name, load_name_map, loop_connections
+from cosim.master.loop import Master, RunResult
+from cosim.master.recording import CHUNK_ROWS, MEMORY_BYTES, Recorder
+from cosim.master.slaves import SlaveCache, loaded
 from fmu_src import model
 
-from .connections import CONTROLLER, PLANT, fmu_name, load_name_map, loop_connections
-from .master import Master, RunResult, SlaveCache, loaded
 from .metrics import Metrics, Tracker
-from .recording import CHUNK_ROWS, MEMORY_BYTES, Recorder
 
 SCENARIOS = {"step": model.REFERENCE_STEP, "cubic": model.REFERENCE_CUBIC}
 PLANT_RECORD = ("E", "theta1", "omega1", "tau_a", "theta2", "current", "tendon_tension",

@@ -52,11 +52,11 @@ from pathlib import Path
 
 from distributed import WorkerPlugin
 
-from fmu_src.interface import PLANT_PARAMETER_NAMES
+from cosim.master.interrupt import INTERRUPTED
+from cosim.master.slaves import SlaveCache
+from fmu_src.contract import PLANT_PARAMETER_NAMES
 from fmu_src.model import FingerParameters
 
-from .interrupt import INTERRUPTED
-from .master import SlaveCache
 from .scenarios import run_scenario
 
 # Dask's timeouts: asyncio.TimeoutError, which is TimeoutError only from Python 3.11 on

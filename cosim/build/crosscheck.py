@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.studies.scenarios import run_scenario
 from fmu_src import model
-
-from .scenarios import run_scenario
 
 VERSION = "0.1.0"
 START, STOP, STEP = 0.0, 10.0, 0.01

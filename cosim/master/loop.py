@@ -1,0 +1,227 @@
+"""Stepping of FMI 2.0 co-simulation slaves with fmpy: instantiate, initialize, step (FMI 3.0
+slaves: cosim.master.fmi3, mixed with FMI 2.0 ones as the FMUs are).
+
+Time is t_k = t0 + k*h, computed, never accumulated. At each communication point the
+connections are evaluated in the order their declared dependencies allow
+(Gauss-Seidel: outputs without feedthrough first, then outputs that depend on inputs
+set at that same point), then every slave steps to t_k + h. The Jacobi option reads all
+outputs before setting any input, as a master that steps all FMUs at once does; it adds
+one step of delay through a direct-feedthrough FMU.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import time as _time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    fmi2Boolean,
+    fmi2Integer,
+    fmi2Real,
+)
+
+from .connections import Connection, evaluation_order
+from .fmi2 import Slave, claim_fmi2_logger
+from .interrupt import INTERRUPTED
+from .plan import CallPlan, Get, Set, plan_calls
+from .recording import Recorder
+
+PROGRESS_STEPS = 2000  # communication steps between two looks at the clock
+PROGRESS_EVERY = 5.0  # s of wall time between two progress reports
+
+
+@dataclass
+class RunResult:
+    """What a co-simulation run produced."""
+
+    recorder: Recorder
+    status: str  # "ok" or "failed"
+    message: str = ""
+    wall_time: float = 0.0  # s
+    steps: int = 0
+    order: list[Connection] = field(default_factory=list)
+
+
+class Master:
+    """Couples slaves through connections and steps them at t_k = t0 + k*h."""
+
+    def __init__(
+        self,
+        slaves: dict[str, Slave],
+        connections: list[Connection],
+        step_size: float,
+        start_time: float = 0.0,
+        stop_time: float = 10.0,
+        scheme: str = "gauss-seidel",
+    ) -> None:
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            raise ValueError(f"step_size = {step_size!r} must be > 0")
+        if not (stop_time > start_time):
+            raise ValueError(f"stop_time = {stop_time!r} must be > start_time = {start_time!r}")
+        if scheme not in ("gauss-seidel", "jacobi"):
+            raise ValueError(f"scheme = {scheme!r} must be 'gauss-seidel' or 'jacobi'")
+        self.slaves = slaves
+        self.h = step_size
+        self.t0 = start_time
+        self.tf = stop_time
+        self.scheme = scheme
+        n = round((stop_time - start_time) / step_size)
+        if not math.isclose(start_time + n * step_size, stop_time, rel_tol=1e-9, abs_tol=1e-12):
+            raise ValueError(
+                f"stop_time - start_time = {stop_time - start_time!r} is not a multiple of "
+                f"step_size = {step_size!r}"
+            )
+        self.n_steps = n
+        for c in connections:
+            slaves[c.src].vr(c.src_var)
+            slaves[c.dst].vr(c.dst_var)
+        self._vars = {name: {v: s.variable(v) for v in s.vars} for name, s in slaves.items()}
+        self._feed = {name: s.feedthrough() for name, s in slaves.items()}
+        self.order = evaluation_order(connections, self._feed) if scheme == "gauss-seidel" \
+            else list(connections)
+        self._exchange = self._calls(self.plan({}))[0]  # also checks the connections' types
+
+    def plan(self, record: Mapping[str, Sequence[str]]) -> CallPlan:
+        """The call plan of a communication point recording `record` (see plan_calls)."""
+        return plan_calls(self._vars, self._feed, self.order, record, self.scheme)
+
+    def _calls(self, plan: CallPlan
+               ) -> tuple[Callable[[], None], Callable[[], None], dict[str, ctypes.Array]]:
+        """The plan's calls on staging arrays made once: the exchange, the extra gets of
+        a recorded point, and the staging arrays by kind."""
+        ctype = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+        staging = {kind: (ctype[kind] * n)() for kind, n in plan.sizes if n}
+
+        def view(kind: str, offset: int, n: int) -> ctypes.Array:
+            return (ctype[kind] * n).from_buffer(staging[kind], offset * ctypes.sizeof(ctype[kind]))
+
+        def made(op: Get | Set) -> Callable[[], None]:
+            slave = self.slaves[op.slave]
+            buf = view(op.kind, op.offset, len(op.vrs))
+            return (slave.reader if isinstance(op, Get) else slave.writer)(op.kind, op.vrs, buf)
+
+        calls = [made(op) for op in plan.exchange]
+        extra = [made(op) for op in plan.recording]
+
+        def exchange() -> None:
+            for call in calls:
+                call()
+
+        def read_recorded() -> None:
+            for call in extra:
+                call()
+
+        return exchange, read_recorded, staging
+
+    def initialize(self, start_values: dict[str, dict[str, float | int | bool]]) -> None:
+        """Set start values, enter initialization, exchange once, exit initialization."""
+        claim_fmi2_logger()
+        for name, s in self.slaves.items():
+            with s.calling():
+                s.setup_experiment(self.t0, self.tf)
+                s.set_start_values(start_values.get(name, {}))
+        for s in self.slaves.values():
+            with s.calling():
+                s.enter_initialization_mode()
+        self._exchange()
+        for s in self.slaves.values():
+            with s.calling():
+                s.fmu.exitInitializationMode()
+            s.initialized = True
+            s.after_initialization(self.t0)
+
+    def recorded_rows(self, output_interval: int = 1) -> int:
+        """Rows a full run records: every output_interval-th point and the last one."""
+        return self.n_steps // output_interval + 1 + (1 if self.n_steps % output_interval else 0)
+
+    def run(self, record: Mapping[str, Sequence[str]] | Sequence[tuple[str, str]],
+            recorder: Recorder,
+            start_values: dict[str, dict[str, float | int | bool]] | None = None,
+            output_interval: int = 1,
+            progress: Callable[[float, float], None] | None = None) -> RunResult:
+        """Initialize, step to stop_time and record every output_interval-th
+        communication point (and the last); stop at the first non-OK status, or at the
+        next point after an interrupt (cosim.interrupt: status "interrupted", rows kept).
+
+        `record` is {slave: [variable, ...]} or [(slave, variable), ...], in the order of
+        the recorder's columns. Names and types are checked before any FMI call.
+        `progress(t, wall)` is called every PROGRESS_EVERY seconds of wall time."""
+        if not (isinstance(output_interval, int) and output_interval >= 1):
+            raise ValueError(f"output_interval = {output_interval!r} must be an integer >= 1")
+        pairs = [(s, v) for s, vs in record.items() for v in vs] if isinstance(record, Mapping) \
+            else [tuple(p) for p in record]
+        grouped: dict[str, list[str]] = {}
+        for s, v in pairs:
+            if s not in self.slaves:
+                raise KeyError(f"record: no slave named '{s}' (variable {v!r})")
+            grouped.setdefault(s, []).append(v)
+        plan = self.plan(grouped)
+        position = {p: j for j, p in enumerate((s, v) for s, vs in grouped.items() for v in vs)}
+        sources = [plan.sources[position[p]] for p in pairs]
+        if len(sources) != len(recorder.columns) - 1:
+            raise ValueError(f"{len(sources)} recorded variables for {len(recorder.columns) - 1} "
+                             f"recorder columns {recorder.columns[1:]}")
+        exchange, read_recorded, staging = self._calls(plan)
+        steppers = [s.stepper() for s in self.slaves.values()]
+        record_row = recorder.open(
+            [src.kind for src in sources],
+            {kind: np.ctypeslib.as_array(buf) for kind, buf in staging.items()},
+            [src.index for src in sources], self.recorded_rows(output_interval))
+        if plan.recording:
+            def observe(t: float) -> None:
+                read_recorded()
+                record_row(t)
+        else:
+            observe = record_row
+        result = RunResult(recorder, "ok", order=self.order)
+        wall = _time.perf_counter()
+        k = 0
+        t = self.t0
+        n = self.n_steps
+        phase = "initialization"
+        interrupted = INTERRUPTED.is_set
+        next_look = PROGRESS_STEPS
+        last_report = wall
+        try:
+            self.initialize(start_values or {})
+            phase = "stepping"
+            for k in range(n + 1):
+                t = self.t0 + k * self.h
+                exchange()
+                if k % output_interval == 0 or k == n:
+                    observe(t)
+                if k == n:
+                    break
+                if interrupted():
+                    result.status = "interrupted"
+                    result.message = (f"interrupted at t = {t:.6g} s of {self.tf:.6g} s: the rows "
+                                      "up to there are kept")
+                    break
+                if k == next_look:  # a look at the clock now and then, not every step
+                    next_look += PROGRESS_STEPS
+                    now = _time.perf_counter()
+                    if progress is not None and now - last_report >= PROGRESS_EVERY:
+                        last_report = now
+                        progress(t, now - wall)
+                for step in steppers:
+                    step(t, self.h)
+            result.steps = k
+        except FMICallException as exc:
+            logs = "\n".join(m for m in (s.messages() for s in self.slaves.values()) if m)
+            result.status = "failed"
+            result.message = f"{phase} failed at t = {t:.6g} s: {exc}" + (f"\n{logs}" if logs else "")
+            result.steps = k
+        finally:
+            recorder.close()
+            result.wall_time = _time.perf_counter() - wall
+        return result
+
+    def close(self) -> None:
+        """Close every slave."""
+        for s in self.slaves.values():
+            s.close()
