@@ -187,7 +187,7 @@ def test_version_and_defaults_in_help(capsys):
 
 
 def test_progress_is_reported_for_long_runs(fmus, monkeypatch):
-    import cosim.master as master
+    import cosim.master.loop as master
 
     monkeypatch.setattr(master, "PROGRESS_STEPS", 50)
     monkeypatch.setattr(master, "PROGRESS_EVERY", 0.0)
