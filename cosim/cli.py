@@ -11,8 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from cosim.build.fmus import ensure_fmus
 from cosim.master.interrupt import EXIT_INTERRUPTED, INTERRUPTED, deferred_sigint
 from cosim.master.recording import WARN_BYTES, write_csv
@@ -81,13 +79,7 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
         rows.append((f"{scenario}: {name}", tr.status, m, wall))
         trajectories.append((name, tr))
         slug = name.split(",")[0].replace(" ", "_").replace(".", "p")
-        columns = (("time", "time", "s"), ("plant.theta1", "theta1", "rad"),
-                   ("plant.omega1", "omega1", "rad/s"), ("plant.tau_a", "tau_a", "N.m"),
-                   ("controller.theta1_d", "theta1_d", "rad"), ("controller.E", "E", "V"))
-        data = np.empty(len(tr.time), [(c, np.float64) for c, _, _ in columns])
-        for c, attr, _ in columns:
-            data[c] = getattr(tr, attr)
-        write_csv(out / f"{scenario}_{slug}_law{run_law}.csv", data, {c: u for c, _, u in columns})
+        write_csv(out / f"{scenario}_{slug}_law{run_law}.csv", *monolithic.as_rows(tr))
         if INTERRUPTED.is_set():
             break
     return rows, trajectories

@@ -831,10 +831,11 @@ def test_int32_and_boolean_variables_are_recorded_as_the_fmi2_pairs(fmi3, equili
     """The master's Integer and Boolean kinds through fmi3GetInt32 and fmi3GetBoolean (C
     bool, copied into the plan's fmi2Boolean staging array) and fmi3SetBoolean at start:
     the typed recording of the FMI 3.0 pair equals the FMI 2.0 pair's."""
-    from cosim.master.connections import CONTROLLER, PLANT, loop_connections
+    from cosim.master.connections import CONTROLLER, PLANT
     from cosim.master.loop import Master
     from cosim.master.recording import Recorder
     from cosim.master.slaves import loaded
+    from cosim.studies.wiring import loop_connections
 
     record = [(PLANT, "theta1"), (CONTROLLER, "law"), (PLANT, "start_at_equilibrium"),
               (CONTROLLER, "reference"), (CONTROLLER, "E")]

@@ -11,10 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.master.connections import CONTROLLER, PLANT, loop_connections
+from cosim.master.connections import CONTROLLER, PLANT
 from cosim.master.loop import Master
 from cosim.master.recording import Recorder
 from cosim.master.slaves import loaded
+from cosim.studies.wiring import loop_connections
 
 RECORD = {
     PLANT: ["theta1", "E", "tendon_tension", "theta1_limit"],  # output, connected input, parameter

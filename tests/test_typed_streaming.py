@@ -9,12 +9,13 @@ import pytest
 
 from cosim import cli
 from cosim.build.fmi2 import build_native
-from cosim.master.connections import CONTROLLER, PLANT, Connection, loop_connections
+from cosim.master.connections import CONTROLLER, PLANT, Connection
 from cosim.master.loop import Master
 from cosim.master.plan import VariableTypeError
 from cosim.master.recording import Recorder, _fmt_bytes, expected_sizes
 from cosim.master.slaves import loaded
 from cosim.studies.scenarios import run_scenario
+from cosim.studies.wiring import loop_connections
 
 STEPS = 20
 

@@ -16,7 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.master.connections import CONTROLLER, PLANT
+from cosim.studies import wiring
 from cosim.studies.scenarios import run_scenario
+from cosim.studies.wiring import LOOP
 from fmu_src import model
 
 VERSION = "0.1.0"
@@ -24,7 +27,7 @@ START, STOP, STEP = 0.0, 10.0, 0.01
 README = """# {model}
 
 Exported by fingerfmu {version} ({tool}) from `build_fmu.py`; artefacts written by
-`cosim/crosscheck.py`.
+`cosim/build/crosscheck.py`.
 
 - {what}
 - `{model}_in.csv`: {inputs}
@@ -49,14 +52,15 @@ def plant_inputs() -> np.ndarray:
 
 
 def controller_inputs(plant: Path, controller: Path) -> np.ndarray:
-    """The sensor signals of the closed-loop step, as the controller saw them."""
+    """The sensor signals of the closed-loop step, as the controller saw them (the inputs
+    the loop does not feed, the external reference, are zero: unused with reference = 1)."""
     rec = run_scenario(plant, controller, "step", 2, echo=None).result.recorder
-    cols = [rec.column(c) for c in ("time", "plant.theta1", "plant.omega1", "plant.tau_a")]
-    zero = [0.0] * len(cols[0])  # the external reference is unused with reference = 1
-    names = ("time", "theta1", "omega1", "tau_a", "theta1_ref", "dtheta1_ref",
-             "ddtheta1_ref", "dddtheta1_ref")
-    return np.array(list(zip(*cols, zero, zero, zero, zero)),
-                    dtype=[(n, float) for n in names])
+    fed = {dst: f"{role}.{name}" for (role, name), (to, dst) in LOOP if to == CONTROLLER}
+    time = rec.column("time")
+    zero = [0.0] * len(time)
+    names = ("time", *wiring.names(CONTROLLER, "input"))
+    cols = [time, *(rec.column(fed[n]) if n in fed else zero for n in names[1:])]
+    return np.array(list(zip(*cols)), dtype=[(n, float) for n in names])
 
 
 def simulate(fmu: Path, inputs: np.ndarray, outputs: list[str]) -> np.ndarray:
@@ -85,12 +89,10 @@ def generate(plant: Path, controller: Path, root: Path) -> list[Path]:
     fmi = read_model_description(str(plant)).fmiVersion
     base = Path(root) / "fmus" / fmi / "cs" / "linux64" / "fingerfmu" / VERSION
     cases = [
-        (plant, plant_inputs(), ["theta1", "omega1", "tau_a", "theta2", "current",
-                                 "tendon_tension", "slider_x"],
+        (plant, plant_inputs(), list(wiring.names(PLANT, "output")),
          "The finger plant (input E, held over each step).",
          "a held voltage E [V] around the voltage that holds the finger at rest"),
-        (controller, controller_inputs(plant, controller), ["E", "E_demand", "theta1_d", "e",
-                                                            "s", "eta", "x3d"],
+        (controller, controller_inputs(plant, controller), list(wiring.names(CONTROLLER, "output")),
          "The backstepping controller with its defaults (law 2, 60 deg step reference).",
          "the sensor signals theta1, omega1, tau_a of the closed-loop 60 deg step"),
     ]

@@ -1,28 +1,21 @@
 """Connections between FMUs by contract name, name maps, and the call order.
 
-The loop of docs/model.md, Coupling, connects the plant's theta1, omega1, tau_a to the controller's
-inputs of the same names and the controller's E to the plant's E. A name map lets an
-FMU whose variables are named otherwise take either place. The order in which the
-connections are evaluated at a communication point follows from the FMUs' declared
-output dependencies (ModelStructure), not from their names.
+The connections are given by the caller as (source role, contract name) -> (destination
+role, contract name) pairs (the studies derive the plant-controller loop from the
+contract); a name map lets an FMU whose variables are named otherwise take either role.
+The order in which the connections are evaluated at a communication point follows from
+the FMUs' declared output dependencies (ModelStructure), not from their names.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 PLANT = "plant"
 CONTROLLER = "controller"
-
-# (source role, contract name) -> (destination role, contract name)
-LOOP: tuple[tuple[tuple[str, str], tuple[str, str]], ...] = (
-    ((PLANT, "theta1"), (CONTROLLER, "theta1")),
-    ((PLANT, "omega1"), (CONTROLLER, "omega1")),
-    ((PLANT, "tau_a"), (CONTROLLER, "tau_a")),
-    ((CONTROLLER, "E"), (PLANT, "E")),
-)
 
 
 class AlgebraicLoopError(ValueError):
@@ -67,11 +60,13 @@ def fmu_name(name_map: dict[str, dict[str, str]], role: str, contract_name: str)
     return name_map.get(role, {}).get(contract_name, contract_name)
 
 
-def loop_connections(name_map: dict[str, dict[str, str]]) -> list[Connection]:
-    """The plant-controller loop with the name map applied."""
+def named_connections(pairs: Sequence[tuple[tuple[str, str], tuple[str, str]]],
+                      name_map: dict[str, dict[str, str]]) -> list[Connection]:
+    """Connections from ((source role, contract name), (destination role, contract name))
+    pairs, the name map applied."""
     return [
         Connection(s, fmu_name(name_map, s, sv), d, fmu_name(name_map, d, dv))
-        for (s, sv), (d, dv) in LOOP
+        for (s, sv), (d, dv) in pairs
     ]
 
 

@@ -19,10 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.master.connections import CONTROLLER, PLANT
 from fmu_src import model
 
 from . import monolithic
 from .scenarios import run_scenario
+from .wiring import LOOP, names
 
 STEPS = 1000  # 10 s at 0.01 s
 TOLERANCE = 1e-8  # rad, accuracy the timed cases must keep against the reference
@@ -79,11 +81,11 @@ def _declare_dependencies(fmu: Path, feedthrough: bool) -> None:
 
 def trivial_pair(out_dir: Path) -> tuple[Path, Path]:
     """Plant and controller stand-ins with the contract's names and nothing inside."""
-    from .scenarios import CONTROLLER_RECORD, PLANT_RECORD
-
-    plant = _trivial_fmu("FloorPlant", ["E"], [n for n in PLANT_RECORD if n != "E"], out_dir)
-    ctrl = _trivial_fmu("FloorController", ["theta1", "omega1", "tau_a"],
-                        list(CONTROLLER_RECORD), out_dir, ("law", "reference"))
+    plant = _trivial_fmu("FloorPlant", list(names(PLANT, "input")), list(names(PLANT, "output")),
+                         out_dir)
+    fed = [name for _, (role, name) in LOOP if role == CONTROLLER]  # the controller's sensors
+    ctrl = _trivial_fmu("FloorController", fed, list(names(CONTROLLER, "output")), out_dir,
+                        ("law", "reference"))
     _declare_dependencies(plant, feedthrough=False)
     _declare_dependencies(ctrl, feedthrough=True)
     return plant, ctrl

@@ -14,12 +14,15 @@ Both use the same equations as the FMUs (fmu_src.model).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from cosim.master.connections import CONTROLLER, PLANT
 from fmu_src import model
+
+from .wiring import names, unit
 
 
 @dataclass(frozen=True)
@@ -124,7 +127,7 @@ def continuous(setup: Setup, stop_time: float, output_step: float = 0.01,
 def setup_for(values: dict[str, dict[str, float | int | bool]]) -> Setup:
     """The Setup of a loop whose FMUs get these contract start values ({"plant": {...},
     "controller": {...}}), so that the monolithic run runs what the co-simulation runs."""
-    from dataclasses import fields, replace
+    from dataclasses import replace
 
     plant_v, ctrl_v = values.get("plant", {}), values.get("controller", {})
     names = {f.name for f in fields(model.FingerParameters)}
@@ -168,3 +171,20 @@ def cached(kind: str, setup: Setup, cache_dir: str | None, **kwargs) -> Trajecto
              theta1_d=tr.theta1_d, E=tr.E, status=tr.status, message=tr.message)
     tmp.replace(path)
     return tr
+
+
+def as_rows(tr: Trajectory) -> tuple[np.ndarray, dict[str, str]]:
+    """The trajectory as a run's rows and units: time, then each array under the column a
+    co-simulation records it as (plant.NAME for a plant output, else controller.NAME, a
+    controller output), with the contract's units."""
+    plant_outputs = names(PLANT, "output")
+    columns = [("time", "time", "s")]
+    for f in fields(Trajectory):
+        if f.name == "time" or f.type != "np.ndarray":
+            continue
+        role = PLANT if f.name in plant_outputs else CONTROLLER
+        columns.append((f"{role}.{f.name}", f.name, unit(role, f.name)))
+    data = np.empty(len(tr.time), [(c, np.float64) for c, _, _ in columns])
+    for c, attr, _ in columns:
+        data[c] = getattr(tr, attr)
+    return data, {c: u for c, _, u in columns if u}

@@ -8,18 +8,16 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.master.connections import CONTROLLER, PLANT, fmu_name, load_name_map, loop_connections
+from cosim.master.connections import CONTROLLER, PLANT, fmu_name, load_name_map
 from cosim.master.loop import Master, RunResult
 from cosim.master.recording import CHUNK_ROWS, MEMORY_BYTES, Recorder
 from cosim.master.slaves import SlaveCache, loaded
 from fmu_src import model
 
 from .metrics import Metrics, Tracker
+from .wiring import CONTROLLER_RECORD, PLANT_RECORD, loop_connections
 
 SCENARIOS = {"step": model.REFERENCE_STEP, "cubic": model.REFERENCE_CUBIC}
-PLANT_RECORD = ("E", "theta1", "omega1", "tau_a", "theta2", "current", "tendon_tension",
-                "slider_x")
-CONTROLLER_RECORD = ("E", "E_demand", "theta1_d", "e", "s", "eta", "x3d")
 UNLIMITED_VOLTAGE = 1e9  # V, E_max for the paper's law "as written" (no limit)
 
 

@@ -25,7 +25,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmpy import read_model_description
 
-from cosim.master.connections import CONTROLLER, LOOP, PLANT, Connection
+from cosim.master.connections import CONTROLLER, PLANT, Connection
 from cosim.master.fmi3 import ssp_type
 from cosim.master.loop import Master, RunResult
 from cosim.master.recording import Recorder
@@ -33,6 +33,7 @@ from cosim.master.slaves import loaded
 from fmu_src.model import REFERENCE_STEP, ReferenceSettings
 
 from .metrics import Metrics, Tracker
+from .wiring import LOOP
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
