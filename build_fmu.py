@@ -11,8 +11,8 @@ import argparse
 import shutil
 from pathlib import Path
 
-from cosim.build.fmi2 import WIN64_CC, build_all, build_natives
-from cosim.build.fmi3 import build_all3, build_natives3
+from cosim.build.native import WIN64_CC, build_natives, build_natives3
+from cosim.build.python_fmus import build_all
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -23,10 +23,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="FMI version of the FMUs to build (default: both)")
     args = parser.parse_args(argv)
     versions = ("2", "3") if args.fmi == "all" else (args.fmi,)
-    python_builds = {"2": build_all, "3": build_all3}
     native_builds = {"2": build_natives, "3": build_natives3}
     for fmi in versions:
-        for path in python_builds[fmi](args.out):
+        for path in build_all(args.out, fmi):
             print(f"built {path}")
     if not args.no_native:
         if shutil.which("cc") or shutil.which("gcc"):

@@ -265,7 +265,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     sets = _sets(args, plant, controller)
     native, native_controller = args.native, args.native_controller
     if shutil.which("cc") or shutil.which("gcc"):
-        from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, build_native
+        from cosim.build.native import NATIVE_CONTROLLER_NAME, build_native
 
         if native is None:
             native = build_native(args.build_dir)

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import pytest
 
-from cosim.build import fmi2 as fmubuild
-from cosim.build.fmi2 import build_all
+from cosim.build import native as fmubuild
+from cosim.build.python_fmus import build_all
 
 _BUILD_NATIVE = fmubuild.build_native
 _NATIVE_BUILDS: dict[tuple, Path] = {}
@@ -47,7 +47,7 @@ def _build_native_once(out_dir: Path, cc: str | None = None, name: str = fmubuil
     return built
 
 
-# before the test modules import it (they import the name from cosim.build.fmi2)
+# before the test modules import it (they import the name from cosim.build.native)
 fmubuild.build_native = _build_native_once
 
 NATIVE_MODULES = {"test_native.py", "test_native_controller.py"}

@@ -17,7 +17,7 @@ from contract_cases import (
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
-from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, build_native
+from cosim.build.native import NATIVE_CONTROLLER_NAME, build_native
 from cosim.master.fmi2 import Slave
 from fmu_src.contract import CONTROLLER_VARIABLES, PLANT_VARIABLES
 

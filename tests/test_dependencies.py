@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, build_native
+from cosim.build.native import NATIVE_CONTROLLER_NAME, build_native
 from cosim.master.fmi2 import Slave
 
 DELTA = 1e-4  # relative perturbation of a Real (absolute for |x| < 1)

@@ -317,7 +317,7 @@ def test_a_process_that_ran_pythonfmu_fmus_exits_without_touching_freed_memory(f
     frees a slave (cosim.master.fmi2.release_embedded_python). Under valgrind, a child process
     runs the FMI 2.0 plant with the FMI 3.0 controller (both kinds of library) and exits:
     no error in that function. (Without the release the same run shows two.)"""
-    from cosim.build.fmi3 import build_fmu3
+    from cosim.build.python_fmus import build_fmu3
 
     controller3 = build_fmu3("BacksteppingController3", fmus["dir"])
     log = tmp_path / "valgrind.log"

@@ -30,8 +30,9 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
-from cosim.build.fmi2 import NATIVE_FMUS, build_native
-from cosim.build.fmi3 import FMUS3, NATIVE3_FMUS, build_fmu3, build_native3, fmi3_name, model_description3
+from cosim.build.description import fmi3_name, model_description3
+from cosim.build.native import NATIVE3_FMUS, NATIVE_FMUS, build_native, build_native3
+from cosim.build.python_fmus import FMUS3, build_fmu3
 from cosim.master.fmi3 import Slave3
 from cosim.studies.scenarios import run_scenario
 from fmu_src.contract import CONTROLLER_VARIABLES, PLANT_VARIABLES
@@ -758,8 +759,8 @@ def test_fmi3_sources_compile_without_warnings(tmp_path, cc, target, name):
     """fmi3_glue.c, glue.c and the model files: -Wall -Wextra -pedantic -Werror."""
     import fmpy
 
-    from cosim.build.fmi2 import compile_native, config_header
-    from cosim.build.fmi3 import FMI3_HEADERS, NATIVE_DIR
+    from cosim.build.cheader import config_header
+    from cosim.build.native import FMI3_HEADERS, NATIVE_DIR, compile_native
 
     if shutil.which(cc) is None:
         pytest.skip(f"{cc} is not installed (.ci/run installs it)")

@@ -18,7 +18,7 @@ from fmpy.ssp.ssd import read_ssd
 from fmpy.util import read_csv, read_ref_opt_file
 
 from cosim.build.crosscheck import generate, simulate
-from cosim.build.fmi3 import build_all3
+from cosim.build.python_fmus import build_all3
 from cosim.cli import main
 from cosim.studies.scenarios import start_values
 from cosim.studies.ssp import SSD, export_ssp, run_ssp

@@ -19,7 +19,7 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2DoStepStatus, fmi2LastSuccessfulTime, fmi2PendingStatus, fmi2Terminated
 
-from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, build_native
+from cosim.build.native import NATIVE_CONTROLLER_NAME, build_native
 from cosim.master.fmi2 import Slave
 
 STATES = ("instantiated", "initialization mode", "step complete", "step failed", "terminated",

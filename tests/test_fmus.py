@@ -240,7 +240,8 @@ def test_builds_are_reproducible(fmus, tmp_path):
     import shutil
     import zipfile
 
-    from cosim.build.fmi2 import build_all, build_native
+    from cosim.build.native import build_native
+    from cosim.build.python_fmus import build_all
 
     again = build_all(tmp_path)
     for first, second in zip((fmus["plant"], fmus["controller"]), again):

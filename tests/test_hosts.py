@@ -46,8 +46,8 @@ from hosts_support import (
 )
 
 from cosim.build.crosscheck import plant_inputs
-from cosim.build.fmi2 import NATIVE_FMUS, build_native
-from cosim.build.fmi3 import FMUS3, NATIVE3_FMUS, build_fmu3, build_native3
+from cosim.build.native import NATIVE3_FMUS, NATIVE_FMUS, build_native, build_native3
+from cosim.build.python_fmus import FMUS3, build_fmu3
 from cosim.studies.scenarios import SCENARIOS, run_scenario
 from fmu_src.contract import PLANT_VARIABLES, variable
 

@@ -20,8 +20,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
 from fmpy.validation import validate_fmu
 
-from cosim.build.fmi2 import build_native
-from cosim.build.fmi3 import build_native3
+from cosim.build.native import build_native, build_native3
 from cosim.master.fmi3 import Slave3
 from cosim.master.model_exchange import ModelExchangeStepper
 from cosim.master.slaves import open_slave
@@ -427,7 +426,7 @@ def test_a_model_exchange_fmu_written_apart_gives_its_known_answer(lag, tmp_path
 
 @pytest.fixture(scope="module")
 def native_controller(fmus):
-    from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME
+    from cosim.build.native import NATIVE_CONTROLLER_NAME
 
     return build_native(fmus["dir"], name=NATIVE_CONTROLLER_NAME)
 

@@ -15,7 +15,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from cosim import cli
-from cosim.build.fmi2 import NATIVE_FMUS, NATIVE_HEADERS, NATIVE_SOURCES
+from cosim.build.native import NATIVE_FMUS, NATIVE_HEADERS, NATIVE_SOURCES
 from cosim.master.fmi2 import Slave
 from cosim.studies.scenarios import run_scenario
 
@@ -218,7 +218,7 @@ def test_fmpy_compile_rebuilds_the_binary_from_the_shipped_sources(native, tmp_p
 def test_native_sources_compile_without_warnings(tmp_path, cc, target, name):
     """-Wall -Wextra -pedantic -Werror under gcc, clang and mingw-w64 (no C99 complex, which
     the Visual Studio compiler of fmpy compile on Windows lacks)."""
-    from cosim.build.fmi2 import compile_native, stage_native_sources
+    from cosim.build.native import compile_native, stage_native_sources
 
     if shutil.which(cc) is None:
         pytest.skip(f"{cc} is not installed (.ci/run installs it)")

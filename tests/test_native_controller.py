@@ -16,7 +16,7 @@ from fmpy import extract, read_model_description
 from fmpy.validation import validate_fmu
 
 from cosim import cli
-from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, NATIVE_NAME, WIN64_CC, build_natives
+from cosim.build.native import NATIVE_CONTROLLER_NAME, NATIVE_NAME, WIN64_CC, build_natives
 from cosim.master.fmi2 import Slave
 from cosim.studies.scenarios import run_scenario
 

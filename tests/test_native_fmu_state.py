@@ -25,8 +25,8 @@ from fmpy.fmi2 import FMU2Model, FMU2Slave
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from hosts_support.fmi2_log import Fmi2Log
 
-from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, NATIVE_NAME, build_native
-from cosim.build.fmi3 import build_native3, fmi3_name
+from cosim.build.description import fmi3_name
+from cosim.build.native import NATIVE_CONTROLLER_NAME, NATIVE_NAME, build_native, build_native3
 
 HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
 PLANT2, CONTROLLER2 = NATIVE_NAME, NATIVE_CONTROLLER_NAME

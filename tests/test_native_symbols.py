@@ -24,8 +24,7 @@ import fmpy
 import pytest
 from fmpy import extract, read_model_description
 
-from cosim.build.fmi2 import NATIVE_FMUS, WIN64_CC, build_natives
-from cosim.build.fmi3 import NATIVE3_FMUS, build_natives3
+from cosim.build.native import NATIVE3_FMUS, NATIVE_FMUS, WIN64_CC, build_natives, build_natives3
 
 CC = shutil.which("cc") or shutil.which("gcc")
 pytestmark = pytest.mark.skipif(CC is None or shutil.which("nm") is None,

@@ -21,8 +21,7 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from hosts_support.fmi2_log import Fmi2Log
 
-from cosim.build.fmi2 import build_all
-from cosim.build.fmi3 import build_all3
+from cosim.build.python_fmus import build_all, build_all3
 from fmu_src import contract
 
 FMI2 = {"plant": "FingerPlant", "controller": "BacksteppingController"}

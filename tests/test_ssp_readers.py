@@ -25,8 +25,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.build.fmi2 import NATIVE_CONTROLLER_NAME, build_native
-from cosim.build.fmi3 import build_all3, build_native3, fmi3_name
+from cosim.build.description import fmi3_name
+from cosim.build.native import NATIVE_CONTROLLER_NAME, build_native, build_native3
+from cosim.build.python_fmus import build_all3
 from cosim.master.fmi2 import release_embedded_python
 from cosim.studies.scenarios import run_scenario, start_values
 from cosim.studies.ssp import PARAMETER_SET, export_ssp, package_experiment, package_parameters

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cosim import cli
-from cosim.build.fmi2 import build_native
+from cosim.build.native import build_native
 from cosim.master.connections import CONTROLLER, PLANT, Connection
 from cosim.master.loop import Master
 from cosim.master.plan import VariableTypeError

@@ -16,8 +16,9 @@ from xml.etree import ElementTree
 import pytest
 from fmpy import read_model_description
 
-from cosim.build.fmi2 import NATIVE_FMUS, model_description
-from cosim.build.fmi3 import NATIVE3_FMUS, build_all3, model_description3
+from cosim.build.description import model_description, model_description3
+from cosim.build.native import NATIVE3_FMUS, NATIVE_FMUS
+from cosim.build.python_fmus import build_all3
 from fmu_src import contract
 from fmu_src.slaves import BacksteppingController, FingerPlant
 from fmu_src.slaves3 import BacksteppingController3, FingerPlant3

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .fmi2 import build_fmu, is_current
-from .fmi3 import build_fmu3, fmi3_name, is_current3
+from .description import fmi3_name
+from .python_fmus import build_fmu, is_current
 
 
 def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path,
@@ -14,9 +14,7 @@ def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path,
     """Given FMU paths, or the default ones in build_dir (FMI 2.0, or with fmi = "3" their
     FMI 3.0 twins), built first if missing or older than the model sources."""
     names = ("FingerPlant", "BacksteppingController")
-    build, current = build_fmu, is_current
     if fmi == "3":
-        build, current = build_fmu3, is_current3
         names = tuple(fmi3_name(n) for n in names)
     out = []
     for given, name in zip((plant, controller), names):
@@ -26,8 +24,8 @@ def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path,
             out.append(Path(given))
             continue
         path = build_dir / f"{name}.fmu"
-        if not current(path, name):
+        if not is_current(path, name):
             print(f"building {path} ...")
-            build(name, build_dir)
+            build_fmu(name, build_dir)
         out.append(path)
     return out[0], out[1]

@@ -68,7 +68,7 @@ def _declare_dependencies(fmu: Path, feedthrough: bool) -> None:
     import zipfile
     from xml.etree import ElementTree
 
-    from cosim.build.fmi2 import _replace_in_zip
+    from cosim.build.python_fmus import replace_in_zip
 
     with zipfile.ZipFile(fmu) as z:
         root = ElementTree.fromstring(z.read("modelDescription.xml"))
@@ -76,7 +76,7 @@ def _declare_dependencies(fmu: Path, feedthrough: bool) -> None:
               if v.get("causality") == "input"]
     for unknown in root.find("ModelStructure").find("Outputs"):
         unknown.set("dependencies", " ".join(inputs) if feedthrough else "")
-    _replace_in_zip(fmu, "modelDescription.xml", ElementTree.tostring(root, encoding="UTF-8"))
+    replace_in_zip(fmu, "modelDescription.xml", ElementTree.tostring(root, encoding="UTF-8"))
 
 
 def trivial_pair(out_dir: Path) -> tuple[Path, Path]:
@@ -110,7 +110,7 @@ def _peak_memory(fn) -> float:
 
 def trivial_native_pair(out_dir: Path) -> tuple[Path, Path] | None:
     """Native plant and controller stand-ins: the generic glue with no equations."""
-    from cosim.build.fmi2 import TRIVIAL_NATIVE, build_native
+    from cosim.build.native import TRIVIAL_NATIVE, build_native
 
     try:
         return tuple(build_native(out_dir, name=n, win64=False, spec=spec)
