@@ -281,60 +281,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     every run is ok, 1 when some run failed, 2 when the sweep could not run (bad
     arguments, scheduler unreachable or lost, no worker, a worker without this project's
     version), 130 on Ctrl-C (the rows done kept)."""
-    from cosim.studies.sweep import (
-        SweepError,
-        SweepInterrupted,
-        gain_specs,
-        mismatch_specs,
-        plot_rows,
-        run_sweep,
-        write_rows,
-    )
+    from cosim.studies.sweep import SweepError, SweepInterrupted, plot_rows, run_sweep, write_rows
 
     if args.scheduler is None and args.workers < 1:
         raise ValueError(f"--workers = {args.workers} must be >= 1")
-    runs_per_task = None
-    if args.runs_per_task != "auto":
-        try:
-            runs_per_task = int(args.runs_per_task)
-        except ValueError:
-            runs_per_task = 0
-        if runs_per_task < 1:
-            raise ValueError(f"--runs-per-task = {args.runs_per_task!r} must be 'auto' or an "
-                             "integer >= 1")
-    other = {"mismatch": ("lambdas", "k1s"), "gains": ("runs", "spread")}[args.study]
-    given = [f"--{n}" for n in other if getattr(args, n) is not None]
-    if given:
-        raise ValueError(f"{', '.join(given)} belong to the other study, not to --study "
-                         f"{args.study}")
-    args.runs = 20 if args.runs is None else args.runs
-    args.spread = 0.2 if args.spread is None else args.spread
-    args.lambdas = "2,3.4,5" if args.lambdas is None else args.lambdas
-    args.k1s = "14,28,56" if args.k1s is None else args.k1s
-    if args.study == "mismatch":
-        if args.runs < 1:
-            raise ValueError(f"--runs = {args.runs} must be >= 1")
-        if not (0.0 <= args.spread < 1.0):
-            raise ValueError(f"--spread = {args.spread!r} must be >= 0 and < 1 (a spread of 1 or "
-                             "more would draw masses and lengths of zero or less)")
-    else:
-        grids = {}
-        for name in ("lambdas", "k1s"):
-            text = getattr(args, name)
-            try:
-                values = [float(v) for v in text.split(",") if v.strip()]
-            except ValueError:
-                raise ValueError(f"--{name} {text!r}: expected comma-separated numbers") from None
-            if not values or not all(math.isfinite(v) for v in values):
-                raise ValueError(f"--{name} {text!r}: every value must be a finite number "
-                                 "(one outside the gain's bound makes a failed run of its own)")
-            grids[name] = values
+    runs_per_task = _runs_per_task(args.runs_per_task)
+    grids = _study_arguments(args)
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     fixed = _sets(args, plant, controller)
-    if args.study == "mismatch":
-        specs = mismatch_specs(args.runs, args.spread, args.seed)
-    else:
-        specs = gain_specs(grids["lambdas"], grids["k1s"])
+    specs = _sweep_specs(args, grids)
     out = Path(args.out)
     csv_path, png_path = out / f"sweep_{args.study}.csv", out / f"sweep_{args.study}.png"
     try:
@@ -363,6 +318,60 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if len(failed) > 5:
         print(f"... and {len(failed) - 5} more failed runs, see {csv_path}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _runs_per_task(text: str) -> int | None:
+    """--runs-per-task: None for auto, else an integer >= 1."""
+    if text == "auto":
+        return None
+    try:
+        runs_per_task = int(text)
+    except ValueError:
+        runs_per_task = 0
+    if runs_per_task < 1:
+        raise ValueError(f"--runs-per-task = {text!r} must be 'auto' or an integer >= 1")
+    return runs_per_task
+
+
+def _study_arguments(args: argparse.Namespace) -> dict[str, list[float]]:
+    """Check the study's options (and fill in their defaults); the gains study's grids."""
+    other = {"mismatch": ("lambdas", "k1s"), "gains": ("runs", "spread")}[args.study]
+    given = [f"--{n}" for n in other if getattr(args, n) is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)} belong to the other study, not to --study "
+                         f"{args.study}")
+    args.runs = 20 if args.runs is None else args.runs
+    args.spread = 0.2 if args.spread is None else args.spread
+    args.lambdas = "2,3.4,5" if args.lambdas is None else args.lambdas
+    args.k1s = "14,28,56" if args.k1s is None else args.k1s
+    grids = {}
+    if args.study == "mismatch":
+        if args.runs < 1:
+            raise ValueError(f"--runs = {args.runs} must be >= 1")
+        if not (0.0 <= args.spread < 1.0):
+            raise ValueError(f"--spread = {args.spread!r} must be >= 0 and < 1 (a spread of 1 or "
+                             "more would draw masses and lengths of zero or less)")
+        return grids
+    for name in ("lambdas", "k1s"):
+        text = getattr(args, name)
+        try:
+            values = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise ValueError(f"--{name} {text!r}: expected comma-separated numbers") from None
+        if not values or not all(math.isfinite(v) for v in values):
+            raise ValueError(f"--{name} {text!r}: every value must be a finite number "
+                             "(one outside the gain's bound makes a failed run of its own)")
+        grids[name] = values
+    return grids
+
+
+def _sweep_specs(args: argparse.Namespace, grids: dict[str, list[float]]) -> list:
+    """The runs of the study."""
+    from cosim.studies.sweep import gain_specs, mismatch_specs
+
+    if args.study == "mismatch":
+        return mismatch_specs(args.runs, args.spread, args.seed)
+    return gain_specs(grids["lambdas"], grids["k1s"])
 
 
 def cmd_doctor(args: argparse.Namespace) -> int:
@@ -411,10 +420,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"cosim (fingerfmu) {own}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    def add(name: str, **kw) -> argparse.ArgumentParser:
-        return sub.add_parser(name, formatter_class=_Help, **kw)
+    _add_run(sub)
+    _add_export_ssp(sub)
+    _add_cross_check(sub)
+    _add_bench(sub)
+    _add_sweep(sub)
+    _add_doctor(sub)
+    return parser
 
-    run = add("run", help="co-simulate the paper's scenarios")
+
+def _add(sub, name: str, **kw) -> argparse.ArgumentParser:
+    return sub.add_parser(name, formatter_class=_Help, **kw)
+
+
+def _add_run(sub) -> None:
+    """`cosim run`'s options."""
+    run = _add(sub, "run", help="co-simulate the paper's scenarios")
     run.add_argument("--scenario", choices=[*SCENARIOS, "all"],
                      help="which scenario (default: all)")
     _fmu_arguments(run)
@@ -446,7 +467,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--format", choices=["png", "pdf", "svg"], default="png",
                      help="format of the figures")
     run.set_defaults(func=cmd_run)
-    ssp = add("export-ssp", help="write the loop as an SSP 1.0 package")
+
+
+def _add_export_ssp(sub) -> None:
+    """`cosim export-ssp`'s options."""
+    ssp = _add(sub, "export-ssp", help="write the loop as an SSP 1.0 package")
     _fmu_arguments(ssp)
     ssp.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
     ssp.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
@@ -456,11 +481,19 @@ def build_parser() -> argparse.ArgumentParser:
     ssp.add_argument("--stop-time", type=float, default=10.0, help="stop time [s]")
     ssp.add_argument("--out", type=Path, default=Path("results/FingerLoop.ssp"))
     ssp.set_defaults(func=cmd_export_ssp)
-    xc = add("cross-check", help="FMI cross-check artefacts for both FMUs")
+
+
+def _add_cross_check(sub) -> None:
+    """`cosim cross-check`'s options."""
+    xc = _add(sub, "cross-check", help="FMI cross-check artefacts for both FMUs")
     _fmu_arguments(xc)
     xc.add_argument("--out", type=Path, default=Path("build/cross-check"))
     xc.set_defaults(func=cmd_cross_check)
-    bench = add("bench", help="cost per communication step, with ratios")
+
+
+def _add_bench(sub) -> None:
+    """`cosim bench`'s options."""
+    bench = _add(sub, "bench", help="cost per communication step, with ratios")
     _fmu_arguments(bench)
     bench.add_argument("--native", type=Path,
                        help="native plant FMU for cases (b), (e) (default: build it with cc)")
@@ -470,7 +503,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--profile", action="store_true",
                        help="also profile one run of (a) and print where a step goes")
     bench.set_defaults(func=cmd_bench)
-    sweep = add("sweep", help="many runs with varied parameters, on Dask")
+
+
+def _add_sweep(sub) -> None:
+    """`cosim sweep`'s options."""
+    sweep = _add(sub, "sweep", help="many runs with varied parameters, on Dask")
     sweep.add_argument("--study", choices=["mismatch", "gains"], default="mismatch",
                        help="mismatch: the controller's copy of the plant parameters drawn off "
                        "the plant's; gains: a grid over lambda and k1")
@@ -499,10 +536,13 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", type=Path, default=Path("results"),
                        help="where the CSV and the figure go")
     sweep.set_defaults(func=cmd_sweep)
-    doctor = add("doctor", help="what a non-Python host needs; do the FMUs load")
+
+
+def _add_doctor(sub) -> None:
+    """`cosim doctor`'s options."""
+    doctor = _add(sub, "doctor", help="what a non-Python host needs; do the FMUs load")
     doctor.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
     doctor.set_defaults(func=cmd_doctor)
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:

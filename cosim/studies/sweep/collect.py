@@ -1,0 +1,169 @@
+"""Collecting a sweep's rows on the client as its Dask tasks complete: a task whose workers
+died, a worker left for too long without a successor, a lost scheduler, an unfit worker and
+Ctrl-C each end as rows or as a `SweepError` holding every row (see `collect`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import queue
+import time
+from collections.abc import Callable
+from concurrent.futures import CancelledError
+
+from cosim.master.interrupt import INTERRUPTED
+
+from .specs import RunSpec, SchedulerLost, SweepError, SweepInterrupted, UnfitWorker, failed_rows
+
+# Dask's timeouts: asyncio.TimeoutError, which is TimeoutError only from Python 3.11 on
+TIMEOUTS = (TimeoutError, asyncio.TimeoutError)
+POLL_SECONDS = 0.5  # between two looks at the cluster while no task completes
+
+
+def collect(client, futures: dict, where: str, progress: bool, worker_timeout: float,
+            resubmit: Callable[[RunSpec], object] | None = None) -> list[dict]:
+    """The rows of the futures (each of the specs it maps to: a run, or a batch of runs) as
+    they complete. A run whose workers died (KilledWorker) is a failed row; when no worker
+    is left for worker_timeout s, the runs not done are; a lost scheduler raises SweepError
+    with every row (the runs not done failed). resubmit(spec): a future of one run, for the
+    runs of a batch whose workers died (None: the batch's rows fail)."""
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=sum(len(b) for b in futures.values()), desc="sweep", unit="run")
+    try:
+        return _Collection(client, futures, where, worker_timeout, resubmit, bar).run()
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+class _Collection:
+    """The state of one `collect`: the rows so far and the futures still pending."""
+
+    def __init__(self, client, futures: dict, where: str, worker_timeout: float,
+                 resubmit: Callable[[RunSpec], object] | None, bar) -> None:
+        self.client = client
+        self.futures = futures
+        self.where = where
+        self.worker_timeout = worker_timeout
+        self.resubmit = resubmit
+        self.bar = bar
+        self.finished: queue.Queue = queue.Queue()
+        for fut in futures:  # called in a thread of Dask's when the run ends, errs or is cancelled
+            fut.add_done_callback(self.finished.put)
+        self.rows: list[dict] = []
+        self.pending = set(futures)
+        self.alone_since: float | None = None
+
+    def run(self) -> list[dict]:
+        while self.pending:
+            if INTERRUPTED.is_set():  # Ctrl-C: keep what is done, cancel the rest
+                self.client.cancel(list(self.pending))
+                raise self.lost("interrupted (Ctrl-C)", SweepInterrupted,
+                                "sweep interrupted (Ctrl-C)")
+            try:
+                fut = self.finished.get(timeout=POLL_SECONDS)
+            except queue.Empty:
+                self.look_at_workers()
+                continue
+            if fut in self.pending:
+                self.take(fut)
+        return self.rows
+
+    def lost(self, reason: str, kind: type[SweepError] = SchedulerLost,
+             message: str | None = None) -> SweepError:
+        """The error that stops the sweep, with every row: the runs not done fail with reason."""
+        every = self.rows + [r for f in self.pending for r in failed_rows(self.futures[f], reason)]
+        return kind(message or reason, sorted(every, key=lambda r: r["run"]))
+
+    def scheduler_lost(self, exc: BaseException) -> SweepError:
+        return self.lost(f"lost {self.where} ({type(exc).__name__}: {exc})")
+
+    def add(self, rows: list[dict]) -> None:
+        self.rows += rows
+        if self.bar is not None:
+            self.bar.update(len(rows))
+
+    def take(self, fut) -> None:
+        """The rows of a future that is done, unless it runs again."""
+        done = self.outcome(fut)
+        if done is None:
+            return
+        self.pending.discard(fut)
+        self.add(done)
+        self.alone_since = None
+
+    def outcome(self, fut) -> list[dict] | None:
+        """The rows of a future that is done: its own, or failed rows saying why; None when
+        it runs again (its worker died: on another worker, or split into its runs)."""
+        from distributed.scheduler import KilledWorker
+
+        try:
+            # a row held by a worker that died since is computed again, which never
+            # ends with no worker left: wait for it as long as for a worker
+            done = fut.result(timeout=max(5.0, self.worker_timeout))
+            return done if isinstance(done, list) else [done]
+        except TIMEOUTS:
+            return self.orphaned(fut)
+        except CancelledError as exc:
+            if self.client.status != "running":
+                raise self.scheduler_lost(exc) from exc
+            return failed_rows(self.futures[fut], f"cancelled: {exc}")
+        except KilledWorker as exc:  # the workers running it died
+            return self.killed(fut, exc)
+        except OSError as exc:  # fetching the row: the connection to the scheduler
+            raise self.scheduler_lost(exc) from exc
+        except Exception as exc:  # noqa: BLE001 - run_one keeps a run's own failures:
+            # this is a worker that cannot run the sweep (UnfitWorker, or one that
+            # cannot even load run_one), which would fail every run given to it
+            self.client.cancel(list(self.pending))
+            why = str(exc) if isinstance(exc, UnfitWorker) else f"{type(exc).__name__}: {exc}"
+            raise self.lost(f"the sweep stopped: {why}", SweepError) from exc
+
+    def orphaned(self, fut) -> list[dict] | None:
+        """A future done whose result did not come: None while workers are there to compute
+        it again, failed rows when none is."""
+        try:
+            alive = len(self.client.nthreads())
+        except (OSError, *TIMEOUTS) as exc:
+            raise self.scheduler_lost(exc) from exc
+        if alive:  # it is being computed again: wait for it as for any run
+            fut.add_done_callback(self.finished.put)
+            return None
+        # its result went with its worker, and no worker is left to compute it
+        return failed_rows(self.futures[fut], f"no worker on {self.where} for {self.worker_timeout:g} s")
+
+    def killed(self, fut, exc: BaseException) -> list[dict] | None:
+        """A task whose workers died: a batch runs again as its runs, one task each, so
+        that only a run that kills its workers itself becomes a failed row."""
+        batch = self.futures[fut]
+        if len(batch) == 1 or self.resubmit is None:
+            return failed_rows(batch, f"KilledWorker: {exc}")
+        self.pending.discard(fut)
+        for spec in batch:
+            one = self.resubmit(spec)
+            self.futures[one] = [spec]
+            self.pending.add(one)
+            one.add_done_callback(self.finished.put)
+        return None
+
+    def look_at_workers(self) -> None:
+        """While nothing completes: a lost client stops the sweep; no worker for
+        worker_timeout s fails the runs not done."""
+        if self.client.status != "running":
+            raise self.lost(f"lost {self.where} (client {self.client.status})")
+        try:
+            n = len(self.client.nthreads())
+        except (OSError, *TIMEOUTS) as exc:
+            raise self.scheduler_lost(exc) from exc
+        if n:
+            self.alone_since = None
+        elif self.alone_since is None:
+            self.alone_since = time.monotonic()
+        elif time.monotonic() - self.alone_since > self.worker_timeout:
+            reason = f"no worker on {self.where} for {self.worker_timeout:g} s"
+            self.add([r for f in self.pending for r in failed_rows(self.futures[f], reason)])
+            self.client.cancel(list(self.pending))
+            self.pending = set()

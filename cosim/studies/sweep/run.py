@@ -1,0 +1,150 @@
+"""Running a sweep from the client: the cluster (a local one, or a scheduler by address),
+the check of its workers, the FMUs' plugin, the tasks (one run or a batch each, see
+`batch_size`), and the rows in run order (`run_sweep`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import uuid
+from pathlib import Path
+
+from .collect import TIMEOUTS, collect
+from .specs import RunSpec, SchedulerLost, SweepError, failed_rows
+from .worker import (
+    FmuFile,
+    FmuPlugin,
+    describe,
+    fingerprint_function,
+    project_fingerprint,
+    run_batch,
+    run_one,
+    unfit_workers,
+)
+
+MAX_RUNS_PER_TASK = 32
+TASKS_PER_WORKER = 8
+
+
+def check_workers(client) -> None:
+    """Stop with SweepError naming every worker that lacks this project or has another
+    version (or other sources) of it than this client."""
+    mine = project_fingerprint()
+    theirs = client.run(fingerprint_function(), on_error="return")
+    bad = unfit_workers(mine, theirs)
+    if bad:
+        raise SweepError(
+            "the sweep needs this project on every worker, the same version as here ("
+            + describe(mine) + "):\n  " + "\n  ".join(bad)
+            + "\ninstall it there (pip install fingerfmu==" + mine["version"]
+            + ", or the same checkout) and restart those workers")
+
+
+def batch_size(runs: int, workers: int, runs_per_task: int | None) -> int:
+    """Runs per Dask task: runs_per_task, or (None) about TASKS_PER_WORKER tasks per worker
+    thread (`workers`: how many threads run tasks) and at most MAX_RUNS_PER_TASK runs each."""
+    if runs_per_task is not None:
+        if runs_per_task < 1:
+            raise ValueError(f"runs_per_task = {runs_per_task!r} must be >= 1")
+        return runs_per_task
+    return max(1, min(MAX_RUNS_PER_TASK, runs // (TASKS_PER_WORKER * max(1, workers))))
+
+
+def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str = "cubic",
+              law: int = 2, stop_time: float = 10.0, workers: int = 2,
+              scheduler: str | None = None, progress: bool = True,
+              connect_timeout: float = 10.0, worker_timeout: float = 60.0,
+              start_values: dict[str, dict[str, float | int | bool]] | None = None,
+              runs_per_task: int | None = 1,
+              ) -> tuple[list[dict], float]:
+    """All runs on Dask; returns one row per spec (in run order) and the runs per second.
+    `start_values` ({role: {contract name: value}}) go to every run, under the spec's.
+    `runs_per_task`: runs per Dask task (None: chosen from the runs and the workers there
+    at the start, see `batch_size`).
+
+    Raises SweepError (nothing run) when the scheduler cannot be reached within
+    connect_timeout s, no worker is there within worker_timeout s, or a worker lacks this
+    project's version; and (with the rows so far, the rest failed) when the scheduler is
+    lost mid-sweep. Runs left when no worker was there for worker_timeout s become
+    failed rows.
+    """
+    for name, value in (("connect_timeout", connect_timeout), ("worker_timeout", worker_timeout)):
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"{name} = {value!r} must be > 0 (seconds)")
+    batch_size(len(specs), 1, runs_per_task)  # a bad runs_per_task before any cluster
+    files = (FmuFile.read(plant), FmuFile.read(controller))
+    client, cluster, where = _connect(scheduler, workers, connect_timeout)
+    try:
+        _wait_for_workers(client, where, worker_timeout)
+        threads = (lambda: workers) if cluster is not None else \
+            (lambda: sum(client.nthreads().values()))
+        run_args = (scenario, law, stop_time, start_values)
+        rows, rate = _with_plugin(client, files, specs, where, threads, run_args,
+                                  runs_per_task, progress, worker_timeout)
+    finally:
+        client.close(timeout=connect_timeout)
+        if cluster is not None:
+            cluster.close()
+    rows.sort(key=lambda r: r["run"])
+    return rows, rate
+
+
+def _connect(scheduler: str | None, workers: int, connect_timeout: float):
+    """(client, local cluster or None, where: the cluster in words)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        return Client(cluster), cluster, f"the local cluster at {cluster.scheduler_address}"
+    where = f"the Dask scheduler at {scheduler}"
+    try:
+        return Client(scheduler, timeout=connect_timeout), None, where
+    except (OSError, *TIMEOUTS, ValueError) as exc:
+        raise SweepError(f"cannot reach {where} within {connect_timeout:g} s "
+                         f"({type(exc).__name__}: {exc})") from exc
+
+
+def _wait_for_workers(client, where: str, worker_timeout: float) -> None:
+    """Wait for a worker, then check that every worker has this project's version."""
+    try:
+        client.wait_for_workers(1, timeout=worker_timeout)
+    except TIMEOUTS as exc:
+        raise SweepError(f"no worker joined {where} within {worker_timeout:g} s") from exc
+    check_workers(client)
+
+
+def _with_plugin(client, files: tuple[FmuFile, FmuFile], specs: list[RunSpec], where: str,
+                 threads, run_args: tuple, runs_per_task: int | None, progress: bool,
+                 worker_timeout: float) -> tuple[list[dict], float]:
+    """The rows and the runs per second, the FMUs carried by a plugin registered for the
+    sweep and unregistered after it (unless the scheduler is gone)."""
+    plugin = FmuPlugin(files, project_fingerprint(), uuid.uuid4().hex[:12])
+    client.register_plugin(plugin)
+    gone = False
+    try:
+        args = (plugin.name, files[0].digest, files[1].digest, *run_args)
+        try:
+            k = batch_size(len(specs), threads(), runs_per_task)
+        except (OSError, *TIMEOUTS) as exc:
+            reason = f"lost {where} ({type(exc).__name__}: {exc})"
+            raise SchedulerLost(reason, failed_rows(specs, reason)) from exc
+        t0 = time.perf_counter()
+        if k == 1:  # one run, one task
+            futures = {client.submit(run_one, s, *args, pure=False): [s] for s in specs}
+        else:
+            batches = [specs[i:i + k] for i in range(0, len(specs), k)]
+            futures = {client.submit(run_batch, b, *args, pure=False): b for b in batches}
+        rows = collect(client, futures, where, progress, worker_timeout,
+                       resubmit=lambda s: client.submit(run_one, s, *args, pure=False))
+        return rows, len(rows) / (time.perf_counter() - t0)
+    except SchedulerLost:
+        gone = True  # nothing more to ask it; the workers free their folders as they exit
+        raise
+    finally:
+        if not gone and client.status == "running":
+            try:
+                client.unregister_worker_plugin(plugin.name)
+            except Exception:  # noqa: BLE001 - cleanup must not hide the sweep's rows
+                pass  # a worker gone meanwhile frees its folder as it exits
