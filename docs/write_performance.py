@@ -1,0 +1,145 @@
+"""Writes docs/performance.md: the cost of a communication step on this machine, measured now.
+
+Run from the project folder, with the project installed:
+
+    python docs/write_performance.py [--build-dir build] [--repeats 5] [--out docs/performance.md]
+
+It builds all eight FMUs (`python build_fmu.py`), runs `cosim bench` on them, and times the
+10 s cubic through the master for every FMU pair; the page records the date, the
+machine (CPU model, cores) and the load average before and after, since the machine's
+other work moves every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+# (label, plant FMU, controller FMU, interface) of the pairs timed through cosim.api
+PAIRS = (
+    ("pythonfmu pair (FMI 2.0)", "FingerPlant", "BacksteppingController", "cs"),
+    ("pythonfmu3 pair (FMI 3.0)", "FingerPlant3", "BacksteppingController3", "cs"),
+    ("native plant + pythonfmu controller", "FingerPlantNative", "BacksteppingController", "cs"),
+    ("native pair (FMI 2.0)", "FingerPlantNative", "BacksteppingControllerNative", "cs"),
+    ("native pair (FMI 3.0)", "FingerPlantNative3", "BacksteppingControllerNative3", "cs"),
+    ("native Model Exchange plant + native controller (FMI 2.0)", "FingerPlantNative",
+     "BacksteppingControllerNative", "me"),
+)
+STEPS = 1000  # communication steps of the 10 s cubic at 0.01 s
+
+
+def cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo, or what platform knows elsewhere."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def load() -> str:
+    """The 1, 5 and 15 minute load averages."""
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def commit() -> str:
+    """The checked-out commit, when this is a git clone."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return out.stdout.strip()
+
+
+def _summary(values: list[float]) -> str:
+    """median (min–max), one decimal."""
+    return f"{statistics.median(values):.1f} ({min(values):.1f}–{max(values):.1f})"
+
+
+def time_pairs(build: Path, repeats: int) -> list[str]:
+    """Markdown rows: µs per step of each pair, the whole call and the stepping loop alone."""
+    from cosim.studies.scenarios import run_scenario
+
+    rows = []
+    for label, plant, controller, interface in PAIRS:
+        whole, loop = [], []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            run = run_scenario(build / f"{plant}.fmu", build / f"{controller}.fmu", "cubic", 2,
+                               echo=None, interface=interface)
+            whole.append((time.perf_counter() - start) / STEPS * 1e6)  # µs
+            loop.append(run.result.wall_time / STEPS * 1e6)  # µs
+            if run.result.status != "ok":
+                raise RuntimeError(f"{label}: the run ended {run.result.status}: "
+                                   f"{run.result.message}")
+        rows.append(f"| {label} | {_summary(loop)} | {_summary(whole)} |")
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--build-dir", type=Path, default=Path("build"))
+    parser.add_argument("--repeats", type=int, default=5, help="runs per case (default: 5)")
+    parser.add_argument("--out", type=Path, default=Path("docs/performance.md"))
+    args = parser.parse_args(argv)
+    build = args.build_dir.resolve()
+    subprocess.run([sys.executable, "build_fmu.py", "--out", str(build)], check=True,
+                   stdout=subprocess.DEVNULL)
+    load_before = load()
+    bench = subprocess.run(
+        ["cosim", "bench", "--build-dir", str(build), "--repeats", str(args.repeats),
+         "--native", str(build / "FingerPlantNative.fmu"),
+         "--native-controller", str(build / "BacksteppingControllerNative.fmu")],
+        capture_output=True, text=True, check=True).stdout
+    bench = "\n".join(line for line in bench.splitlines() if not line.startswith("building "))
+    pairs = time_pairs(build, args.repeats)
+    lines = [
+        "# Performance",
+        "",
+        f"Written by `python docs/write_performance.py --repeats {args.repeats}`; "
+        "run it again to measure another machine.",
+        "",
+        f"- date: {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, commit {commit()}",
+        f"- machine: {cpu_model()}, {os.cpu_count()} cores, {platform.system()} "
+        f"{platform.release()}",
+        f"- Python {platform.python_version()}",
+        f"- load average (1, 5, 15 min): {load_before} before, {load()} after",
+        "",
+        "## `cosim bench`",
+        "",
+        "The 10 s cubic (1000 steps of 0.01 s); the cases are those of `cosim bench --help` "
+        "and docs/cosimulation.md, \"Bench\".",
+        "",
+        "```",
+        bench,
+        "```",
+        "",
+        "## Every pair through the master",
+        "",
+        f"The 10 s cubic, law 2, recording the default columns in memory, {args.repeats} runs "
+        "per pair (`cosim.studies.scenarios.run_scenario`): the stepping loop "
+        "(`RunResult.wall_time`: initialization, steps, recording) and the whole call "
+        "(loading and freeing the FMUs, metrics too), each divided by the 1000 steps:",
+        "",
+        "| plant + controller | loop, µs per step, median (min–max) | whole call, µs per step |",
+        "|---|---|---|",
+        *pairs,
+        "",
+    ]
+    args.out.write_text("\n".join(lines))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
