@@ -4,7 +4,7 @@ case instead of taking pytest down).
 
     python oms_loop.py PLANT.fmu CONTROLLER.fmu REFERENCE RESULT.mat
 
-Connections as the README's "Coupling" gives them: plant theta1, omega1, tau_a to the
+Connections as docs/model.md, "Coupling", gives them: plant theta1, omega1, tau_a to the
 controller's inputs of the same names, the controller's E to the plant's E; the
 controller's parameter `reference` set to REFERENCE (its code: 1 step, 2 cubic);
 0..10 s at a fixed step of 0.01 s. Prints one JSON line {"status": "ok"} or

@@ -26,7 +26,7 @@ it) and Ctrl-C (`SweepInterrupted`) stop the sweep with a `SweepError` whose row
 every run, those not done failed with the reason.
 
 Task size: a Dask task costs a few milliseconds of scheduling and transport, about as much
-as one run of the native pair (7 ms), so the runs can go to the workers in batches of
+as one run of the native pair (docs/performance.md), so the runs can go to the workers in batches of
 `runs_per_task` (one task, one list of rows; `auto`: about 8 tasks per worker thread, at
 most 32 runs each). A batch on a worker that dies is run again whole; one whose workers
 died more than allowed-failures times is split into its runs, one task each, so that only
