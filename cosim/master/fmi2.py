@@ -13,6 +13,7 @@ import weakref
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import NoReturn
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
@@ -84,6 +85,10 @@ class Slave:
     # token fmi*Instantiate checks
     _FMU_CLASSES = {"cs": FMU2Slave, "me": FMU2Model}
     _TOKEN = "guid"
+    _REAL = fmi2Real  # the C type of a Real value
+    # the fmpy setter of each variable type, and the Python type it takes
+    _SETTERS = {"Real": ("setReal", float), "Integer": ("setInteger", int),
+                "Enumeration": ("setInteger", int), "Boolean": ("setBoolean", bool)}
 
     def __init__(self, filename: str, instance_name: str, echo: Callable[[str], None] | None = print,
                  prefer: str = "cs"):
@@ -195,41 +200,39 @@ class Slave:
                ) -> Callable[[], None]:
         """A call that fills `values` with fmi2Get<kind> of vrs (kind Real, Integer or
         Boolean)."""
-        name = f"fmi2Get{kind}"
-        f = self._function(name)
-        c = self.fmu.component
-        n = len(vrs)
-        refs = (fmi2ValueReference * n)(*vrs)
-
-        def read() -> None:
-            status = f(c, refs, n, values)
-            if status > fmi2Warning:
-                self.failed = status > fmi2Discard
-                raise FMICallException(function=name, status=status)
-
-        return read
+        return self._transfer("Get", kind, vrs, values)
 
     def real_reader(self, vrs: list[int]) -> tuple[Callable[[], None], ctypes.Array]:
         """A call that fills the returned buffer with fmi2GetReal of vrs."""
-        values = (fmi2Real * len(vrs))()
+        values = (self._REAL * len(vrs))()
         return self.reader("Real", vrs, values), values
 
     def writer(self, kind: str, vrs: list[int] | tuple[int, ...], values: ctypes.Array
                ) -> Callable[[], None]:
         """A call that does fmi2Set<kind> of vrs from the first len(vrs) entries of values."""
-        name = f"fmi2Set{kind}"
+        return self._transfer("Set", kind, vrs, values)
+
+    def _transfer(self, direction: str, kind: str, vrs: list[int] | tuple[int, ...],
+                  values: ctypes.Array) -> Callable[[], None]:
+        """fmi2<direction><kind> of vrs on the first len(vrs) entries of values, as one call."""
+        name = f"fmi2{direction}{kind}"
         f = self._function(name)
         c = self.fmu.component
         n = len(vrs)
         refs = (fmi2ValueReference * n)(*vrs)
 
-        def write() -> None:
+        def transfer() -> None:
             status = f(c, refs, n, values)
             if status > fmi2Warning:
-                self.failed = status > fmi2Discard
-                raise FMICallException(function=name, status=status)
+                self._fail(name, status)
 
-        return write
+        return transfer
+
+    def _fail(self, name: str, status: int) -> NoReturn:
+        """A call returned more than a warning: the slave is failed on an error or a fatal
+        (no fmi2Terminate then); FMICallException as fmpy raises it."""
+        self.failed = status > fmi2Discard
+        raise FMICallException(function=name, status=status)
 
     def after_initialization(self, t0: float) -> None:
         """What follows fmi2ExitInitializationMode: for Model Exchange, the event iteration,
@@ -249,8 +252,7 @@ class Slave:
         def step(t: float, h: float) -> None:
             status = f(c, t, h, fmi2True)
             if status > fmi2Warning:
-                self.failed = status > fmi2Discard
-                raise FMICallException(function="fmi2DoStep", status=status)
+                self._fail("fmi2DoStep", status)
 
         return step
 
@@ -277,14 +279,11 @@ class Slave:
             v = self.vars.get(name)
             if v is None:
                 raise KeyError(f"{self.filename}: no variable named '{name}' (value {value!r})")
-            if v.type == "Real":
-                self.fmu.setReal([v.valueReference], [float(value)])
-            elif v.type in ("Integer", "Enumeration"):
-                self.fmu.setInteger([v.valueReference], [int(value)])
-            elif v.type == "Boolean":
-                self.fmu.setBoolean([v.valueReference], [bool(value)])
-            else:
+            setter = self._SETTERS.get(v.type)
+            if setter is None:
                 raise TypeError(f"{name}: unsupported type {v.type}")
+            method, convert = setter
+            getattr(self.fmu, method)([v.valueReference], [convert(value)])
 
     def messages(self, min_status: int = 1) -> str:
         """The FMU's log messages of at least the given status, one per line."""

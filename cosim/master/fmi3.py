@@ -16,7 +16,6 @@ import ctypes
 import dataclasses
 from collections.abc import Callable
 
-from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import (
     FMU3Model,
     FMU3Slave,
@@ -29,7 +28,6 @@ from fmpy.fmi3 import (
 from .fmi2 import Slave
 from .plan import VarInfo
 
-_DISCARD = 2
 _FMI2_TYPES = {"Float64": "Real", "Int32": "Integer"}  # the call plan's kinds
 _FMI3_KINDS = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
@@ -47,6 +45,9 @@ class Slave3(Slave):
     fmi = "3.0"
     _FMU_CLASSES = {"cs": FMU3Slave, "me": FMU3Model}
     _TOKEN = "instantiationToken"
+    _REAL = fmi3Float64
+    _SETTERS = {"Float64": ("setFloat64", float), "Int32": ("setInt32", int),
+                "Enumeration": ("setInt32", int), "Boolean": ("setBoolean", bool)}
 
     def __init__(self, filename: str, instance_name: str,
                  echo: Callable[[str], None] | None = print, prefer: str = "cs"):
@@ -72,53 +73,39 @@ class Slave3(Slave):
         v = super().variable(name)
         return dataclasses.replace(v, type=_FMI2_TYPES.get(v.type, v.type))
 
-    def reader(self, kind: str, vrs: list[int] | tuple[int, ...], values: ctypes.Array
-               ) -> Callable[[], None]:
-        """A call that fills `values` with fmi3Get<Float64|Int32|Boolean> of vrs."""
-        name = f"fmi3Get{_FMI3_KINDS[kind]}"
+    def _transfer(self, direction: str, kind: str, vrs: list[int] | tuple[int, ...],
+                  values: ctypes.Array) -> Callable[[], None]:
+        """fmi3<direction><Float64|Int32|Boolean> of vrs on the first len(vrs) entries of
+        values, as one call (Booleans through a buffer of C bool)."""
+        name = f"fmi3{direction}{_FMI3_KINDS[kind]}"
         f = self._function(name)
         c = self.fmu.component
         n = len(vrs)
         refs = (fmi3ValueReference * n)(*vrs)
-        buffer = (fmi3Boolean * n)() if kind == "Boolean" else values
+        if kind != "Boolean":  # Float64 and Int32 are read and written in place
+            def transfer() -> None:
+                status = f(c, refs, n, values, n)
+                if status > fmi3Warning:
+                    self._fail(name, status)
 
-        def read() -> None:
-            status = f(c, refs, n, buffer, n)
-            if status > fmi3Warning:
-                self.failed = status > _DISCARD
-                raise FMICallException(function=name, status=status)
-            if buffer is not values:
+            return transfer
+        buffer = (fmi3Boolean * n)()
+        if direction == "Get":
+            def transfer() -> None:
+                status = f(c, refs, n, buffer, n)
+                if status > fmi3Warning:
+                    self._fail(name, status)
                 for k in range(n):
                     values[k] = int(buffer[k])
-
-        return read
-
-    def real_reader(self, vrs: list[int]) -> tuple[Callable[[], None], ctypes.Array]:
-        """A call that fills the returned buffer with fmi3GetFloat64 of vrs."""
-        values = (fmi3Float64 * len(vrs))()
-        return self.reader("Real", vrs, values), values
-
-    def writer(self, kind: str, vrs: list[int] | tuple[int, ...], values: ctypes.Array
-               ) -> Callable[[], None]:
-        """A call that does fmi3Set<Float64|Int32|Boolean> of vrs from the first len(vrs)
-        entries of values."""
-        name = f"fmi3Set{_FMI3_KINDS[kind]}"
-        f = self._function(name)
-        c = self.fmu.component
-        n = len(vrs)
-        refs = (fmi3ValueReference * n)(*vrs)
-        buffer = (fmi3Boolean * n)() if kind == "Boolean" else values
-
-        def write() -> None:
-            if buffer is not values:
+        else:
+            def transfer() -> None:
                 for k in range(n):
                     buffer[k] = bool(values[k])
-            status = f(c, refs, n, buffer, n)
-            if status > fmi3Warning:
-                self.failed = status > _DISCARD
-                raise FMICallException(function=name, status=status)
+                status = f(c, refs, n, buffer, n)
+                if status > fmi3Warning:
+                    self._fail(name, status)
 
-        return write
+        return transfer
 
     def stepper(self) -> Callable[[float, float], None]:
         """A call that does fmi3DoStep(t, h) with noSetFMUStatePriorToCurrentPoint true; a
@@ -136,8 +123,7 @@ class Slave3(Slave):
             status = f(c, t, h, fmi3Boolean(True), *refs)
             if status > fmi3Warning or terminate.value:
                 self.last_step = (event.value, terminate.value, early.value, last.value)
-                self.failed = status > _DISCARD
-                raise FMICallException(function="fmi3DoStep", status=status)
+                self._fail("fmi3DoStep", status)
 
         return step
 
@@ -151,22 +137,8 @@ class Slave3(Slave):
         start, stop = getattr(self, "_times", (0.0, None))
         self.fmu.enterInitializationMode(startTime=start, stopTime=stop)
 
-    def set_start_values(self, values: dict[str, float | int | bool]) -> None:
-        """Set parameters or inputs by name, each with the setter of its type."""
-        for name, value in values.items():
-            v = self.vars.get(name)
-            if v is None:
-                raise KeyError(f"{self.filename}: no variable named '{name}' (value {value!r})")
-            if v.type == "Float64":
-                self.fmu.setFloat64([v.valueReference], [float(value)])
-            elif v.type in ("Int32", "Enumeration"):
-                self.fmu.setInt32([v.valueReference], [int(value)])
-            elif v.type == "Boolean":
-                self.fmu.setBoolean([v.valueReference], [bool(value)])
-            else:
-                raise TypeError(f"{name}: unsupported type {v.type}")
-
     def reset(self, echo: Callable[[str], None] | None = print) -> None:
         """fmi3Reset: back to the state after instantiation, with an empty log."""
         super().reset(echo)
         self._times = (0.0, None)
+

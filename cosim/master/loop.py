@@ -153,31 +153,7 @@ class Master:
         `progress(t, wall)` is called every PROGRESS_EVERY seconds of wall time."""
         if not (isinstance(output_interval, int) and output_interval >= 1):
             raise ValueError(f"output_interval = {output_interval!r} must be an integer >= 1")
-        pairs = [(s, v) for s, vs in record.items() for v in vs] if isinstance(record, Mapping) \
-            else [tuple(p) for p in record]
-        grouped: dict[str, list[str]] = {}
-        for s, v in pairs:
-            if s not in self.slaves:
-                raise KeyError(f"record: no slave named '{s}' (variable {v!r})")
-            grouped.setdefault(s, []).append(v)
-        plan = self.plan(grouped)
-        position = {p: j for j, p in enumerate((s, v) for s, vs in grouped.items() for v in vs)}
-        sources = [plan.sources[position[p]] for p in pairs]
-        if len(sources) != len(recorder.columns) - 1:
-            raise ValueError(f"{len(sources)} recorded variables for {len(recorder.columns) - 1} "
-                             f"recorder columns {recorder.columns[1:]}")
-        exchange, read_recorded, staging = self._calls(plan)
-        steppers = [s.stepper() for s in self.slaves.values()]
-        record_row = recorder.open(
-            [src.kind for src in sources],
-            {kind: np.ctypeslib.as_array(buf) for kind, buf in staging.items()},
-            [src.index for src in sources], self.recorded_rows(output_interval))
-        if plan.recording:
-            def observe(t: float) -> None:
-                read_recorded()
-                record_row(t)
-        else:
-            observe = record_row
+        exchange, observe, steppers = self._recording(record, recorder, output_interval)
         result = RunResult(recorder, "ok", order=self.order)
         wall = _time.perf_counter()
         k = 0
@@ -220,6 +196,40 @@ class Master:
             recorder.close()
             result.wall_time = _time.perf_counter() - wall
         return result
+
+    def _recording(self, record: Mapping[str, Sequence[str]] | Sequence[tuple[str, str]],
+                   recorder: Recorder, output_interval: int
+                   ) -> tuple[Callable[[], None], Callable[[float], None], list[Callable]]:
+        """The exchange of a communication point; observe(t), which records one row (after
+        the extra gets the plan makes at recorded points); the slaves' steppers. The
+        recorder is opened last, once every call is made."""
+        pairs = [(s, v) for s, vs in record.items() for v in vs] if isinstance(record, Mapping) \
+            else [tuple(p) for p in record]
+        grouped: dict[str, list[str]] = {}
+        for s, v in pairs:
+            if s not in self.slaves:
+                raise KeyError(f"record: no slave named '{s}' (variable {v!r})")
+            grouped.setdefault(s, []).append(v)
+        plan = self.plan(grouped)
+        position = {p: j for j, p in enumerate((s, v) for s, vs in grouped.items() for v in vs)}
+        sources = [plan.sources[position[p]] for p in pairs]
+        if len(sources) != len(recorder.columns) - 1:
+            raise ValueError(f"{len(sources)} recorded variables for {len(recorder.columns) - 1} "
+                             f"recorder columns {recorder.columns[1:]}")
+        exchange, read_recorded, staging = self._calls(plan)
+        steppers = [s.stepper() for s in self.slaves.values()]
+        record_row = recorder.open(
+            [src.kind for src in sources],
+            {kind: np.ctypeslib.as_array(buf) for kind, buf in staging.items()},
+            [src.index for src in sources], self.recorded_rows(output_interval))
+        if not plan.recording:
+            return exchange, record_row, steppers
+
+        def observe(t: float) -> None:
+            read_recorded()
+            record_row(t)
+
+        return exchange, observe, steppers
 
     def close(self) -> None:
         """Close every slave."""

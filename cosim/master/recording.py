@@ -239,41 +239,9 @@ class Recorder:
         if self._finish is not None or self.dtype is not None:
             raise RuntimeError("a recorder records one run")
         self.dtype = row_dtype(self.columns[1:], kinds)
-        npy_bytes, csv_bytes = expected_sizes(self.dtype, expected_rows)
-        self.in_memory = expected_rows * self.dtype.itemsize <= self.memory_bytes
-        if not self.in_memory and self.npy is None:  # long runs come back as a file map
-            fd, name = tempfile.mkstemp(prefix="cosim_rows_", suffix=".npy")
-            os.close(fd)
-            self.npy, self._temporary = Path(name), True
-        if self.warn_bytes is not None:
-            self._warn(expected_rows, npy_bytes, csv_bytes)
-        for path in (self.csv, self.npy):
-            if path is not None:
-                path.parent.mkdir(parents=True, exist_ok=True)
-        if self.npy is not None:
-            self._npy_file = _NpyFile(self.npy, self.dtype)
-            self._files.append(self._npy_file)
-        if self.csv is not None:
-            self._files.append(_CsvFile(self.csv, self.columns, self.units))
-        if self.in_memory:
-            self._full = np.empty(expected_rows, self.dtype)
-
+        self._start(expected_rows)
         cap = max(1, min(self.chunk_rows, expected_rows))
-        parts = []  # (block, staging, index array, [(field, column in block)])
-        for kind in _DTYPE:
-            cols = [j for j, k in enumerate(kinds) if k == kind]
-            if kind == "Real":
-                st = staging["Real"]
-                idx = np.array([0, *(indices[j] for j in cols)], dtype=np.intp)
-                fields = ["time", *(self.columns[j + 1] for j in cols)]
-            elif cols:
-                st = staging[kind]
-                idx = np.array([indices[j] for j in cols], dtype=np.intp)
-                fields = [self.columns[j + 1] for j in cols]
-            else:
-                continue
-            block = np.empty((cap, len(idx)), dtype=st.dtype)
-            parts.append((block, st, idx, fields, kind))
+        parts = self._blocks(kinds, staging, indices, cap)
         (real_block, real_st, real_idx, _, _), others = parts[0], parts[1:]
         other_copies = [(block, st, idx) for block, st, idx, _, _ in others]
         i = 0
@@ -313,6 +281,49 @@ class Recorder:
 
         self._finish = finish
         return record
+
+    def _start(self, expected_rows: int) -> None:
+        """Where the rows go: the files (a temporary .npy for a long run without one, which
+        comes back as a map), and memory for a short run; the size warning first."""
+        npy_bytes, csv_bytes = expected_sizes(self.dtype, expected_rows)
+        self.in_memory = expected_rows * self.dtype.itemsize <= self.memory_bytes
+        if not self.in_memory and self.npy is None:  # long runs come back as a file map
+            fd, name = tempfile.mkstemp(prefix="cosim_rows_", suffix=".npy")
+            os.close(fd)
+            self.npy, self._temporary = Path(name), True
+        if self.warn_bytes is not None:
+            self._warn(expected_rows, npy_bytes, csv_bytes)
+        for path in (self.csv, self.npy):
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+        if self.npy is not None:
+            self._npy_file = _NpyFile(self.npy, self.dtype)
+            self._files.append(self._npy_file)
+        if self.csv is not None:
+            self._files.append(_CsvFile(self.csv, self.columns, self.units))
+        if self.in_memory:
+            self._full = np.empty(expected_rows, self.dtype)
+
+    def _blocks(self, kinds: Sequence[str], staging: Mapping[str, np.ndarray],
+                indices: Sequence[int], cap: int) -> list[tuple]:
+        """Per kind with columns (Real always: time): (block of cap rows, staging array,
+        index array into it, field names, kind), Real first."""
+        parts = []
+        for kind in _DTYPE:
+            cols = [j for j, k in enumerate(kinds) if k == kind]
+            if kind == "Real":
+                st = staging["Real"]
+                idx = np.array([0, *(indices[j] for j in cols)], dtype=np.intp)
+                fields = ["time", *(self.columns[j + 1] for j in cols)]
+            elif cols:
+                st = staging[kind]
+                idx = np.array([indices[j] for j in cols], dtype=np.intp)
+                fields = [self.columns[j + 1] for j in cols]
+            else:
+                continue
+            block = np.empty((cap, len(idx)), dtype=st.dtype)
+            parts.append((block, st, idx, fields, kind))
+        return parts
 
     def _warn(self, rows: int, npy_bytes: int, csv_bytes: int) -> None:
         targets = []

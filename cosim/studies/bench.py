@@ -245,7 +245,7 @@ def _in_master(filename: str) -> bool:
 FMI_DISPATCH = {"get_real", "set_real", "setter", "<lambda>", "_checked", "outputs", "output"}
 GROUPS = (
     ("FMI calls (ctypes, pythonfmu, get/set)",
-     lambda f, fmu, n: (_in_master(f) and n in {"read", "write", "step"})
+     lambda f, fmu, n: (_in_master(f) and n in {"transfer", "step"})
      or (fmu is not None and (f.endswith("fmi2slave.py")
                               or (f.endswith(("slaves.py", "slave_logic.py")) and n in FMI_DISPATCH)))),
     ("plant integrator", lambda f, fmu, n: fmu == "plant" and f.endswith("model.py")
@@ -288,7 +288,7 @@ def profile_report(plant: Path, controller: Path, per_step_us: float | None = No
     run = run_scenario(plant, controller, "cubic", 2, echo=None)
     prof.disable()
     stats = pstats.Stats(prof).stats
-    loop_funcs = {"run", "read", "write", "step", "exchange", "row", "record"}
+    loop_funcs = {"run", "transfer", "step", "exchange", "row", "record"}
 
     def group_of(func: tuple) -> str | None:
         filename, _, name = func
