@@ -161,23 +161,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.interface == "me":
             name += ", ME where offered"
         rows.append((name, res.status, run.metrics, res.wall_time))
-        rec = res.recorder
-        references: list = []
-        if args.reference and res.status != "interrupted" and not INTERRUPTED.is_set():
-            ref_rows, references = _monolithic_rows(
-                scenario, args.law,
-                e_max if e_max is not None else model.ControllerGains().E_max,
-                args.step_size, args.stop_time, out, sets, args.build_dir / "reference-cache")
-            rows.extend(ref_rows)
-        if len(rec):
-            limit = sets["controller"].get("E_max", e_max if e_max is not None
-                                           else model.ControllerGains().E_max)
-            figure = plot_run(run.npy, f"{name} ({res.status})",
-                              out / f"{scenario}_law{args.law}.{args.format}",
-                              references=references, e_max=limit)
-            print(f"wrote {run.csv}, {run.npy} ({len(rec)} rows) and {figure}")
-        if run.metrics is None and len(rec):
-            print(f"{scenario}: no metrics (they need plant.theta1 and plant.E recorded)")
+        rows.extend(_references_and_figure(args, run, name, e_max, sets, out))
         if res.status == "interrupted" or INTERRUPTED.is_set():
             interrupted = True
             print(f"{scenario}: {res.message or 'interrupted'}", file=sys.stderr)
@@ -192,6 +176,32 @@ def cmd_run(args: argparse.Namespace) -> int:
         print("\ninterrupted (Ctrl-C): the rows reached are kept on disk", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 1 if failed else 0
+
+
+def _references_and_figure(args: argparse.Namespace, run, name: str, e_max: float | None,
+                           sets: dict[str, dict], out: Path
+                           ) -> list[tuple[str, str, Metrics | None, float]]:
+    """After a scenario's run: its monolithic references (unless --no-reference or
+    interrupted) and its figure; the references' rows for the table."""
+    res, scenario = run.result, run.scenario
+    rec = res.recorder
+    rows: list[tuple[str, str, Metrics | None, float]] = []
+    references: list = []
+    if args.reference and res.status != "interrupted" and not INTERRUPTED.is_set():
+        rows, references = _monolithic_rows(
+            scenario, args.law,
+            e_max if e_max is not None else model.ControllerGains().E_max,
+            args.step_size, args.stop_time, out, sets, args.build_dir / "reference-cache")
+    if len(rec):
+        limit = sets["controller"].get("E_max", e_max if e_max is not None
+                                       else model.ControllerGains().E_max)
+        figure = plot_run(run.npy, f"{name} ({res.status})",
+                          out / f"{scenario}_law{args.law}.{args.format}",
+                          references=references, e_max=limit)
+        print(f"wrote {run.csv}, {run.npy} ({len(rec)} rows) and {figure}")
+    if run.metrics is None and len(rec):
+        print(f"{scenario}: no metrics (they need plant.theta1 and plant.E recorded)")
+    return rows
 
 
 def _run_ssp(args: argparse.Namespace) -> int:

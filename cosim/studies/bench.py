@@ -142,35 +142,63 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
         return go
 
     with tempfile.TemporaryDirectory(prefix="bench_") as tmp:
-        floor_plant, floor_ctrl = trivial_pair(Path(tmp))
-        cases = {"a": ("two pythonfmu FMUs", cosim(plant, controller), True)}
-        if native is not None:
-            cases["b"] = ("native plant + pythonfmu controller", cosim(native, controller), True)
-        cases["c"] = ("FMI call floor (trivial FMUs)", cosim(floor_plant, floor_ctrl), False)
-        if native is not None:
-            cases["b0"] = ("floor of (b): native + trivial ctrl", cosim(native, floor_ctrl),
-                           False)
-        if native is not None and native_controller is not None:
-            cases["e"] = ("native plant + native controller", cosim(native, native_controller),
-                          True)
-            floor = trivial_native_pair(Path(tmp))
-            if floor is not None:
-                cases["e0"] = ("floor of (e): two trivial native FMUs", cosim(*floor), False)
-        cases["d"] = ("plain Python + solve_ivp per step", diy_loop, True)
-        times: dict[str, list[float]] = {k: [] for k in cases}
-        errors: dict[str, float] = {}
-        for r in range(repeats):
-            for key, (_, fn, check) in cases.items():
-                if key == "d" and r >= max(2, repeats // 2):
-                    continue  # the slow case needs fewer runs for a stable median
-                t = time.perf_counter()
-                out, loop = fn()
-                elapsed = time.perf_counter() - t if loop is None else loop
-                times[key].append(elapsed / STEPS * 1e6)
-                if check:
-                    err = float(np.max(np.abs(np.asarray(out) - ref)))
-                    errors[key] = max(errors.get(key, 0.0), err)
+        cases = _cases(cosim, plant, controller, native, native_controller, Path(tmp))
+        times, errors = _timed(cases, repeats, ref)
         peaks = {key: _peak_memory(fn) for key, (_, fn, _) in cases.items()}
+    lines = _table(cases, times, errors, peaks, repeats)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    lines += _ratios(med)
+    if "e" in med:
+        lines.append(master_costs(native, native_controller))
+    if profile:
+        lines += ["", profile_report(plant, controller, med["a"])]
+    return "\n".join(lines)
+
+
+def _cases(cosim, plant: Path, controller: Path, native: Path | None,
+           native_controller: Path | None, tmp: Path) -> dict[str, tuple[str, object, bool]]:
+    """{key: (label, run, whether its theta1 is checked against the reference)}; a run
+    returns (theta1, loop seconds or None)."""
+    floor_plant, floor_ctrl = trivial_pair(tmp)
+    cases = {"a": ("two pythonfmu FMUs", cosim(plant, controller), True)}
+    if native is not None:
+        cases["b"] = ("native plant + pythonfmu controller", cosim(native, controller), True)
+    cases["c"] = ("FMI call floor (trivial FMUs)", cosim(floor_plant, floor_ctrl), False)
+    if native is not None:
+        cases["b0"] = ("floor of (b): native + trivial ctrl", cosim(native, floor_ctrl),
+                       False)
+    if native is not None and native_controller is not None:
+        cases["e"] = ("native plant + native controller", cosim(native, native_controller),
+                      True)
+        floor = trivial_native_pair(tmp)
+        if floor is not None:
+            cases["e0"] = ("floor of (e): two trivial native FMUs", cosim(*floor), False)
+    cases["d"] = ("plain Python + solve_ivp per step", diy_loop, True)
+    return cases
+
+
+def _timed(cases: dict, repeats: int, ref: np.ndarray
+           ) -> tuple[dict[str, list[float]], dict[str, float]]:
+    """Microseconds per step of each round of each case, and each checked case's largest
+    deviation from the reference [rad]."""
+    times: dict[str, list[float]] = {k: [] for k in cases}
+    errors: dict[str, float] = {}
+    for r in range(repeats):
+        for key, (_, fn, check) in cases.items():
+            if key == "d" and r >= max(2, repeats // 2):
+                continue  # the slow case needs fewer runs for a stable median
+            t = time.perf_counter()
+            out, loop = fn()
+            elapsed = time.perf_counter() - t if loop is None else loop
+            times[key].append(elapsed / STEPS * 1e6)
+            if check:
+                err = float(np.max(np.abs(np.asarray(out) - ref)))
+                errors[key] = max(errors.get(key, 0.0), err)
+    return times, errors
+
+
+def _table(cases: dict, times: dict[str, list[float]], errors: dict[str, float],
+           peaks: dict[str, float], repeats: int) -> list[str]:
     lines = [f"{'case':<42} {'median':>9} {'min':>9} {'max':>9} {'peak MiB':>9} "
              f"{'max|dtheta1| rad':>17}   (us per step, {STEPS} steps, "
              f"{repeats} rounds)"]
@@ -180,9 +208,12 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
         ts = times[key]
         lines.append(f"{'(' + key + ')':<4} {label:<37} {statistics.median(ts):9.1f} "
                      f"{min(ts):9.1f} {max(ts):9.1f} {peaks[key]:9.2f} {errs:>17}")
-    med = {k: statistics.median(v) for k, v in times.items()}
-    lines.append("")
-    lines.append(f"a/c = {med['a'] / med['c']:.2f}   (target <= 5)")
+    return lines
+
+
+def _ratios(med: dict[str, float]) -> list[str]:
+    """The medians' ratios and their targets."""
+    lines = ["", f"a/c = {med['a'] / med['c']:.2f}   (target <= 5)"]
     if "b" in med:
         lines.append(f"b/c = {med['b'] / med['c']:.2f}")
     else:
@@ -198,10 +229,7 @@ def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int =
             lines.append(f"e/e0 = {med['e'] / med['e0']:.2f}   (target <= 1.5)")
             lines.append(f"master with six FMI calls that do no work (e0): {med['e0']:.1f} us per "
                          f"step, {med['e0'] / 6:.2f} us per call")
-        lines.append(master_costs(native, native_controller))
-    if profile:
-        lines += ["", profile_report(plant, controller, med["a"])]
-    return "\n".join(lines)
+    return lines
 
 
 def master_costs(plant: Path, controller: Path, rounds: int = 20000) -> str:

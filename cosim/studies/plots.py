@@ -88,20 +88,7 @@ def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
     (the monolithic runs). The held voltage is drawn as steps; when the voltage limit
     e_max acts, E_demand and +-e_max are drawn too and the title says for how long.
     """
-    if isinstance(source, (str, Path)):
-        dtype, rows, _ = npy_layout(source)
-    else:
-        dtype, rows = source.dtype, len(source)
-    bucket = 1 if rows <= max_points else math.ceil(rows / (max_points // 2))
-    per_read = max(bucket, READ_ROWS // bucket * bucket)  # whole buckets per read
-    if isinstance(source, (str, Path)):
-        chunks = read_chunks(source, per_read)
-    else:
-        chunks = (source[i:i + per_read] for i in range(0, rows, per_read))
-    wanted = [c for _, panel, _ in PANELS for c, _, _ in panel if c in dtype.names]
-    if "controller.E_demand" in dtype.names:
-        wanted.append("controller.E_demand")
-    curves = decimate(chunks, rows, wanted, max_points)
+    curves = _curves(source, max_points)
     limited = 0.0
     if e_max is not None and "controller.E_demand" in curves:
         t, demand = curves["controller.E_demand"]
@@ -111,16 +98,7 @@ def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
             limited = float(np.sum(dt[over]))
     fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
     for ax, (label, panel, degrees) in zip(axes, PANELS):
-        drawn = False
-        for column, legend, style in panel:
-            if column not in curves:
-                continue
-            t, y = curves[column]
-            held = column == "plant.E"
-            ax.plot(t, np.degrees(y) if degrees else y, style, zorder=3,
-                    label=("E (held per step)" if held else legend),
-                    drawstyle="steps-post" if held else "default")
-            drawn = drawn or legend is not None or held
+        drawn = _draw_columns(ax, panel, degrees, curves)
         if label.startswith("voltage") and limited > 0.0:
             t, demand = curves["controller.E_demand"]
             ax.plot(t, demand, ":", drawstyle="steps-post", label="E_demand (before the limit)")
@@ -128,15 +106,7 @@ def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
                 ax.axhline(sign * e_max, color="grey", lw=0.8, ls="--",
                            label="+-E_max" if sign > 0 else None)
             drawn = True
-        for (name, tr), color in zip(references, REFERENCE_COLORS):
-            if label.startswith("proximal"):
-                ax.plot(tr.time, np.degrees(tr.theta1), lw=0.8, alpha=0.8, color=color, label=name,
-                        zorder=2)
-                drawn = True
-            elif label.startswith("voltage"):
-                ax.plot(tr.time, tr.E, lw=0.8, alpha=0.8, color=color, label=name, zorder=2,
-                        drawstyle="steps-post" if "ZOH" in name else "default")
-                drawn = True
+        drawn = _draw_references(ax, label, references) or drawn
         if drawn:
             ax.legend(loc="best", fontsize=8)
         ax.set_ylabel(label)
@@ -152,3 +122,53 @@ def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def _curves(source: np.ndarray | str | Path, max_points: int
+            ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The panels' columns the source has (and E_demand), decimated, read in whole buckets."""
+    if isinstance(source, (str, Path)):
+        dtype, rows, _ = npy_layout(source)
+    else:
+        dtype, rows = source.dtype, len(source)
+    bucket = 1 if rows <= max_points else math.ceil(rows / (max_points // 2))
+    per_read = max(bucket, READ_ROWS // bucket * bucket)  # whole buckets per read
+    if isinstance(source, (str, Path)):
+        chunks = read_chunks(source, per_read)
+    else:
+        chunks = (source[i:i + per_read] for i in range(0, rows, per_read))
+    wanted = [c for _, panel, _ in PANELS for c, _, _ in panel if c in dtype.names]
+    if "controller.E_demand" in dtype.names:
+        wanted.append("controller.E_demand")
+    return decimate(chunks, rows, wanted, max_points)
+
+
+def _draw_columns(ax, panel: tuple, degrees: bool,
+                  curves: dict[str, tuple[np.ndarray, np.ndarray]]) -> bool:
+    """A panel's recorded columns (the held voltage as steps); whether any has a legend."""
+    drawn = False
+    for column, legend, style in panel:
+        if column not in curves:
+            continue
+        t, y = curves[column]
+        held = column == "plant.E"
+        ax.plot(t, np.degrees(y) if degrees else y, style, zorder=3,
+                label=("E (held per step)" if held else legend),
+                drawstyle="steps-post" if held else "default")
+        drawn = drawn or legend is not None or held
+    return drawn
+
+
+def _draw_references(ax, label: str, references: Sequence[tuple[str, object]]) -> bool:
+    """The monolithic runs over the angle and the voltage panels; whether any was drawn."""
+    drawn = False
+    for (name, tr), color in zip(references, REFERENCE_COLORS):
+        if label.startswith("proximal"):
+            ax.plot(tr.time, np.degrees(tr.theta1), lw=0.8, alpha=0.8, color=color, label=name,
+                    zorder=2)
+            drawn = True
+        elif label.startswith("voltage"):
+            ax.plot(tr.time, tr.E, lw=0.8, alpha=0.8, color=color, label=name, zorder=2,
+                    drawstyle="steps-post" if "ZOH" in name else "default")
+            drawn = True
+    return drawn

@@ -106,21 +106,14 @@ def run_scenario(
             role: {fmu_name(nm, role, k): v for k, v in vals.items()}
             for role, vals in start_values(scenario, law, e_max, extra_start_values).items()
         }
-        observers = []
-        tracker = None
-        if "plant.theta1" in columns and "plant.E" in columns:
-            theta_d = "controller.theta1_d" if "controller.theta1_d" in columns else \
-                (lambda t: reference_column(scenario, t))
-            tracker = Tracker("plant.theta1", theta_d, "plant.E", step_of(scenario))
-            observers.append(tracker)
+        tracker = _tracker(scenario, columns)
+        observers = [tracker] if tracker is not None else []
         stem = Path(out_dir) / f"{scenario}_law{law}" if out_dir is not None else None
         csv = stem.with_suffix(".csv") if stem is not None else None
         npy = stem.with_suffix(".npy") if stem is not None else None
         units = {"time": "s"}
-        for column, (role, fname) in zip(columns, chosen):
-            unit = getattr(slaves[role].vars.get(fname), "unit", None)
-            if unit:
-                units[column] = unit
+        units.update((column, unit) for column, (role, fname) in zip(columns, chosen)
+                     if (unit := getattr(slaves[role].vars.get(fname), "unit", None)))
         recorder = Recorder(columns, csv, npy, memory_bytes=memory_bytes, chunk_rows=chunk_rows,
                             observers=observers, warn_bytes=warn_bytes, units=units)
         result = master.run(chosen, recorder, values, output_interval, progress)
@@ -129,6 +122,16 @@ def run_scenario(
     rec = result.recorder
     metrics = tracker.result(rec.chunks) if tracker is not None and len(rec) else None
     return ScenarioRun(scenario, law, result, metrics, csv, npy)
+
+
+def _tracker(scenario: str, columns: Sequence[str]) -> Tracker | None:
+    """The metrics on the fly, when plant.theta1 and plant.E are recorded (theta1_d from
+    controller.theta1_d if recorded, else from the scenario's reference)."""
+    if "plant.theta1" not in columns or "plant.E" not in columns:
+        return None
+    theta_d = "controller.theta1_d" if "controller.theta1_d" in columns else \
+        (lambda t: reference_column(scenario, t))
+    return Tracker("plant.theta1", theta_d, "plant.E", step_of(scenario))
 
 
 def step_of(scenario: str) -> tuple[float, float] | None:

@@ -69,29 +69,7 @@ def export_ssp(plant: Path, controller: Path, out: Path, overrides: dict | None 
                        "sampled at a fixed communication step"})
     elements = SubElement(system, "ssd:Elements")
     for role, fmu in ((PLANT, plant), (CONTROLLER, controller)):
-        md = read_model_description(str(fmu))
-        comp = SubElement(elements, "ssd:Component", {
-            "name": role, "type": "application/x-fmu-sharedlibrary",
-            "source": f"resources/{Path(fmu).name}"})
-        conns = SubElement(comp, "ssd:Connectors")
-        for v in md.modelVariables:
-            if v.causality in ("input", "output"):
-                c = SubElement(conns, "ssd:Connector", {"name": v.name, "kind": v.causality})
-                SubElement(c, f"ssc:{ssp_type(v.type)}")
-        bindings = SubElement(SubElement(comp, "ssd:ParameterBindings"), "ssd:ParameterBinding")
-        pset = SubElement(SubElement(bindings, "ssd:ParameterValues"), "ssv:ParameterSet",
-                          {"version": "1.0", "name": PARAMETER_SET})
-        params = SubElement(pset, "ssv:Parameters")
-        for v in md.modelVariables:
-            if v.causality != "parameter":
-                continue
-            kind, text = _value(v)
-            if v.name in overrides.get(role, {}):
-                value = overrides[role][v.name]
-                text = repr(float(value)) if kind == "Real" else (
-                    str(bool(value)).lower() if kind == "Boolean" else str(int(value)))
-            p = SubElement(params, "ssv:Parameter", {"name": v.name})
-            SubElement(p, f"ssv:{kind}", {"value": text})
+        _component(elements, role, fmu, overrides.get(role, {}))
     connections = SubElement(system, "ssd:Connections")
     for (src, sv), (dst, dv) in LOOP:
         SubElement(connections, "ssd:Connection", {
@@ -116,6 +94,34 @@ def export_ssp(plant: Path, controller: Path, out: Path, overrides: dict | None 
         z.write(plant, f"resources/{Path(plant).name}")
         z.write(controller, f"resources/{Path(controller).name}")
     return out
+
+
+def _component(elements: Element, role: str, fmu: Path, overrides: dict) -> None:
+    """One FMU as a component: its inputs and outputs as connectors, every parameter bound
+    to its start value or to overrides[name]."""
+    md = read_model_description(str(fmu))
+    comp = SubElement(elements, "ssd:Component", {
+        "name": role, "type": "application/x-fmu-sharedlibrary",
+        "source": f"resources/{Path(fmu).name}"})
+    conns = SubElement(comp, "ssd:Connectors")
+    for v in md.modelVariables:
+        if v.causality in ("input", "output"):
+            c = SubElement(conns, "ssd:Connector", {"name": v.name, "kind": v.causality})
+            SubElement(c, f"ssc:{ssp_type(v.type)}")
+    bindings = SubElement(SubElement(comp, "ssd:ParameterBindings"), "ssd:ParameterBinding")
+    pset = SubElement(SubElement(bindings, "ssd:ParameterValues"), "ssv:ParameterSet",
+                      {"version": "1.0", "name": PARAMETER_SET})
+    params = SubElement(pset, "ssv:Parameters")
+    for v in md.modelVariables:
+        if v.causality != "parameter":
+            continue
+        kind, text = _value(v)
+        if v.name in overrides:
+            value = overrides[v.name]
+            text = repr(float(value)) if kind == "Real" else (
+                str(bool(value)).lower() if kind == "Boolean" else str(int(value)))
+        p = SubElement(params, "ssv:Parameter", {"name": v.name})
+        SubElement(p, f"ssv:{kind}", {"value": text})
 
 
 def package_experiment(ssp: Path) -> tuple[float, float, float]:
