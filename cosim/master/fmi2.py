@@ -179,9 +179,9 @@ class Slave:
 
     # --- preallocated calls for the stepping loop --------------------------------------
     # fmpy's FMU2Slave.getReal/setReal build ctypes arrays and go through a logging
-    # wrapper on every call (3-5 us each here); the loop calls the same C functions, with
-    # the argument types fmpy declared, on arrays made once, and checks the status as
-    # fmpy does (above fmi2Warning raises FMICallException).
+    # wrapper on every call (what that costs: docs/cosimulation.md, Bench); the loop calls
+    # the same C functions, with the argument types fmpy declared, on arrays made once, and
+    # checks the status as fmpy does (above fmi2Warning raises FMICallException).
 
     def _function(self, name: str):
         f = getattr(self.fmu.dll, name)
