@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
+from cosim.master.connections import CONTROLLER, fmu_name
 from cosim.master.interrupt import EXIT_INTERRUPTED, INTERRUPTED, deferred_sigint
 from cosim.master.recording import WARN_BYTES, write_csv
 from cosim.studies import monolithic
@@ -97,7 +98,7 @@ def _sets(args: argparse.Namespace, plant: Path, controller: Path,
     step = getattr(args, "step_size", None)
     if step is not None and "Ts" not in sets["controller"]:
         names = {v.name for v in read_model_description(str(controller)).modelVariables}
-        ts = (name_map or {}).get("controller", {}).get("Ts", "Ts")
+        ts = fmu_name(name_map or {}, CONTROLLER, "Ts")
         if ts in names:
             sets["controller"]["Ts"] = step
     return sets

@@ -17,9 +17,10 @@ from fmpy import read_model_description
 from cosim.master.connections import CONTROLLER, PLANT, fmu_name
 from fmu_src import contract
 
+from .wiring import VARIABLES
+
 ROLES = (PLANT, CONTROLLER)
-_CONTRACT = {PLANT: {v.name: v for v in contract.PLANT_VARIABLES},
-             CONTROLLER: {v.name: v for v in contract.CONTROLLER_VARIABLES}}
+_CONTRACT = {role: {v.name: v for v in variables} for role, variables in VARIABLES.items()}
 
 
 class SettingError(ValueError):
