@@ -45,6 +45,7 @@ def test_bad_set_exits_2_naming_role_variable_and_value_before_anything_runs(
     assert not (tmp_path / "out").exists()  # nothing ran, nothing was written
 
 
+@pytest.mark.slow  # cosim run with its references
 def test_set_reaches_the_fmus_and_the_reference(fmus, tmp_path, capsys):
     """--set plant.m1 and controller.lambda change the co-simulation exactly as the Python
     API's set does, and the monolithic reference of the same table runs the same values."""
@@ -61,6 +62,7 @@ def test_set_reaches_the_fmus_and_the_reference(fmus, tmp_path, capsys):
     assert api.metrics.max_error_deg != default.metrics.max_error_deg
 
 
+@pytest.mark.slow  # cosim run with its references
 def test_step_size_sets_the_controllers_ts(fmus, tmp_path, capsys):
     assert _run(fmus, tmp_path, "--scenario", "step", "--step-size", "0.02") == 0
     out = capsys.readouterr().out
@@ -73,7 +75,7 @@ def test_step_size_sets_the_controllers_ts(fmus, tmp_path, capsys):
     assert "differs from Ts" in capsys.readouterr().out
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # cosim run in a subprocess, interrupted
 def test_ctrl_c_stops_the_run_keeps_its_rows_and_exits_130(fmus, tmp_path):
     """SIGINT to a child `cosim run`: exit 130, the rows reached on disk, no FMU failure,
     and the next scenario does not start."""
@@ -138,6 +140,7 @@ def test_export_ssp_law_1_means_what_run_law_1_means(fmus, tmp_path, capsys):
     assert float(e_max) == 1e9  # as `cosim run --law 1`: the paper's law with no limit
 
 
+@pytest.mark.slow  # cosim run with its references
 def test_figures_explain_the_limit_in_any_format(fmus, tmp_path):
     assert _run(fmus, tmp_path, "--scenario", "step", "--set", "controller.E_max=8",
                 "--format", "svg") == 0
@@ -148,6 +151,7 @@ def test_figures_explain_the_limit_in_any_format(fmus, tmp_path):
         assert words in svg, words
 
 
+@pytest.mark.slow  # cosim run with its references
 def test_reference_and_cosim_csvs_share_names_and_units(fmus, tmp_path):
     assert _run(fmus, tmp_path, "--scenario", "step") == 0
     out = tmp_path / "out"
@@ -158,6 +162,7 @@ def test_reference_and_cosim_csvs_share_names_and_units(fmus, tmp_path):
     assert set(ref_head) <= set(cosim_head)
 
 
+@pytest.mark.slow  # 3 DOP853 references
 def test_references_are_cached_by_all_they_depend_on(fmus, tmp_path, capsys):
     from cosim.studies import monolithic
     from fmu_src import model
@@ -198,6 +203,7 @@ def test_progress_is_reported_for_long_runs(fmus, monkeypatch):
     assert all(0 < t < 2.0 for t in seen) and math.isclose(seen[0], 0.5)
 
 
+@pytest.mark.slow  # 2 runs and a PDF figure
 def test_python_api_in_a_few_lines(fmus, tmp_path):
     r = simulate("step", fmus["plant"], fmus["controller"], stop_time=2.0)
     assert r.status == "ok" and r.columns[0] == "time" and len(r.data) == 201

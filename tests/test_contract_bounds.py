@@ -4,7 +4,6 @@ status and words to every value a bound excludes (one generator, tests/contract_
 from __future__ import annotations
 
 import math
-import shutil
 
 import pytest
 from contract_cases import (
@@ -17,21 +16,12 @@ from contract_cases import (
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
-from cosim.build.native import NATIVE_CONTROLLER_NAME, build_native
 from cosim.master.fmi2 import Slave
 from fmu_src.contract import CONTROLLER_VARIABLES, PLANT_VARIABLES
 
-HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
 
-
-@pytest.fixture(scope="module")
-def native_controller(fmus):
-    if not HAS_CC:
-        pytest.skip("no C compiler")
-    return build_native(fmus["dir"], name=NATIVE_CONTROLLER_NAME)
-
-
-@pytest.mark.parametrize("which", ["plant", "controller", "native", "native_controller"])
+@pytest.mark.parametrize("which", ["plant", "controller", pytest.param("native", marks=pytest.mark.slow),
+                                   pytest.param("native_controller", marks=pytest.mark.slow)])
 def test_model_descriptions_declare_the_bounds(fmus, request, which):
     fmu = request.getfixturevalue(which) if which.startswith("native") else fmus[which]
     variables = CONTROLLER_VARIABLES if which.endswith("controller") else PLANT_VARIABLES
@@ -96,16 +86,19 @@ def test_python_controller_answers_each_rule(fmus, case):
 
 
 # the native plant is a second implementation of the checks: every parameter
+@pytest.mark.slow
 @pytest.mark.parametrize("case", PLANT_CASES, ids=[c.id for c in PLANT_CASES])
 def test_native_plant_answers_every_parameter(native, case):
     _check(str(native), case, refused=3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CONTROLLER_CASES, ids=[c.id for c in CONTROLLER_CASES])
 def test_native_controller_answers_every_parameter(native_controller, case):
     _check(str(native_controller), case, refused=3)
 
 
+@pytest.mark.slow
 def test_cross_parameter_rule_and_outputs_in_initialization(fmus, native):
     """theta1_start beyond theta1_limit: the same words from both plants; outputs read in
     initialization mode with an invalid parameter are NaN, not a crash."""

@@ -37,12 +37,10 @@ undone before the next one and the outputs must then be back to the baseline, bi
 from __future__ import annotations
 
 import math
-import shutil
 from dataclasses import dataclass, field
 
 import pytest
 
-from cosim.build.native import NATIVE_CONTROLLER_NAME, build_native
 from cosim.master.fmi2 import Slave
 
 DELTA = 1e-4  # relative perturbation of a Real (absolute for |x| < 1)
@@ -165,23 +163,15 @@ def declared(slave: Slave, kind: str) -> dict[str, set[str]]:
             for u in unknowns}
 
 
-@pytest.fixture(scope="module")
-def native_fmus(fmus):
-    """The two native FMUs, compiled once for this module."""
-    if shutil.which("cc") is None and shutil.which("gcc") is None:
-        pytest.skip("no C compiler")
-    return {"native": build_native(fmus["dir"]),
-            "native_controller": build_native(fmus["dir"], name=NATIVE_CONTROLLER_NAME)}
-
-
 def _fmu(request, kind: str):
     points = CONTROLLER_POINTS if kind.endswith("controller") else PLANT_POINTS
     if kind.startswith("native"):
-        return request.getfixturevalue("native_fmus")[kind], points
+        return request.getfixturevalue(kind), points
     return request.getfixturevalue("fmus")[kind], points
 
 
-KINDS = ("plant", "controller", "native", "native_controller")
+KINDS = ("plant", "controller", pytest.param("native", marks=pytest.mark.slow),
+         pytest.param("native_controller", marks=pytest.mark.slow))
 
 
 def _check(path, points, kind: str) -> None:
@@ -241,14 +231,15 @@ def test_initial_unknowns_depend_on_exactly_the_declared_variables(request, fmu_
 ME_POINTS = (((0.4, 0.7, 0.02), 1.5), ((-0.3, -5.0, -0.1), -2.0), ((1.2, 0.0, 0.0), 0.0))
 
 
-def test_model_exchange_derivatives_depend_on_exactly_the_declared_knowns(native_fmus, tmp_path):
+@pytest.mark.slow
+def test_model_exchange_derivatives_depend_on_exactly_the_declared_knowns(native, tmp_path):
     """The native plant's Derivatives (Model Exchange, continuous-time mode): perturbing a
     continuous state (fmi2SetContinuousStates) or the input changes exactly the derivatives
     that list it, by the same rules as above."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Model, fmi2Real
 
-    path = native_fmus["native"]
+    path = native
     md = read_model_description(str(path))
     assert md.modelExchange is not None and md.derivatives
     states = [u.variable.derivative.name for u in md.derivatives]

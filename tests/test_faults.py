@@ -10,9 +10,9 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
-from pathlib import Path
 
 import pytest
+from c_hosts import compile_host
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
@@ -176,6 +176,7 @@ def _rss_kb() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
 
 
+@pytest.mark.slow  # 1000 FMU lifecycles
 def test_1000_lifecycles_keep_memory_flat(fmus):
     """instantiate, initialize, step, terminate, free: 1000 times; RSS growth < 8 MB.
 
@@ -223,20 +224,12 @@ def doctor_environment(build_dir) -> dict[str, str]:
     return env
 
 
-@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
-                    reason="no C compiler")
+@pytest.mark.slow  # a C host in 5 processes, cosim doctor in a subprocess
 @pytest.mark.parametrize("which", ["plant", "controller"])
-def test_c_host_loads_and_unloads_repeatedly_and_exits_cleanly(fmus, tmp_path, which):
-    import fmpy
-
+def test_c_host_loads_and_unloads_repeatedly_and_exits_cleanly(fmus, cc, tmp_path, which):
     if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
         pytest.skip("this Python has no shared libpython to preload")
-    cc = shutil.which("cc") or shutil.which("gcc")
-    host = tmp_path / "fmu_host"
-    headers = Path(fmpy.__file__).parent / "c-code"
-    src = Path(__file__).parent / "host" / "fmu_host.c"
-    subprocess.run([cc, "-O1", "-Wall", f"-I{headers}", "-o", str(host), str(src), "-ldl"],
-                   check=True)
+    host = compile_host(cc, "fmu_host", tmp_path)
     md = read_model_description(str(fmus[which]))
     d = extract(str(fmus[which]), str(tmp_path / which))
     args = [str(host), d, md.coSimulation.modelIdentifier, md.guid, "3", "50"]
@@ -264,6 +257,7 @@ def test_master_leaves_rows_on_disk_when_a_run_fails(fmus, tmp_path):
     assert len(rows) == run.result.steps + 2  # header + every communication point reached
 
 
+@pytest.mark.slow  # 80 FMU lifecycles per case
 @pytest.mark.parametrize(("which", "name", "out"), [("controller", "L", "E"),
                                                     ("plant", "r2", "theta2")])
 def test_outputs_read_in_initialization_with_bad_parameters_never_crash(fmus, which, name, out):
@@ -309,7 +303,7 @@ print(run.result.status, len(run.result.recorder.rows))
 
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="no valgrind")
-def test_a_process_that_ran_pythonfmu_fmus_exits_without_touching_freed_memory(fmus, tmp_path):
+def test_a_process_that_ran_pythonfmu_fmus_exits_without_touching_freed_memory(fmus, fmus3, tmp_path):
     """pythonfmu 0.7.0 and pythonfmu3 0.3.4 free their embedded-Python state in a library
     destructor that runs at exit after that state's static is destroyed (valgrind: "Invalid
     read ... finalizePythonInterpreter", in every process that loaded one; now and then an
@@ -317,9 +311,7 @@ def test_a_process_that_ran_pythonfmu_fmus_exits_without_touching_freed_memory(f
     frees a slave (cosim.master.fmi2.release_embedded_python). Under valgrind, a child process
     runs the FMI 2.0 plant with the FMI 3.0 controller (both kinds of library) and exits:
     no error in that function. (Without the release the same run shows two.)"""
-    from cosim.build.python_fmus import build_fmu3
-
-    controller3 = build_fmu3("BacksteppingController3", fmus["dir"])
+    controller3 = fmus3["BacksteppingController3"]
     log = tmp_path / "valgrind.log"
     script = tmp_path / "run.py"
     script.write_text(EXIT_CHECK)

@@ -3,7 +3,6 @@ cross-check artefacts under fmus/3.0/cs/..., each against the FMI 2.0 FMUs."""
 
 from __future__ import annotations
 
-import shutil
 import sys
 import zipfile
 from pathlib import Path
@@ -18,7 +17,6 @@ from fmpy.ssp.ssd import read_ssd
 from fmpy.util import read_csv, read_ref_opt_file
 
 from cosim.build.crosscheck import generate, simulate
-from cosim.build.python_fmus import build_all3
 from cosim.cli import main
 from cosim.studies.scenarios import start_values
 from cosim.studies.ssp import SSD, export_ssp, run_ssp
@@ -31,9 +29,9 @@ def _same(a, b) -> bool:
 
 
 @pytest.fixture(scope="module")
-def fmi3(fmus):
-    plant3, controller3 = build_all3(fmus["dir"])
-    return {"plant": plant3, "controller": controller3, "dir": fmus["dir"]}
+def fmi3(fmus, fmus3):
+    return {"plant": fmus3["FingerPlant3"], "controller": fmus3["BacksteppingController3"],
+            "dir": fmus["dir"]}
 
 
 def test_cosim_run_fmi3_writes_the_fmi2_csv_byte_for_byte(fmus, fmi3, tmp_path, capsys):
@@ -106,9 +104,10 @@ def test_fmi3_cross_check_validates_and_resimulates(dirs3, index):
         assert max(abs(a - b) for a, b in zip(result[name], ref[name])) <= 1e-12, name
 
 
-def test_build_fmu_builds_every_fmu_of_both_versions(tmp_path, capsys):
+@pytest.mark.slow  # build_fmu.py: every FMU, four of them compiled
+def test_build_fmu_builds_every_fmu_of_both_versions(cc, tmp_path, capsys):
     """`python build_fmu.py --out DIR`: the two pythonfmu FMUs, their pythonfmu3 twins and,
-    with a C compiler, the four native FMUs, all in DIR; `--fmi 3` builds only FMI 3.0."""
+    the four native FMUs, all in DIR; `--fmi 3` builds only FMI 3.0."""
     sys.path.insert(0, str(Path(__file__).parents[1]))
     try:
         import build_fmu
@@ -116,7 +115,7 @@ def test_build_fmu_builds_every_fmu_of_both_versions(tmp_path, capsys):
         sys.path.pop(0)
     python = ["FingerPlant", "BacksteppingController"]
     native = ["FingerPlantNative", "BacksteppingControllerNative"]
-    names = python + (native if shutil.which("cc") or shutil.which("gcc") else [])
+    names = python + native
     assert build_fmu.main(["--out", str(tmp_path / "all")]) == 0
     built = sorted(p.stem for p in (tmp_path / "all").glob("*.fmu"))
     assert built == sorted(names + [n + "3" for n in names])

@@ -10,16 +10,27 @@ and the state in words; no Python exception text may reach the host's log.
 from __future__ import annotations
 
 import math
-import re
-import shutil
 import subprocess
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
+from fmi_state_tables import (
+    CONTROLLER,
+    FMI2,
+    PLANT,
+    PY_EXCEPTION,
+    Expected,
+    check_call,
+    common_calls,
+    common_labels,
+    expected_words,
+    status_of,
+)
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2DoStepStatus, fmi2LastSuccessfulTime, fmi2PendingStatus, fmi2Terminated
 
-from cosim.build.native import NATIVE_CONTROLLER_NAME, build_native
+from cosim.build.native import NATIVE_CONTROLLER_NAME, NATIVE_NAME
 from cosim.master.fmi2 import Slave
 
 STATES = ("instantiated", "initialization mode", "step complete", "step failed", "terminated",
@@ -63,29 +74,21 @@ NATIVE_REFUSED = {
     "fmi2GetIntegerStatus": "has no Integer value",
     "fmi2GetStringStatus": "no step is pending",
 }
-PY_EXCEPTION = re.compile(r"\b\w*(Error|Exception|Interrupt)\(|Traceback|NoneType")
+# Per FMU: the variables the calls use
+KINDS = {"plant": PLANT, "controller": CONTROLLER, "native": PLANT, "native-controller": CONTROLLER}
+NATIVE_KINDS = {"native": NATIVE_NAME, "native-controller": NATIVE_CONTROLLER_NAME}
 
 
-@pytest.fixture(scope="module")
-def native_controller(fmus):
-    if shutil.which("cc") is None and shutil.which("gcc") is None:
-        pytest.skip("no C compiler")
-    return build_native(fmus["dir"], name=NATIVE_CONTROLLER_NAME)
+def _fmu(request, kind: str) -> Path:
+    """The FMU of a kind; the native ones compiled when first asked for."""
+    if kind in NATIVE_KINDS:
+        return request.getfixturevalue("natives")[NATIVE_KINDS[kind]]
+    return request.getfixturevalue("fmus")[kind]
 
 
-# Per FMU: its file, an input and a value, an output, a fixed parameter, a Boolean or
-# Integer variable, and a tunable parameter (or None)
-KINDS = {
-    "plant": ("E", 1.0, "theta1", "m1", ("Boolean", "start_at_equilibrium"), "theta1_limit"),
-    "controller": ("theta1", 0.1, "E", "lambda", ("Integer", "law"), None),
-    "native": ("E", 1.0, "theta1", "m1", ("Boolean", "start_at_equilibrium"), "theta1_limit"),
-    "native-controller": ("theta1", 0.1, "E", "lambda", ("Integer", "law"), None),
-}
-
-
-def _open(fmus, native, kind: str, native_controller=None) -> Slave:
-    fmu = {"native": native, "native-controller": native_controller}.get(kind) or fmus[kind]
-    return Slave(str(fmu), kind, None)
+def _open(request, kind: str) -> Slave:
+    """A fresh instance of the kind's FMU."""
+    return Slave(str(_fmu(request, kind)), kind, None)
 
 
 def _reach(s: Slave, state: str) -> None:
@@ -113,58 +116,26 @@ def _reach(s: Slave, state: str) -> None:
 
 
 def _calls(s: Slave, kind: str) -> dict[str, Callable[[], object]]:
-    inp, value, out, fixed, (other_type, other), tunable = KINDS[kind]
-    calls = {
-        "fmi2SetupExperiment": lambda: s.fmu.setupExperiment(startTime=0.0),
-        "fmi2EnterInitializationMode": s.fmu.enterInitializationMode,
-        "fmi2ExitInitializationMode": s.fmu.exitInitializationMode,
-        "fmi2DoStep": lambda: s.fmu.doStep(0.0, 0.01),
-        "fmi2Terminate": s.fmu.terminate,
-        "fmi2Reset": s.fmu.reset,
-        "fmi2GetReal": lambda: s.fmu.getReal([s.vr(out)]),
-        f"fmi2Get{other_type}": lambda: getattr(s.fmu, f"get{other_type}")([s.vr(other)]),
-        "fmi2SetReal(input)": lambda: s.fmu.setReal([s.vr(inp)], [value]),
-        "fmi2SetReal(fixed parameter)": lambda: s.fmu.setReal([s.vr(fixed)], [0.06]),
-    }
-    if tunable:
-        calls["fmi2SetReal(tunable parameter)"] = lambda: s.fmu.setReal([s.vr(tunable)], [2.0])
-    calls[f"fmi2Set{other_type}(fixed parameter)"] = \
-        lambda: getattr(s.fmu, f"set{other_type}")([s.vr(other)], [1])
-    calls["fmi2GetFMUstate"] = s.fmu.getFMUstate
-    if kind.startswith("native"):  # these pythonfmu answers itself, without the slave
+    v = KINDS[kind]
+    out = v.output
+    calls = common_calls(s, v, FMI2)
+    calls["fmi2SetupExperiment"] = lambda: s.fmu.setupExperiment(startTime=0.0)
+    calls["fmi2EnterInitializationMode"] = s.fmu.enterInitializationMode
+    calls["fmi2ExitInitializationMode"] = s.fmu.exitInitializationMode
+    if kind in NATIVE_KINDS:  # these pythonfmu answers itself, without the slave
         calls["fmi2GetStatus"] = lambda: s.fmu.getStatus(fmi2DoStepStatus)
         calls["fmi2GetRealStatus"] = lambda: s.fmu.getRealStatus(fmi2LastSuccessfulTime)
         calls["fmi2GetBooleanStatus"] = lambda: s.fmu.getBooleanStatus(fmi2Terminated)
         calls["fmi2GetIntegerStatus"] = lambda: s.fmu.getIntegerStatus(fmi2DoStepStatus)
         calls["fmi2GetStringStatus"] = lambda: s.fmu.getStringStatus(fmi2PendingStatus)
-        calls["fmi2SetDebugLogging"] = lambda: s.fmu.setDebugLogging(True, [])
         calls["fmi2GetDirectionalDerivative"] = \
-            lambda: s.fmu.getDirectionalDerivative([s.vr(out)], [s.vr(inp)], [1.0])
+            lambda: s.fmu.getDirectionalDerivative([s.vr(out)], [s.vr(v.input)], [1.0])
         calls["fmi2SetRealInputDerivatives"] = \
-            lambda: s.fmu.setRealInputDerivatives([s.vr(inp)], [1], [0.0])
+            lambda: s.fmu.setRealInputDerivatives([s.vr(v.input)], [1], [0.0])
         calls["fmi2GetRealOutputDerivatives"] = \
             lambda: s.fmu.getRealOutputDerivatives([s.vr(out)], [1])
         calls["fmi2CancelStep"] = s.fmu.cancelStep
     return calls
-
-
-def _status(call: Callable[[], object]) -> int:
-    try:
-        call()
-    except FMICallException as exc:
-        return exc.status
-    return 0
-
-
-def _function(label: str) -> str:
-    return label.split("(")[0]
-
-
-def _expected_words(label: str, state: str, kind: str) -> str:
-    if label.endswith("(fixed parameter)") and state == "step complete":
-        name = KINDS[kind][3] if label.startswith("fmi2SetReal") else KINDS[kind][4][1]
-        return f"{_function(label)}: parameter {name} is fixed: it cannot be set in state step complete"
-    return f"{_function(label)} is not allowed in state {state}"
 
 
 # An allowed call in each state, to show a refused call left the state as it was
@@ -178,66 +149,56 @@ _STILL_THERE = {
 }
 
 def _labels(kind: str) -> list[str]:
-    inp, value, out, fixed, (other_type, _), tunable = KINDS[kind]
     labels = ["fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode",
-              "fmi2DoStep", "fmi2Terminate", "fmi2Reset", "fmi2GetReal", f"fmi2Get{other_type}",
-              "fmi2SetReal(input)", "fmi2SetReal(fixed parameter)",
-              f"fmi2Set{other_type}(fixed parameter)", "fmi2GetFMUstate"]
-    if tunable:
-        labels.append("fmi2SetReal(tunable parameter)")
-    if kind.startswith("native"):
-        labels += ["fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetBooleanStatus",
-                   "fmi2GetIntegerStatus", "fmi2GetStringStatus", "fmi2SetDebugLogging",
-                   "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives",
-                   "fmi2GetRealOutputDerivatives", "fmi2CancelStep"]
-    return labels
+              *common_labels(KINDS[kind], FMI2)]
+    if kind in NATIVE_KINDS:
+        return labels + ["fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetBooleanStatus",
+                         "fmi2GetIntegerStatus", "fmi2GetStringStatus",
+                         "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives",
+                         "fmi2GetRealOutputDerivatives", "fmi2CancelStep"]
+    return [lb for lb in labels if lb != "fmi2SetDebugLogging"]  # pythonfmu answers it itself
 
 
-CASES = [(kind, state, label) for kind in KINDS for state in STATES for label in _labels(kind)
-         if not (state == "error" and not kind.startswith("native"))]  # pythonfmu: no error state
+def _param(kind: str, *values, id: str) -> object:
+    """A parameter set of a test, slow when it runs a native FMU."""
+    marks = [pytest.mark.slow] if kind in NATIVE_KINDS else []
+    return pytest.param(kind, *values, id=id, marks=marks)
 
 
-@pytest.mark.parametrize(("kind", "state", "label"), CASES,
-                         ids=[f"{k}-{s.replace(' ', '_')}-{lb}" for k, s, lb in CASES])
-def test_every_function_in_every_state(fmus, native, native_controller, kind, state, label):
-    s = _open(fmus, native, kind, native_controller)
+CASES = [_param(kind, state, label, id=f"{kind}-{state.replace(' ', '_')}-{label}")
+         for kind in KINDS for state in STATES for label in _labels(kind)
+         if not (state == "error" and kind not in NATIVE_KINDS)]  # pythonfmu: no error state
+ALL_KINDS = [_param(kind, id=kind) for kind in KINDS]
+
+
+@pytest.mark.parametrize(("kind", "state", "label"), CASES)
+def test_every_function_in_every_state(request, kind, state, label):
+    s = _open(request, kind)
     try:
         _reach(s, state)
-        before = len(s.log)
-        status = _status(_calls(s, kind)[label])
-        new = [e.message for e in s.log[before:]]
-        allowed = state in FMI2_TABLE[label]
-        native_fmu = kind.startswith("native")
-        if allowed and native_fmu and label in NATIVE_REFUSED:
-            assert status == 3 and any(NATIVE_REFUSED[label] in m for m in new), (status, new)
-        elif allowed:
-            assert status in (0, 1), (status, new)
-        else:
-            if native_fmu:
-                assert status == 3, new  # fmi2Error
-            else:
-                assert status == (2 if label == "fmi2DoStep" else 4), new
-            words = _expected_words(label, state, kind)
-            assert any(words in m for m in new), (words, new)
-            if native_fmu or label == "fmi2DoStep":  # nothing changed: go on as before
-                assert _status(lambda: _STILL_THERE[state](s)) in (0, 1), s.messages()
-        assert not any(PY_EXCEPTION.search(e.message) for e in s.log), [e.message for e in s.log]
+        native = kind in NATIVE_KINDS
+        refused = 3 if native else (2 if label == "fmi2DoStep" else 4)  # fmi2Error; pythonfmu
+        expected = Expected(allowed=state in FMI2_TABLE[label],
+                            unsupported=NATIVE_REFUSED.get(label) if native else None,
+                            refused_status=refused,
+                            words=expected_words(KINDS[kind], FMI2, label, state, "step complete"),
+                            recovers=native or label == "fmi2DoStep")
+        check_call(s, _calls(s, kind)[label], expected, _STILL_THERE[state])
     finally:
         s.close()
 
 
-@pytest.mark.parametrize("kind", list(KINDS))
-def test_refused_set_leaves_the_value(fmus, native, kind):
+@pytest.mark.slow  # the native plant
+def test_refused_set_leaves_the_value(request):
     """A fixed parameter set after initialization keeps its value (checked on the native
-    FMU, which stays usable after fmi2Error), and a bad tunable value is refused."""
-    if kind != "native":
-        pytest.skip("pythonfmu answers a refused call with fmi2Fatal: the instance is done")
-    s = _open(fmus, native, kind)
+    FMU, which stays usable after fmi2Error; pythonfmu answers a refused call with
+    fmi2Fatal: the instance is done), and a bad tunable value is refused."""
+    s = _open(request, "native")
     try:
         _reach(s, "step complete")
-        assert _status(lambda: s.fmu.setReal([s.vr("m1")], [0.06])) == 3
+        assert status_of(lambda: s.fmu.setReal([s.vr("m1")], [0.06])) == 3
         assert s.fmu.getReal([s.vr("m1")]) == [0.05]
-        assert _status(lambda: s.fmu.setReal([s.vr("theta1_limit")], [-1.0])) == 3
+        assert status_of(lambda: s.fmu.setReal([s.vr("theta1_limit")], [-1.0])) == 3
         assert "parameter theta1_limit = -1.0 must be > 0" in s.log[-1].message
         assert s.fmu.getReal([s.vr("theta1_limit")]) == [math.pi]
         s.fmu.setReal([s.vr("theta1_limit")], [math.inf])  # tunable, and inf is allowed
@@ -247,57 +208,56 @@ def test_refused_set_leaves_the_value(fmus, native, kind):
         s.close()
 
 
-@pytest.mark.parametrize("kind", list(KINDS))
+@pytest.mark.parametrize("kind", ALL_KINDS)
 @pytest.mark.parametrize(("call", "words"), [
     (lambda s: s.fmu.getReal([987654]), "fmi2GetReal: no variable has value reference 987654"),
-    (lambda s: s.fmu.setReal([s.vr(KINDS[s.name][2])], [1.0]), "is an output: it cannot be set"),
-    (lambda s: s.fmu.getReal([s.vr(KINDS[s.name][4][1])]), "is of type"),
+    (lambda s: s.fmu.setReal([s.vr(KINDS[s.name].output)], [1.0]), "is an output: it cannot be set"),
+    (lambda s: s.fmu.getReal([s.vr(KINDS[s.name].other)]), "is of type"),
 ], ids=["unknown-vr", "write-output", "wrong-type"])
-def test_wrong_variables_are_named_in_words(fmus, native, native_controller, kind, call, words):
-    s = _open(fmus, native, kind, native_controller)
+def test_wrong_variables_are_named_in_words(request, kind, call, words):
+    s = _open(request, kind)
     try:
         _reach(s, "step complete")
-        status = _status(lambda: call(s))
-        assert status == (3 if kind.startswith("native") else 4)
+        status = status_of(lambda: call(s))
+        assert status == (3 if kind in NATIVE_KINDS else 4)
         assert any(words in e.message for e in s.log), s.messages()
         assert not any(PY_EXCEPTION.search(e.message) for e in s.log), s.messages()
     finally:
         s.close()
 
 
-@pytest.mark.parametrize("kind", list(KINDS))
+@pytest.mark.parametrize("kind", ALL_KINDS)
 @pytest.mark.parametrize(("t", "h", "words"), [
     (0.5, 0.01, "currentCommunicationPoint = 0.5 but the FMU is at t = 0.0"),
     (0.0, 0.0, "communicationStepSize = 0.0 must be > 0"),
     (0.0, -0.01, "communicationStepSize = -0.01 must be > 0"),
     (0.0, math.inf, "communicationStepSize = inf must be > 0"),
 ], ids=["wrong-time", "zero-step", "negative-step", "infinite-step"])
-def test_step_arguments_are_refused_with_both_values(fmus, native, native_controller, kind, t, h,
-                                                    words):
+def test_step_arguments_are_refused_with_both_values(request, kind, t, h, words):
     """The same words from all FMUs; the step is discarded (step failed state)."""
-    s = _open(fmus, native, kind, native_controller)
+    s = _open(request, kind)
     try:
         _reach(s, "step complete")
-        assert _status(lambda: s.fmu.doStep(t, h)) == 2
+        assert status_of(lambda: s.fmu.doStep(t, h)) == 2
         assert any(words in e.message for e in s.log), s.messages()
-        assert _status(lambda: s.fmu.doStep(0.0, 0.01)) in (2, 3)  # doStep not allowed now
+        assert status_of(lambda: s.fmu.doStep(0.0, 0.01)) in (2, 3)  # doStep not allowed now
         assert "fmi2DoStep is not allowed in state step failed" in s.log[-1].message
     finally:
         s.close()
 
 
-@pytest.mark.parametrize("kind", ["plant", "native"])
-def test_a_very_long_step_returns_at_once_and_says_why(fmus, native, kind):
+@pytest.mark.parametrize("kind", ["plant", pytest.param("native", marks=pytest.mark.slow)])
+def test_a_very_long_step_returns_at_once_and_says_why(request, kind):
     """1e6 s in one fmi2DoStep: refused (fmi2Discard) in bounded time, nothing integrated,
     fmi2LastSuccessfulTime stays at the step's start; both plants use the same words."""
     import time
 
-    s = _open(fmus, native, kind)
+    s = _open(request, kind)
     try:
         _reach(s, "step complete")
         s.fmu.doStep(0.0, 0.01)
         wall = time.perf_counter()
-        assert _status(lambda: s.fmu.doStep(0.01, 1e6)) == 2
+        assert status_of(lambda: s.fmu.doStep(0.01, 1e6)) == 2
         assert time.perf_counter() - wall < 0.5
         words = ("communicationStepSize = 1000000.0 s needs 200000000 inner steps, more than the "
                  "10000 one fmi2DoStep takes (at most 50 s): nothing integrated, the FMU stays at "
@@ -306,7 +266,7 @@ def test_a_very_long_step_returns_at_once_and_says_why(fmus, native, kind):
         assert s.fmu.getRealStatus(fmi2LastSuccessfulTime) == 0.01
         assert s.fmu.getBooleanStatus(fmi2Terminated)
         # the longest step it takes: 50 s, 10000 inner steps
-        t = _open(fmus, native, kind)
+        t = _open(request, kind)
         try:
             _reach(t, "step complete")
             wall = time.perf_counter()
@@ -318,10 +278,11 @@ def test_a_very_long_step_returns_at_once_and_says_why(fmus, native, kind):
         s.close()
 
 
+@pytest.mark.slow  # fmpy simulate in a subprocess
 @pytest.mark.parametrize("kind", ["plant", "native"])
-def test_fmpy_simulate_after_a_discard_keeps_its_rows(fmus, native, tmp_path, kind):
+def test_fmpy_simulate_after_a_discard_keeps_its_rows(request, tmp_path, kind):
     """fmpy simulate ends cleanly after the plant discards a diverging step (E = 100 V)."""
-    fmu = native if kind == "native" else fmus["plant"]
+    fmu = _fmu(request, kind)
     out = tmp_path / "out.csv"
     r = subprocess.run(["fmpy", "simulate", str(fmu), "--start-values", "E", "100",
                         "--output-file", str(out)], capture_output=True, text=True, timeout=120)
@@ -330,6 +291,7 @@ def test_fmpy_simulate_after_a_discard_keeps_its_rows(fmus, native, tmp_path, ki
     assert len(rows) > 5 and rows[-1].startswith("0.1,")  # up to the last successful time
 
 
+@pytest.mark.slow  # the native plant
 def test_native_logging_categories_are_honoured(native):
     """Errors and warnings reach the host whatever fmi2SetDebugLogging says; the categories
     switch the other messages (status OK: logAll); an unknown one is refused."""
@@ -342,7 +304,7 @@ def test_native_logging_categories_are_honoured(native):
         state = s.fmu.getFMUstate()
         s.fmu.setFMUstate(state)  # says what it did, in logAll: off
         assert s.log == []
-        assert _status(lambda: s.fmu.doStep(0.5, 0.01)) == 2
+        assert status_of(lambda: s.fmu.doStep(0.5, 0.01)) == 2
         assert [e.category for e in s.log] == ["logStatusError"]  # still said
         s.fmu.setDebugLogging(True, ["logStatusError"])
         s.fmu.setFMUstate(state)
@@ -350,9 +312,9 @@ def test_native_logging_categories_are_honoured(native):
         s.fmu.setDebugLogging(True, ["logAll"])
         s.fmu.setFMUstate(state)
         assert [(e.status, e.category) for e in s.log[1:]] == [("OK", "logAll")]
-        assert _status(lambda: s.fmu.doStep(0.5, 0.01)) == 2
+        assert status_of(lambda: s.fmu.doStep(0.5, 0.01)) == 2
         assert s.log[-1].category == "logStatusError"
-        assert _status(lambda: s.fmu.setDebugLogging(True, ["logNoSuchThing"])) == 3
+        assert status_of(lambda: s.fmu.setDebugLogging(True, ["logNoSuchThing"])) == 3
         assert "unknown log category 'logNoSuchThing'" in s.log[-1].message
     finally:
         s.close()

@@ -8,6 +8,7 @@ import math
 import random
 import shutil
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,6 +29,7 @@ def test_fmus_validate_with_zero_problems(fmus, which):
     assert validate_fmu(str(fmus[which])) == []
 
 
+@pytest.mark.slow  # fmutool in a subprocess
 @pytest.mark.skipif(shutil.which("fmutool") is None, reason="fmu-manipulation-toolbox missing")
 @pytest.mark.parametrize("which", ["plant", "controller"])
 def test_fmu_manipulation_toolbox_check_is_clean(fmus, which):
@@ -93,6 +95,7 @@ def test_call_order_follows_declared_dependencies(fmus):
             s.close()
 
 
+@pytest.mark.slow  # 1000 DOP853 steps at rtol 1e-12
 def test_plant_fmu_matches_tight_reference_integration(fmus):
     """The plant FMU alone under a varying held voltage vs DOP853 (rtol 1e-12), 10 s."""
     s = Slave(str(fmus["plant"]), "plant", None)
@@ -145,6 +148,7 @@ def test_cubic_scenario_meets_the_paper(cubic_run):
     assert cubic_run.metrics.max_error_deg <= 0.01
 
 
+@pytest.mark.slow  # 1000 DOP853 steps
 def test_cosim_matches_monolithic_zoh_reference(cubic_run):
     """Same loop, plant integrated by DOP853 instead of the FMU's ETDRK4: 1e-7 rad apart."""
     rec = cubic_run.result.recorder
@@ -224,6 +228,7 @@ def test_jacobi_scheme_adds_one_step_of_delay(fmus):
     assert gs.result.recorder.column("plant.E") == E_gs
 
 
+@pytest.mark.slow  # a pythonfmu build
 def test_cli_builds_missing_fmus(tmp_path, capsys):
     build = tmp_path / "b"
     rc = cli.main(["run", "--scenario", "step", "--stop-time", "0.1", "--no-reference",
@@ -234,21 +239,27 @@ def test_cli_builds_missing_fmus(tmp_path, capsys):
     shutil.rmtree(build)
 
 
+def _same_description(a: Path, b: Path) -> bool:
+    with zipfile.ZipFile(a) as za, zipfile.ZipFile(b) as zb:
+        return za.read("modelDescription.xml") == zb.read("modelDescription.xml")
+
+
+@pytest.mark.slow  # builds both pythonfmu FMUs again
 def test_builds_are_reproducible(fmus, tmp_path):
     """The GUID follows from the sources, and no build time is written: two builds of the
-    same sources give byte-identical modelDescriptions (native one included)."""
-    import shutil
-    import zipfile
-
-    from cosim.build.native import build_native
+    same sources give byte-identical modelDescriptions."""
     from cosim.build.python_fmus import build_all
 
     again = build_all(tmp_path)
-    for first, second in zip((fmus["plant"], fmus["controller"]), again):
-        with zipfile.ZipFile(first) as a, zipfile.ZipFile(second) as b:
-            assert a.read("modelDescription.xml") == b.read("modelDescription.xml")
-    if shutil.which("cc") or shutil.which("gcc"):
-        one, two = build_native(tmp_path / "n1"), build_native(tmp_path / "n2")
-        with zipfile.ZipFile(one) as a, zipfile.ZipFile(two) as b:
-            assert a.read("modelDescription.xml") == b.read("modelDescription.xml")
-            assert b'guid="{' in a.read("modelDescription.xml")
+    for first, second in zip((fmus["plant"], fmus["controller"]), again, strict=True):
+        assert _same_description(first, second), first.name
+
+
+@pytest.mark.slow  # compiles the native plant twice
+def test_native_builds_are_reproducible(cc, tmp_path):
+    from cosim.build.native import build_native
+
+    one, two = build_native(tmp_path / "n1", cc), build_native(tmp_path / "n2", cc)
+    assert _same_description(one, two)
+    with zipfile.ZipFile(one) as a:
+        assert b'guid="{' in a.read("modelDescription.xml")

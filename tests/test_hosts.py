@@ -27,7 +27,6 @@ import importlib.util
 import json
 import math
 import re
-import shutil
 import sys
 from pathlib import Path
 
@@ -46,13 +45,12 @@ from hosts_support import (
 )
 
 from cosim.build.crosscheck import plant_inputs
-from cosim.build.native import NATIVE3_FMUS, NATIVE_FMUS, build_native, build_native3
-from cosim.build.python_fmus import FMUS3, build_fmu3
 from cosim.studies.scenarios import SCENARIOS, run_scenario
 from fmu_src.contract import PLANT_VARIABLES, variable
 
 HOSTS, WHY_SKIPPED = hosts_dir()
-pytestmark = pytest.mark.skipif(HOSTS is None, reason=WHY_SKIPPED)
+pytestmark = [pytest.mark.slow,  # the independent hosts, each in a subprocess
+              pytest.mark.skipif(HOSTS is None, reason=WHY_SKIPPED)]
 
 STOP, STEP = 10.0, 0.01
 N_STEPS = round(STOP / STEP)
@@ -65,34 +63,6 @@ NATIVE_PLANTS = ["FingerPlantNative", "FingerPlantNative3"]
 FMUSIM_DIGITS = 16
 THETA1_LIMIT = variable(PLANT_VARIABLES, "theta1_limit").start
 DISCARD_VOLTAGE = 30.0  # V, held from t = 0: |theta1| passes pi in the step to 0.49 s
-
-
-class _Built(dict):
-    """FMUs by modelIdentifier, built when first asked for (so the pythonfmu cases
-    compile no C), into the session's FMU folder (native builds there are shared with the
-    other test modules)."""
-
-    def __init__(self, fmus: dict) -> None:
-        super().__init__(FingerPlant=fmus["plant"], BacksteppingController=fmus["controller"])
-        self.out = fmus["dir"]
-
-    def __missing__(self, name: str) -> Path:
-        if name in FMUS3:
-            path = build_fmu3(name, self.out)
-        elif name in NATIVE_FMUS or name in NATIVE3_FMUS:
-            if shutil.which("cc") is None and shutil.which("gcc") is None:
-                pytest.skip(f"no C compiler for {name}")
-            path = build_native(self.out, name=name) if name in NATIVE_FMUS \
-                else build_native3(self.out, name)
-        else:
-            raise KeyError(name)
-        self[name] = path
-        return path
-
-
-@pytest.fixture(scope="module")
-def built(fmus):
-    return _Built(fmus)
 
 
 def _tool(name: str) -> Path:
@@ -161,7 +131,7 @@ def _fmusim_cs(fmusim: Path, fmu: Path, inputs: Path, out: Path, cwd: Path) -> R
 
 
 @pytest.mark.parametrize("name", PLANTS + CONTROLLERS)
-def test_fmusim_cosimulates_every_fmu_as_fmpy_does(name, built, fmusim, tmp_path):
+def test_fmusim_cosimulates_every_fmu_as_fmpy_does(name, fmu_named, fmusim, tmp_path):
     """fmusim exits 0 and records fmpy's outputs at every step, within 1e-9 (fmpy
     stepping exactly 0.01 s; fmusim steps t_{k+1} - t_k, which is 0.01 s within an ulp or
     two, so the two differ by some 1e-16) and, with fmpy stepping t_{k+1} - t_k too, each
@@ -169,7 +139,7 @@ def test_fmusim_cosimulates_every_fmu_as_fmpy_does(name, built, fmusim, tmp_path
     digits, no option for more), so equal within 5e-16 relative, all fmusim can show.
     fmusim runs one simulation per process (its --help offers no repeated runs), so
     'repeated' here is a second process: the same CSV, byte for byte."""
-    fmu = built[name]
+    fmu = fmu_named(name)
     inputs = inputs_for(name)
     in_csv = write_input_csv(tmp_path / "in.csv", inputs)
     first = _fmusim_cs(fmusim, fmu, in_csv, tmp_path / "out1.csv", tmp_path)
@@ -201,7 +171,7 @@ CVODE_BOUNDS = {1e-6: (1e-5, 1e-4), 1e-10: (1e-8, 1e-6)}
 
 @pytest.mark.parametrize("tolerance", sorted(CVODE_BOUNDS))
 @pytest.mark.parametrize("name", NATIVE_PLANTS)
-def test_fmusim_model_exchange_with_cvode_follows_the_cosimulation(name, tolerance, built,
+def test_fmusim_model_exchange_with_cvode_follows_the_cosimulation(name, tolerance, fmu_named,
                                                                    fmusim, tmp_path):
     """Model Exchange, fmusim's CVode (BDF; --tolerance is its relative tolerance, the
     absolute one of every state is the same number in the Reference-FMUs' FMICVode.c), at
@@ -216,7 +186,7 @@ def test_fmusim_model_exchange_with_cvode_follows_the_cosimulation(name, toleran
       which the README bounds by 1e-8 rad of DOP853 at rtol 1e-12: 1e-8 rad on theta1,
       1e-6 of each output's range (omega1's 2.5e-7 right after the start, where the
       electrical transient is fastest)."""
-    fmu = built[name]
+    fmu = fmu_named(name)
     inputs = constant_voltage(1.5)
     in_csv = write_input_csv(tmp_path / "in.csv", inputs)
     ran = run([fmusim, "--interface-type", "me", "--solver", "cvode", "--tolerance", tolerance,
@@ -244,7 +214,7 @@ CVODE_DOP853_BOUNDS = {"theta1": 1e-9, "omega1": 1e-8, "tau_a": 1e-10}
 
 
 @pytest.mark.parametrize("name", NATIVE_PLANTS)
-def test_fmusim_model_exchange_with_cvode_is_the_plants_own_equations(name, built, fmusim,
+def test_fmusim_model_exchange_with_cvode_is_the_plants_own_equations(name, fmu_named, fmusim,
                                                                       tmp_path):
     """Model Exchange, fmusim's CVode at --tolerance 1e-10, at a constant 1.5 V, against an
     independent integration of the plant's state equations (fmu_src.model.ReducedModel.rhs,
@@ -265,7 +235,7 @@ def test_fmusim_model_exchange_with_cvode_is_the_plants_own_equations(name, buil
 
     from fmu_src.model import FingerParameters, ReducedModel
 
-    fmu = built[name]
+    fmu = fmu_named(name)
     volts = 1.5
     in_csv = write_input_csv(tmp_path / "in.csv", constant_voltage(volts))
     ran = run([fmusim, "--interface-type", "me", "--solver", "cvode", "--tolerance", 1e-10,
@@ -319,11 +289,11 @@ def _checked(ran: Ran, log: str, name: str) -> None:
 
 
 @pytest.mark.parametrize("name", FMI2)
-def test_compliance_checker_default_run_finds_nothing(name, built, fmucheck, tmp_path):
+def test_compliance_checker_default_run_finds_nothing(name, fmu_named, fmucheck, tmp_path):
     """Its default run (the XML, then a simulation of every interface the FMU offers: for
     the native plant Model Exchange by forward Euler at -h 0.01 too), no input file, at
     log level 3 (warnings): exit 0, no checker warning or error."""
-    ran, log = _fmucheck(fmucheck, built[name], tmp_path)
+    ran, log = _fmucheck(fmucheck, fmu_named(name), tmp_path)
     _checked(ran, log, name)
     _report(f"fmuCheck default {name}", fmu_reported=_fmu_reported(log))
 
@@ -334,12 +304,12 @@ def _fmu_reported(log: str) -> str:
 
 
 @pytest.mark.parametrize("name", FMI2)
-def test_compliance_checker_cosimulates_as_fmpy_does(name, built, fmucheck, tmp_path):
+def test_compliance_checker_cosimulates_as_fmpy_does(name, fmu_named, fmucheck, tmp_path):
     """Co-simulation only (-k cs) with the input file of the fmusim test, every step
     recorded (-n 0): no checker warning or error, and its outputs (printed with 17
     significant digits, %.16E) are fmpy's within 1e-9. The checker accumulates its time
     (t + h), so its input and communication times differ from k*h by some 1e-15 s."""
-    fmu = built[name]
+    fmu = fmu_named(name)
     inputs = inputs_for(name)
     in_csv = write_input_csv(tmp_path / "in.csv", inputs)
     ran, log = _fmucheck(fmucheck, fmu, tmp_path, "-k", "cs", "-i", in_csv)
@@ -352,14 +322,14 @@ def test_compliance_checker_cosimulates_as_fmpy_does(name, built, fmucheck, tmp_
 
 
 @pytest.mark.parametrize("name", [n for n in FMI2 if n.startswith("FingerPlant")])
-def test_compliance_checker_sees_the_plant_discard_a_step(name, built, fmucheck, tmp_path):
+def test_compliance_checker_sees_the_plant_discard_a_step(name, fmu_named, fmucheck, tmp_path):
     """A held 30 V drives |theta1| past theta1_limit (pi) within 0.5 s: the plant discards
     the step to 0.49 s and says why at status Discard; the checker stops there with exit 0
     and no warning or error of its own. Its file (measured: 50 rows, 0 to 0.49 s) ends
     with a row at the discarded step's end, 0.49000000000000027 s (the checker accumulates
     t + h), holding the outputs of the last successful communication point, 0.48 s, bit for
     bit: the discarded step is not kept. Every recorded row is within the limit."""
-    fmu = built[name]
+    fmu = fmu_named(name)
     in_csv = write_input_csv(tmp_path / "in.csv", constant_voltage(DISCARD_VOLTAGE))
     ran, log = _fmucheck(fmucheck, fmu, tmp_path, "-k", "cs", "-i", in_csv)
     _checked(ran, log, name)
@@ -404,14 +374,14 @@ OMS_LOOP = Path(__file__).parent / "hosts_support" / "oms_loop.py"
 
 @pytest.mark.parametrize("scenario", sorted(SCENARIOS))
 @pytest.mark.parametrize("pair", PAIRS, ids=_PAIR_IDS)
-def test_omsimulator_closed_loop_is_the_masters(pair, scenario, built, omsimulator, tmp_path):
+def test_omsimulator_closed_loop_is_the_masters(pair, scenario, fmu_named, omsimulator, tmp_path):
     """OMSimulator (its Python API, in a process of its own) runs the loop 10 s at 0.01 s
     with the controller's `reference` code of the scenario; every row of its .mat result
     (full doubles) has a time within 1e-9 s of a master point k*h (OMSimulator accumulates
     its time, so it ends with a step of 1.7e-13 s, and writes some points twice) and
     theta1 within 1e-12 rad of the master's (Gauss-Seidel, cosim/scenarios.py) there;
     every master point is among them."""
-    plant, controller = (built[n] for n in pair)
+    plant, controller = (fmu_named(n) for n in pair)
     mat = tmp_path / "loop.mat"
     ran = run([sys.executable, OMS_LOOP, plant, controller, SCENARIOS[scenario], mat],
               tmp_path, timeout=300)

@@ -105,6 +105,7 @@ def test_exchange_reads_recorded_outputs_with_the_connections(fmus):
     ])
 
 
+@pytest.mark.slow  # 205 runs through a cache
 def test_kept_slaves_give_the_runs_of_fresh_ones(fmus):
     """A cache resets kept FMUs (fmi2Reset) for the next run: a run after a run with other
     controller parameters equals a run on freshly loaded FMUs, bit for bit, and so does

@@ -138,6 +138,7 @@ def test_equilibrium_torque_holds_the_finger():
         assert rm.acceleration(th, 0.0, rm.equilibrium_torque(th)) == pytest.approx(0.0, abs=1e-12)
 
 
+@pytest.mark.slow  # 1000 DOP853 steps
 @pytest.mark.parametrize("p", [model.FingerParameters(), ODD,
                                model.FingerParameters(L=50e-3)], ids=["default", "r1!=ra", "L=50mH"])
 def test_integrator_within_1e8_rad_of_tight_dop853_over_10s(p):

@@ -7,7 +7,6 @@ from __future__ import annotations
 import ctypes
 import math
 import random
-import shutil
 import subprocess
 import zipfile
 from collections.abc import Callable
@@ -20,22 +19,15 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Model
 from fmpy.validation import validate_fmu
 
-from cosim.build.native import build_native, build_native3
 from cosim.master.fmi3 import Slave3
 from cosim.master.model_exchange import ModelExchangeStepper
 from cosim.master.slaves import open_slave
 from fmu_src import model
 from fmu_src.contract import PLANT_DERIVATIVES, PLANT_STATES
 
-pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
-                                reason="no C compiler")
+pytestmark = pytest.mark.slow  # the native plants as Model Exchange FMUs, C compiles
 HOST_DIR = Path(__file__).parent / "host"
 X3 = ctypes.c_double * 3  # fmi2Real and fmi3Float64 are both C doubles
-
-
-@pytest.fixture(scope="module")
-def native3(fmus):
-    return build_native3(fmus["dir"])
 
 
 @pytest.fixture(scope="module", params=["2.0", "3.0"])
@@ -45,13 +37,12 @@ def me_plant(request) -> Path:
 
 
 @pytest.fixture(scope="module")
-def lag(tmp_path_factory) -> Path:
+def lag(tmp_path_factory, cc) -> Path:
     """FirstOrderLag.fmu: a Model Exchange FMU written apart from this project (C source and
     modelDescription in tests/host), dy/dt = (u - y)/T."""
     import fmpy
 
     d = tmp_path_factory.mktemp("lag")
-    cc = shutil.which("cc") or shutil.which("gcc")
     lib = d / "FirstOrderLag.so"
     subprocess.run([cc, "-shared", "-fPIC", "-std=c99", "-O2",
                     f"-I{Path(fmpy.__file__).parent / 'c-code'}", "-o", str(lib),
@@ -422,13 +413,6 @@ def test_a_model_exchange_fmu_written_apart_gives_its_known_answer(lag, tmp_path
     finally:
         f.terminate()
         f.freeInstance()
-
-
-@pytest.fixture(scope="module")
-def native_controller(fmus):
-    from cosim.build.native import NATIVE_CONTROLLER_NAME
-
-    return build_native(fmus["dir"], name=NATIVE_CONTROLLER_NAME)
 
 
 def test_master_runs_the_plant_as_model_exchange_within_1e_7_rad(native, native_controller):

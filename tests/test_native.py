@@ -19,8 +19,7 @@ from cosim.build.native import NATIVE_FMUS, NATIVE_HEADERS, NATIVE_SOURCES
 from cosim.master.fmi2 import Slave
 from cosim.studies.scenarios import run_scenario
 
-pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
-                                reason="no C compiler")
+pytestmark = pytest.mark.slow  # the native plant against the Python plant, in many ways
 OUTPUTS = ("theta1", "omega1", "tau_a", "theta2", "current", "tendon_tension", "slider_x")
 # Both plants run the same operations in the same order (pow for x**2, CPython's complex
 # formulas), so their outputs are equal to the bit
@@ -213,19 +212,19 @@ def test_fmpy_compile_rebuilds_the_binary_from_the_shipped_sources(native, tmp_p
 
 
 @pytest.mark.parametrize("name", list(NATIVE_FMUS))
-@pytest.mark.parametrize(("cc", "target"), [("gcc", "linux64"), ("clang", "linux64"),
-                                            ("x86_64-w64-mingw32-gcc", "win64")])
-def test_native_sources_compile_without_warnings(tmp_path, cc, target, name):
+@pytest.mark.parametrize(("compiler", "target"), [("gcc", "linux64"), ("clang", "linux64"),
+                                                  ("x86_64-w64-mingw32-gcc", "win64")])
+def test_native_sources_compile_without_warnings(tmp_path, compiler, target, name):
     """-Wall -Wextra -pedantic -Werror under gcc, clang and mingw-w64 (no C99 complex, which
     the Visual Studio compiler of fmpy compile on Windows lacks)."""
     from cosim.build.native import compile_native, stage_native_sources
 
-    if shutil.which(cc) is None:
-        pytest.skip(f"{cc} is not installed (.ci/run installs it)")
+    if shutil.which(compiler) is None:
+        pytest.skip(f"{compiler} is not installed (.ci/run installs it)")
     spec = NATIVE_FMUS[name]
     stage_native_sources(tmp_path, spec.variables, "{guid}", spec.data_header, spec,
                          spec.model_exchange)
     text = "".join((tmp_path / n).read_text() for n in spec.sources + spec.headers)
     assert "<complex.h>" not in text and "_Complex" not in text and "double complex" not in text
-    compile_native(tmp_path, tmp_path / ("lib.dll" if target == "win64" else "lib.so"), cc, target,
+    compile_native(tmp_path, tmp_path / ("lib.dll" if target == "win64" else "lib.so"), compiler, target,
                    spec.sources)

@@ -26,24 +26,14 @@ from fmpy.fmi3 import FMU3Model, FMU3Slave
 from hosts_support.fmi2_log import Fmi2Log
 
 from cosim.build.description import fmi3_name
-from cosim.build.native import NATIVE_CONTROLLER_NAME, NATIVE_NAME, build_native, build_native3
+from cosim.build.native import NATIVE_CONTROLLER_NAME, NATIVE_NAME
 
-HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
+pytestmark = pytest.mark.slow  # every test runs the native FMUs (natives: tests/conftest.py)
 PLANT2, CONTROLLER2 = NATIVE_NAME, NATIVE_CONTROLLER_NAME
 PLANT3, CONTROLLER3 = fmi3_name(PLANT2), fmi3_name(CONTROLLER2)
 ALL = [PLANT2, CONTROLLER2, PLANT3, CONTROLLER3]
 OTHER = {PLANT2: CONTROLLER2, CONTROLLER2: PLANT2, PLANT3: CONTROLLER3, CONTROLLER3: PLANT3}
 H = 0.01
-
-
-@pytest.fixture(scope="module")
-def natives(tmp_path_factory):
-    if not HAS_CC:
-        pytest.skip("no C compiler")
-    out = tmp_path_factory.mktemp("native_state")
-    built = {name: build_native(out, name=name, win64=False) for name in (PLANT2, CONTROLLER2)}
-    built |= {name: build_native3(out, name=name, win64=False) for name in (PLANT3, CONTROLLER3)}
-    return built
 
 
 class Inst:

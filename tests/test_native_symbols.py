@@ -13,7 +13,6 @@ shows what the check catches.
 
 from __future__ import annotations
 
-import os
 import re
 import shutil
 import subprocess
@@ -22,15 +21,14 @@ from pathlib import Path
 
 import fmpy
 import pytest
-from fmpy import extract, read_model_description
+from c_hosts import compile_host, loop_host_args, without_python_env
+from fmpy import extract
 
-from cosim.build.native import NATIVE3_FMUS, NATIVE_FMUS, WIN64_CC, build_natives, build_natives3
+from cosim.build.native import NATIVE3_FMUS, NATIVE_FMUS, WIN64_CC
 
-CC = shutil.which("cc") or shutil.which("gcc")
-pytestmark = pytest.mark.skipif(CC is None or shutil.which("nm") is None,
-                                reason="no C compiler or no nm (binutils)")
+pytestmark = [pytest.mark.slow,  # compiles the shipped sources and C hosts, runs them
+              pytest.mark.skipif(shutil.which("nm") is None, reason="no nm (binutils)")]
 HEADERS = Path(fmpy.__file__).parent / "c-code"
-HOST_DIR = Path(__file__).parent / "host"
 WIN64_OBJDUMP = "x86_64-w64-mingw32-objdump"
 # names the C toolchain itself puts into a shared library (crtstuff), not the FMU's sources
 _TOOLCHAIN = {"deregister_tm_clones", "register_tm_clones", "frame_dummy"}
@@ -70,22 +68,15 @@ def _internal_names(so: Path) -> set[str]:
     return {n for n in names if not n.startswith(("fmi2", "fmi3"))} - _TOOLCHAIN
 
 
-@pytest.fixture(scope="module")
-def native_fmus(fmus):
-    out = fmus["dir"]
-    built = build_natives(out) + build_natives3(out)
-    return {p.stem: p for p in built}
-
-
 def _binaries(fmu: Path, suffix: str) -> list[tuple[str, bytes]]:
     with zipfile.ZipFile(fmu) as z:
         return [(n, z.read(n)) for n in z.namelist() if n.startswith("binaries/") and n.endswith(suffix)]
 
 
 @pytest.mark.parametrize("name", [*NATIVE_FMUS, *NATIVE3_FMUS])
-def test_linux_binaries_export_exactly_the_fmi_functions(native_fmus, name, tmp_path):
+def test_linux_binaries_export_exactly_the_fmi_functions(natives, name, tmp_path):
     version = "3" if name.endswith("3") else "2"
-    (arcname, data), = _binaries(native_fmus[name], ".so")
+    (arcname, data), = _binaries(natives[name], ".so")
     so = tmp_path / Path(arcname).name
     so.write_bytes(data)
     assert _elf_exports(so) == _declared(version)
@@ -95,15 +86,15 @@ def test_linux_binaries_export_exactly_the_fmi_functions(native_fmus, name, tmp_
 @pytest.mark.parametrize("name", [*NATIVE_FMUS, *NATIVE3_FMUS])
 @pytest.mark.skipif(shutil.which(WIN64_OBJDUMP) is None or shutil.which(WIN64_CC) is None,
                     reason="mingw-w64 not installed (.ci/run installs it)")
-def test_win64_dlls_export_exactly_the_fmi_functions(native_fmus, name, tmp_path):
+def test_win64_dlls_export_exactly_the_fmi_functions(natives, name, tmp_path):
     version = "3" if name.endswith("3") else "2"
-    (arcname, data), = _binaries(native_fmus[name], ".dll")
+    (arcname, data), = _binaries(natives.win64(name), ".dll")
     dll = tmp_path / Path(arcname).name
     dll.write_bytes(data)
     assert _pe_exports(dll) == _declared(version)
 
 
-def _plain_build(sources: Path, out: Path, hide: bool = True) -> None:
+def _plain_build(cc: str, sources: Path, out: Path, hide: bool = True) -> None:
     """What another tool's build of the shipped sources makes: cc -shared -fPIC, none of our
     flags. hide=False first takes the hiding out of visibility.h (the negative control)."""
     if not hide:
@@ -112,24 +103,24 @@ def _plain_build(sources: Path, out: Path, hide: bool = True) -> None:
             text.replace('_Pragma("GCC visibility push(hidden)")', "")
                 .replace('_Pragma("GCC visibility pop")', ""))
     c_files = sorted(str(p) for p in sources.glob("*.c"))
-    subprocess.run([CC, "-shared", "-fPIC", "-O2", f"-I{sources}", "-o", str(out), *c_files, "-lm"],
+    subprocess.run([cc, "-shared", "-fPIC", "-O2", f"-I{sources}", "-o", str(out), *c_files, "-lm"],
                    check=True, capture_output=True)
 
 
 @pytest.mark.parametrize("name", [*NATIVE_FMUS, *NATIVE3_FMUS])
-def test_a_plain_build_of_the_shipped_sources_exports_only_fmi_functions(native_fmus, name, tmp_path):
+def test_a_plain_build_of_the_shipped_sources_exports_only_fmi_functions(natives, cc, name, tmp_path):
     """The hiding is in the sources (visibility.h), so `fmpy compile` or any tool's build of
     them exports the FMI functions only; without it, the internals leak."""
     version = "3" if name.endswith("3") else "2"
-    src = Path(extract(str(native_fmus[name]), str(tmp_path / "x"))) / "sources"
-    _plain_build(src, tmp_path / "hidden.so")
+    src = Path(extract(str(natives[name]), str(tmp_path / "x"))) / "sources"
+    _plain_build(cc, src, tmp_path / "hidden.so")
     assert _elf_exports(tmp_path / "hidden.so") == _declared(version)
-    _plain_build(src, tmp_path / "leaky.so", hide=False)
+    _plain_build(cc, src, tmp_path / "leaky.so", hide=False)
     leaked = _elf_exports(tmp_path / "leaky.so") - _declared(version)
     assert {"log_message", "do_step", "VARS"} <= leaked
 
 
-def _decoy_library(names: set[str], tmp: Path) -> Path:
+def _decoy_library(cc: str, names: set[str], tmp: Path) -> Path:
     """A library that defines every name in names as a function that says so and aborts."""
     lines = ["#include <stdio.h>", "#include <stdlib.h>"]
     for n in sorted(names):
@@ -137,30 +128,8 @@ def _decoy_library(names: set[str], tmp: Path) -> Path:
     src = tmp / "decoy.c"
     src.write_text("\n".join(lines) + "\n")
     lib = tmp / "libdecoy.so"
-    subprocess.run([CC, "-shared", "-fPIC", "-w", "-o", str(lib), str(src)], check=True)
+    subprocess.run([cc, "-shared", "-fPIC", "-w", "-o", str(lib), str(src)], check=True)
     return lib
-
-
-def _host(source: str, tmp: Path) -> Path:
-    exe = tmp / source
-    subprocess.run([CC, "-std=c99", "-O1", f"-I{HEADERS}", "-o", str(exe), str(HOST_DIR / f"{source}.c"),
-                    "-ldl"], check=True)
-    return exe
-
-
-def _host_args(pair: list[Path], tmp: Path) -> list[str]:
-    """loop_host's arguments: each FMU's folder, identifier and token, 1000 steps, and the
-    value references of theta1, omega1, tau_a and E in each, by name."""
-    args, mds = [], [read_model_description(str(f)) for f in pair]
-    for fmu, md, which in zip(pair, mds, ("plant", "controller")):
-        d = extract(str(fmu), str(tmp / which))
-        args += [d, md.coSimulation.modelIdentifier,
-                 md.instantiationToken if md.fmiVersion == "3.0" else md.guid]
-    args.append("1000")
-    for md in mds:
-        vr = {v.name: v.valueReference for v in md.modelVariables}
-        args += [str(vr[n]) for n in ("theta1", "omega1", "tau_a", "E")]
-    return args
 
 
 def _so_of(args: list[str], k: int) -> Path:
@@ -169,24 +138,24 @@ def _so_of(args: list[str], k: int) -> Path:
 
 
 def _run(exe: Path, args: list[str], preload: Path | None) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "LD_PRELOAD"))}
+    env = without_python_env()
     if preload is not None:
         env["LD_PRELOAD"] = str(preload)
     return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=120, env=env)
 
 
 @pytest.mark.parametrize("version", ["2", "3"])
-def test_internal_names_loaded_first_by_the_host_change_nothing(native_fmus, version, tmp_path):
+def test_internal_names_loaded_first_by_the_host_change_nothing(natives, cc, version, tmp_path):
     """A library defining every internal name of both FMUs (each one aborts when called) is
     loaded into the host's global scope before the FMUs: the closed loop prints exactly what
     it prints without it. With the hiding taken out of the sources, the same host dies."""
     suffix = "3" if version == "3" else ""
-    pair = [native_fmus[f"FingerPlantNative{suffix}"], native_fmus[f"BacksteppingControllerNative{suffix}"]]
-    exe = _host("loop_host3" if version == "3" else "loop_host", tmp_path)
-    args = _host_args(pair, tmp_path / "fmus")
+    pair = (natives[f"FingerPlantNative{suffix}"], natives[f"BacksteppingControllerNative{suffix}"])
+    exe = compile_host(cc, "loop_host3" if version == "3" else "loop_host", tmp_path)
+    args = loop_host_args(pair, tmp_path / "fmus")
     names = _internal_names(_so_of(args, 0)) | _internal_names(_so_of(args, 1))
     assert {"reference", "do_step", "log_message", "VARS", "calculate_values"} <= names
-    decoy = _decoy_library(names, tmp_path)
+    decoy = _decoy_library(cc, names, tmp_path)
     plain, clashing = _run(exe, args, None), _run(exe, args, decoy)
     assert plain.returncode == 0, plain.stderr
     assert clashing.returncode == 0, clashing.stderr[-2000:]
@@ -196,7 +165,7 @@ def test_internal_names_loaded_first_by_the_host_change_nothing(native_fmus, ver
     for k in (0, 1):
         so = _so_of(args, k)
         src = so.parents[2] / "sources"
-        _plain_build(src, so, hide=False)
+        _plain_build(cc, src, so, hide=False)
     assert _run(exe, args, None).stdout == plain.stdout  # the leaky build alone runs as well
     leaky = _run(exe, args, decoy)
     assert leaky.returncode != 0 and "decoy " in leaky.stderr, (leaky.returncode, leaky.stderr[-500:])

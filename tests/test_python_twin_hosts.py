@@ -21,8 +21,7 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from hosts_support.fmi2_log import Fmi2Log
 
-from cosim.build.python_fmus import build_all, build_all3
-from fmu_src import contract
+from fmu_src import slave_logic
 
 FMI2 = {"plant": "FingerPlant", "controller": "BacksteppingController"}
 FMI3 = {"plant": "FingerPlant3", "controller": "BacksteppingController3"}
@@ -30,9 +29,9 @@ WORDS = "parameter m1 = -1.0 must be > 0"
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory) -> dict[str, Path]:
-    out = tmp_path_factory.mktemp("twins")
-    return {p.stem: p for p in [*build_all(out), *build_all3(out)]}
+def built(fmus, fmus3) -> dict[str, Path]:
+    """The pythonfmu and pythonfmu3 twins by modelIdentifier."""
+    return {p.stem: p for p in [fmus["plant"], fmus["controller"], *fmus3.values()]}
 
 
 class Host:
@@ -279,6 +278,7 @@ def test_the_fmi2_twins_state_is_another_fmu_to_the_fmi3_twin(built, tmp_path):
         h.close()
 
 
+@pytest.mark.slow  # hundreds of refused calls in one process
 @pytest.mark.parametrize("v3", [False, True], ids=["fmi2", "fmi3"])
 def test_refusals_in_a_row_keep_the_interpreter_whole(built, tmp_path, v3):
     """The wrapper releases the caller's references twice after a refusal; raise_in_fmu
@@ -338,7 +338,7 @@ def test_good_bytes_restore_and_rerun_bit_for_bit(built, tmp_path, v3):
             src.set_real({"E": math.sin(k * 0.01)})
             src.step(k * 0.01, 0.01)
         blob = src.serialize(src.get_state())
-        assert blob.startswith(contract.STATE_MAGIC)
+        assert blob.startswith(slave_logic.STATE_MAGIC)
 
         def run(h: Host) -> list[list[float]]:
             out = []
@@ -358,19 +358,19 @@ def test_good_bytes_restore_and_rerun_bit_for_bit(built, tmp_path, v3):
 
 
 def test_state_checks_name_what_is_wrong():
-    """contract.state_problem, without an FMU: each check and its words."""
+    """slave_logic.state_problem, without an FMU: each check and its words."""
     guid = "{0000-test}"
-    state = {"a": 1.5, "x": [0.1, -0.0, math.inf], contract._STATE_KEY: guid}
-    good = contract.state_to_bytes(guid, state)
-    problem, decoded = contract.state_problem(guid, good)
+    state = {"a": 1.5, "x": [0.1, -0.0, math.inf], slave_logic._STATE_KEY: guid}
+    good = slave_logic.state_to_bytes(guid, state)
+    problem, decoded = slave_logic.state_problem(guid, good)
     assert problem is None and decoded["x"][2] == math.inf and math.copysign(1, decoded["x"][1]) < 0
     version = good[:8] + (2).to_bytes(4, "little") + good[12:]
     version = version[:-4] + zlib.crc32(version[:-4]).to_bytes(4, "little")
-    assert contract.state_problem(guid, version)[0] == "format version 2, this FMU reads version 1"
-    assert contract.state_problem("{other}", good)[0] == \
+    assert slave_logic.state_problem(guid, version)[0] == "format version 2, this FMU reads version 1"
+    assert slave_logic.state_problem("{other}", good)[0] == \
         f"made by another FMU ({guid}), this is {{other}}"
-    assert "checksum mismatch" in contract.state_problem(guid, good[:-1] + b"\0")[0]
-    assert contract.state_problem(guid, b"")[0] == \
+    assert "checksum mismatch" in slave_logic.state_problem(guid, good[:-1] + b"\0")[0]
+    assert slave_logic.state_problem(guid, b"")[0] == \
         "the 0 bytes are not an FMU state of this FMU (bad magic)"
 
 
@@ -384,7 +384,7 @@ def test_the_slave_knows_the_guid_its_modeldescription_has(built, tmp_path, name
     try:
         token = h.md.instantiationToken if h.v3 else h.md.guid
         module = next(m for n, m in sys.modules.items()
-                      if n.startswith(f"_{name.lower()}_") and n.endswith(".contract"))
+                      if n.startswith(f"_{name.lower()}_") and n.endswith(".slave_logic"))
         assert module.fmu_guid(name) == token
         h.start()
         assert token.encode() in h.serialize(h.get_state())
@@ -415,5 +415,5 @@ def test_a_wrong_guid_is_not_seen_by_the_python_twins(built, tmp_path, name):
 
 
 def test_outside_an_fmu_the_identity_is_model_and_source_digest():
-    identity = contract.fmu_guid("FingerPlant")
+    identity = slave_logic.fmu_guid("FingerPlant")
     assert identity.startswith("FingerPlant (sources ") and len(identity) == len("FingerPlant (sources ") + 17

@@ -123,6 +123,7 @@ def test_expected_sizes_bound_the_files(tmp_path):
     assert write_csv(tmp_path / "worst.csv", worst).stat().st_size == expected_sizes(rec.dtype, 9)[1]
 
 
+@pytest.mark.slow  # 200 000 rows under tracemalloc
 def test_recording_memory_stays_flat_however_many_rows(tmp_path):
     """200 000 rows of 16 columns (25.6 MB): the recorder holds one chunk of 4096 rows
     (0.5 MB) and the staging arrays; traced memory stays under 4 MB."""

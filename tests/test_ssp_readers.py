@@ -17,7 +17,6 @@ from __future__ import annotations
 import ctypes
 import gc
 import os
-import shutil
 from pathlib import Path
 from xml.etree import ElementTree
 
@@ -26,13 +25,12 @@ import pytest
 from fmpy import read_model_description
 
 from cosim.build.description import fmi3_name
-from cosim.build.native import NATIVE_CONTROLLER_NAME, build_native, build_native3
-from cosim.build.python_fmus import build_all3
+from cosim.build.native import NATIVE_CONTROLLER_NAME, NATIVE_NAME
 from cosim.master.fmi2 import release_embedded_python
 from cosim.studies.scenarios import run_scenario, start_values
 from cosim.studies.ssp import PARAMETER_SET, export_ssp, package_experiment, package_parameters
 
-HAS_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
+pytestmark = pytest.mark.slow  # the SSP package in four other masters, with reference runs
 STEPS = 1000  # 10 s at 0.01 s
 H = 0.01
 TOL = 1e-12  # rad: same FMUs, same ordering; the readers' accumulated time moves 1e-14
@@ -73,32 +71,37 @@ class _Case:
                     if v.name == name)
 
 
-class _Cases(dict):
-    def __init__(self, fmus, out: Path) -> None:
-        super().__init__()
-        self.fmus, self.out = fmus, out
+# each kind's (plant, controller), by modelIdentifier
+_PAIRS = {"python2": ("FingerPlant", "BacksteppingController"),
+          "native2": (NATIVE_NAME, NATIVE_CONTROLLER_NAME),
+          "python3": (fmi3_name("FingerPlant"), fmi3_name("BacksteppingController")),
+          "native3": (fmi3_name(NATIVE_NAME), fmi3_name(NATIVE_CONTROLLER_NAME))}
 
-    def __missing__(self, kind: str) -> _Case:
-        d = self.fmus["dir"]
-        if kind.startswith("native") and not HAS_CC:
-            pytest.skip("no C compiler for the native FMUs")
-        if kind == "python2":
-            pair = self.fmus["plant"], self.fmus["controller"]
-        elif kind == "native2":
-            pair = build_native(d), build_native(d, name=NATIVE_CONTROLLER_NAME)
-        elif kind == "python3":
-            pair = tuple(build_all3(d))
-        else:
-            pair = build_native3(d), build_native3(d, fmi3_name(NATIVE_CONTROLLER_NAME))
-        out = self.out / kind
-        out.mkdir()
-        case = self[kind] = _Case(*pair, out)
-        return case
+
+class _Cases:
+    """The cases by kind, each made when a test first asks for it (so that the pythonfmu
+    cases compile no C), kept for the module's other tests."""
+
+    def __init__(self, made: dict[str, _Case], out: Path, fmu_named) -> None:
+        self.made, self.out, self.fmu_named = made, out, fmu_named
+
+    def __getitem__(self, kind: str) -> _Case:
+        if kind not in self.made:
+            pair = tuple(self.fmu_named(n) for n in _PAIRS[kind])
+            out = self.out / kind
+            out.mkdir()
+            self.made[kind] = _Case(*pair, out)
+        return self.made[kind]
 
 
 @pytest.fixture(scope="module")
-def cases(fmus, tmp_path_factory):
-    return _Cases(fmus, tmp_path_factory.mktemp("ssp_readers"))
+def made_cases(tmp_path_factory) -> tuple[dict[str, _Case], Path]:
+    return {}, tmp_path_factory.mktemp("ssp_readers")
+
+
+@pytest.fixture
+def cases(made_cases, fmu_named) -> _Cases:
+    return _Cases(*made_cases, fmu_named)
 
 
 def _mapped_libraries() -> set[str]:

@@ -39,6 +39,7 @@ from cosim.studies.sweep import (
 )
 
 
+@pytest.mark.slow  # a local Dask cluster
 def test_tiny_sweep_rows_match_single_runs(fmus, tmp_path):
     specs = mismatch_specs(2, 0.2, seed=3) + [RunSpec(2, (("L", -1.0),))]  # last one fails
     rows, rate = run_sweep(specs, fmus["plant"], fmus["controller"], "cubic", 2, 1.0,
@@ -91,6 +92,7 @@ def test_batched_sweep_rows_equal_one_run_per_task(fmus, local_rows):
     assert rows == local_rows and rate > 0
 
 
+@pytest.mark.slow  # a Dask scheduler and worker
 def test_sweep_runs_on_a_scheduler_given_by_address(fmus):
     """The same runs through a separately started Dask cluster, whose worker runs two
     threads (each with its own kept FMUs), give the same rows."""
@@ -369,8 +371,37 @@ def _cosim(*args: str, cwd: Path) -> tuple[subprocess.CompletedProcess, float]:
 
 
 # `cosim sweep --runs 72 --seed 11 --spread 0.2`: its first 24 runs are SPECS
+# (test_a_seed_gives_the_same_runs_and_more_runs_begin_with_them)
 CLI_SPECS = mismatch_specs(len(LONG_SPECS), 0.2, seed=11)
-assert [s.controller for s in CLI_SPECS[:len(SPECS)]] == [s.controller for s in SPECS]
+
+
+def test_a_seed_gives_the_same_runs_and_more_runs_begin_with_them():
+    """What the CLI tests below rely on: a seed fixes the mismatch runs, whatever the random
+    module's own state, and 72 runs of seed 11 begin with the 24; another seed gives other
+    runs; every factor lies within the spread."""
+    import random
+
+    from fmu_src.model import FingerParameters
+
+    random.seed(0)
+    assert mismatch_specs(24, 0.2, seed=11) == SPECS
+    assert [s.controller for s in CLI_SPECS[:len(SPECS)]] == [s.controller for s in SPECS]
+    assert [s.controller for s in mismatch_specs(24, 0.2, seed=12)] != \
+        [s.controller for s in SPECS]
+    nominal = FingerParameters()
+    factors = [value / getattr(nominal, name) for s in CLI_SPECS for name, value in s.controller]
+    assert all(0.8 <= f <= 1.2 for f in factors)
+    assert len(set(factors)) == len(factors)  # drawn, not repeated
+
+
+def _cli_sweep(scheduler: str, fmus: dict, out: Path, cwd: Path, *options: str) -> subprocess.Popen:
+    """`cosim sweep` of CLI_SPECS on that scheduler, started (a context manager)."""
+    cmd = [sys.executable, "-m", "cosim.cli", "sweep", "--scheduler", scheduler,
+           "--runs", str(len(LONG_SPECS)), "--seed", "11", "--spread", "0.2", "--stop-time",
+           str(STOP), *options, "--plant", str(fmus["plant"]),
+           "--controller", str(fmus["controller"]), "--out", str(out)]
+    return subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, text=True)
 
 
 def _assert_cli_row(row: dict[str, str], local_rows: list[dict]) -> None:
@@ -423,12 +454,7 @@ def test_sweep_exit_status(fmus, hidden_cluster, tmp_path):
 def test_ctrl_c_stops_the_sweep_with_every_row_and_exit_130(fmus, hidden_cluster, local_rows,
                                                             tmp_path):
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "cosim.cli", "sweep", "--scheduler", hidden_cluster.address,
-           "--runs", str(len(LONG_SPECS)), "--seed", "11", "--spread", "0.2", "--stop-time",
-           str(STOP), "--plant", str(fmus["plant"]), "--controller", str(fmus["controller"]),
-           "--out", str(out)]
-    with subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                          stdin=subprocess.DEVNULL, text=True) as sweep:
+    with _cli_sweep(hidden_cluster.address, fmus, out, tmp_path) as sweep:
         try:
             _watch_until(hidden_cluster.address, hidden_cluster.address_of("hidden"), done=3,
                          alive=lambda: sweep.poll() is None)
@@ -543,12 +569,7 @@ def test_a_lost_scheduler_ends_the_sweep_with_every_row_and_exit_2(fmus, local_r
         cluster.add_worker("a")
         cluster.wait_for_workers(1)
         out = tmp_path / "out"
-        cmd = [sys.executable, "-m", "cosim.cli", "sweep", "--scheduler", cluster.address,
-               "--runs", str(len(LONG_SPECS)), "--seed", "11", "--spread", "0.2", "--stop-time",
-               str(STOP), "--connect-timeout", "3", "--plant", str(fmus["plant"]),
-               "--controller", str(fmus["controller"]), "--out", str(out)]
-        with subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              stdin=subprocess.DEVNULL, text=True) as sweep:
+        with _cli_sweep(cluster.address, fmus, out, tmp_path, "--connect-timeout", "3") as sweep:
             try:
                 _watch_until(cluster.address, cluster.address_of("a"), done=5,
                              alive=lambda: sweep.poll() is None)

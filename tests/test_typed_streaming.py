@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import shutil
-
 import numpy as np
 import pytest
 
 from cosim import cli
-from cosim.build.native import build_native
 from cosim.master.connections import CONTROLLER, PLANT, Connection
 from cosim.master.loop import Master
 from cosim.master.plan import VariableTypeError
@@ -112,6 +109,7 @@ def _run(fmus, out, *extra):
                      "--controller", str(fmus["controller"]), "--out", str(out), *extra])
 
 
+@pytest.mark.slow  # 2 cosim runs
 def test_cosim_run_announces_a_large_result_before_the_run(fmus, tmp_path, capsys, monkeypatch):
     assert _run(fmus, tmp_path / "quiet", "--stop-time", "0.5") == 0
     assert "will write" not in capsys.readouterr().out  # 51 rows: under the set size
@@ -132,6 +130,7 @@ def test_cosim_run_announces_a_large_result_before_the_run(fmus, tmp_path, capsy
     assert f"{_fmt_bytes(n_npy)} to {npy}" in line and f"up to {_fmt_bytes(n_csv)} to {csv}" in line
 
 
+@pytest.mark.slow  # 3 cosim runs
 def test_cosim_run_output_interval_records_every_nth_step(fmus, tmp_path, capsys):
     assert _run(fmus, tmp_path / "all", "--stop-time", "1") == 0
     assert _run(fmus, tmp_path / "every7", "--stop-time", "1", "--output-interval", "7") == 0
@@ -146,6 +145,7 @@ def test_cosim_run_output_interval_records_every_nth_step(fmus, tmp_path, capsys
     assert "--output-interval = 0 must be >= 1" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # 4 cosim runs
 def test_cosim_run_record_chooses_the_columns(fmus, tmp_path, capsys):
     assert _run(fmus, tmp_path / "r", "--stop-time", "3",
                 "--record", "plant.theta1,plant.E,controller.law,plant.start_at_equilibrium") == 0
@@ -163,12 +163,10 @@ def test_cosim_run_record_chooses_the_columns(fmus, tmp_path, capsys):
         assert not (tmp_path / "bad" / "step_law2.csv").exists()  # rejected before the run
 
 
-@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
-                    reason="no C compiler for the native plant")
-def test_native_plant_records_its_boolean_parameter(fmus, tmp_path):
+@pytest.mark.slow  # the native plant
+def test_native_plant_records_its_boolean_parameter(fmus, native):
     """The native plant answers fmi2GetBoolean for `start_at_equilibrium` (fmi2GetReal
     of its value reference was refused: "no Real with valueReference 27")."""
-    native = build_native(tmp_path)
     run = run_scenario(native, fmus["controller"], "step", 2, stop_time=0.5, echo=None,
                        record=["plant.theta1", "plant.E", "plant.start_at_equilibrium",
                                "controller.law"])
