@@ -13,6 +13,7 @@ from dataclasses import dataclass, fields
 from enum import IntEnum
 
 from .model import (
+    CHECK_WORDS,
     FINITE,
     Bound,
     ControllerGains,
@@ -315,22 +316,161 @@ def validity(v: Var, value: float | int | bool) -> str | None:
     """What is wrong with value for variable v in words ('must be > 0'), or None."""
     if v.codes is not None:
         return None if value in {int(c) for c in v.codes} else (
-            f"is not a known code ({describe_codes(v.codes)})")
+            CHECK_WORDS["unknown_code"].format(codes=describe_codes(v.codes)))
     if v.bound is not None:
         return v.bound.violation(value)
     return None
 
 
-# --- the FMI 2.0 co-simulation state machine (names shared by the Python and C FMUs) ------
+# --- the state machines (names shared by the Python and C FMUs) --------------------------
+#
+# The words of every state (FMI 2.0's; FMI 3.0 renames two, STATE_WORDS) and where each
+# function may be called, in the manner of the Reference FMUs' masks. The Python FMUs check
+# their calls against ALLOWED; the build writes the same table into each native FMU's
+# config.h (cosim/build/cheader.py) as MASK_fmi2DoStep-style macros. Model Exchange's states
+# (ME_STATES) are the native plant's only: a Python FMU is never in them.
 
 FMI_STATES = ("instantiated", "initialization mode", "step complete", "step failed",
               "terminated", "error", "fatal")
+ME_STATES = ("event mode", "continuous-time mode")
+INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR, FATAL = FMI_STATES
+EVENT_MODE, CONTINUOUS_TIME_MODE = ME_STATES
+
+# state -> its words in messages, per FMI version. FMI 3.0 has no "step failed" state: a
+# discarded step leaves the FMU in step mode with terminateSimulation true; these FMUs then
+# allow what FMI 2.0's step failed allows.
+STATE_WORDS: dict[str, dict[str, str]] = {
+    "fmi2": {s: s for s in FMI_STATES + ME_STATES},
+    "fmi3": {**{s: s for s in FMI_STATES + ME_STATES}, STEP_COMPLETE: "step mode",
+             STEP_FAILED: "step mode after a discarded step"},
+}
+
+_ANYWHERE = (INSTANTIATED, INITIALIZATION_MODE, *ME_STATES, STEP_COMPLETE, STEP_FAILED,
+             TERMINATED, ERROR)
+_GET = (INITIALIZATION_MODE, *ME_STATES, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR)
+_SET = (INSTANTIATED, INITIALIZATION_MODE, *ME_STATES, STEP_COMPLETE)
+_ME_VALUES = (INITIALIZATION_MODE, *ME_STATES, TERMINATED, ERROR)
+# The same in both versions: function name without the version prefix -> states
+_ALLOWED_BOTH: dict[str, tuple[str, ...]] = {
+    "SetDebugLogging": _ANYWHERE,
+    "Reset": _ANYWHERE,
+    "EnterInitializationMode": (INSTANTIATED,),
+    "ExitInitializationMode": (INITIALIZATION_MODE,),
+    "DoStep": (STEP_COMPLETE,),
+    "Terminate": (*ME_STATES, STEP_COMPLETE, STEP_FAILED),
+    "Get": _GET,
+    "Set": _SET,
+    "FMUState": _ANYWHERE,
+    "EnterContinuousTimeMode": (EVENT_MODE,),
+    "CompletedIntegratorStep": (CONTINUOUS_TIME_MODE,),
+    "SetTime": ME_STATES,
+    "SetContinuousStates": (CONTINUOUS_TIME_MODE,),
+    "GetEventIndicators": _ME_VALUES,
+    "GetContinuousStates": _ME_VALUES,
+}
+ALLOWED: dict[str, dict[str, tuple[str, ...]]] = {
+    "fmi2": {
+        **_ALLOWED_BOTH,
+        "SetupExperiment": (INSTANTIATED,),
+        "GetDirectionalDerivative": _GET,
+        "SetRealInputDerivatives": (INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE),
+        "GetRealOutputDerivatives": (STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR),
+        "CancelStep": (),  # fmi2DoStep never returns fmi2Pending: never a step to cancel
+        "GetStatus": (STEP_COMPLETE, STEP_FAILED, TERMINATED),
+        "EnterEventMode": ME_STATES,
+        "NewDiscreteStates": (EVENT_MODE,),
+        "GetDerivatives": (*ME_STATES, TERMINATED, ERROR),
+        "GetNominalsOfContinuousStates": (INSTANTIATED, *ME_STATES, TERMINATED, ERROR),
+    },
+    "fmi3": {
+        **_ALLOWED_BOTH,
+        # pythonfmu3 never calls the slave's setup_experiment: the C glue has no such function
+        "SetupExperiment": (INSTANTIATED,),
+        "EnterConfigurationMode": (INSTANTIATED, STEP_COMPLETE),
+        "GetDerivative": _GET,
+        "GetOutputDerivatives": (STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR),
+        "Dependencies": _ANYWHERE,
+        "EnterEventMode": (CONTINUOUS_TIME_MODE,),  # FMI 2.0: event mode too
+        "UpdateDiscreteStates": (EVENT_MODE,),
+        "GetContinuousStateDerivatives": _ME_VALUES,
+        "GetNominalsOfContinuousStates": _ME_VALUES,
+        "GetNumberOf": (INSTANTIATED, *_ME_VALUES),
+        # configuration mode's exit, step mode from event mode, clocks: never
+        "Never": (),
+    },
+}
+
+# Where fmi*Set* may change a variable, by kind (FMI 2.0, table of 4.2.4; in Model Exchange
+# an input in event and continuous-time mode, a tunable parameter in event mode only)
+SET_STATES: dict[str, tuple[str, ...]] = {
+    "input": (INSTANTIATED, INITIALIZATION_MODE, *ME_STATES, STEP_COMPLETE),
+    "tunable": (INSTANTIATED, INITIALIZATION_MODE, EVENT_MODE, STEP_COMPLETE),
+    "fixed": (INSTANTIATED, INITIALIZATION_MODE),
+}
 
 
 def allowed_set_states(v: Var) -> tuple[str, ...]:
-    """States in which fmi2Set* may change variable v (FMI 2.0, table of 4.2.4)."""
-    if v.causality == "output":
+    """States in which fmi*Set* may change variable v (SET_STATES)."""
+    if v.causality in ("output", "local"):
         return ()
-    if v.causality == "input" or v.fmi_variability == "tunable":
-        return ("instantiated", "initialization mode", "step complete")
-    return ("instantiated", "initialization mode")
+    if v.causality == "input":
+        return SET_STATES["input"]
+    return SET_STATES["tunable" if v.fmi_variability == "tunable" else "fixed"]
+
+
+# The frame of a serialized FMU state, the same in the Python and the native FMUs
+# (fmu_src.slave_logic, fmu_src/native/glue.c; config.h has them as SER_MAGIC, SER_VERSION)
+STATE_MAGIC = b"FMUSTATE"  # its first 8 bytes
+STATE_FORMAT_VERSION = 1  # the format of the frame
+
+# --- the words of every message both the Python and the C FMUs give ----------------------
+#
+# str.format templates (Python formats them as they stand); the build writes each into the
+# native FMUs' config.h as a printf format, MSG_<key> (cosim/build/cheader.py: {x!r} is the
+# C's repr_double text, {x:.6g} its %.6g, a plain {x} a string unless cheader says
+# otherwise). A message of an FMI call starts with the instance name and ": ", which the
+# templates leave out; function: the FMI function's name, with its version prefix.
+MESSAGES: dict[str, str] = {
+    **CHECK_WORDS,
+    # the state machine and the calls' arguments
+    "not_allowed": "{function} is not allowed in state {state}",
+    "start_not_finite": "{function}: startTime = {start!r} is not finite",
+    "no_variable": "{function}: no variable has value reference {vr}",
+    "wrong_type": "{function}: {name} (value reference {vr}) is of type {type}, not {kind}",
+    "not_settable": "{function}: {name} is {what}: it cannot be set",
+    "fixed_parameter": "{function}: parameter {name} is fixed: it cannot be set in state {state} "
+                       "(only before {prefix}ExitInitializationMode)",
+    "not_settable_now": "{function}: {name} cannot be set in state {state}",
+    "set_parameter": "{function}: parameter {name} = {value!r} {problem}",
+    "time_not_settable": "{function}: time is the independent variable: it cannot be set",
+    "time_type": "{function}: time (value reference {vr}) is of type Float64, not {kind}",
+    # a communication step
+    "step_size": "communicationStepSize = {h!r} must be > 0",
+    "step_time": "currentCommunicationPoint = {t!r} but the FMU is at t = {time!r}",
+    "bad_input": "input {name} = {value!r}{unit} at t = {t!r}",
+    # serialized FMU states
+    "state_magic": "the {nbytes} bytes are not an FMU state of this FMU (bad magic)",
+    "state_checksum": "checksum mismatch: the {nbytes} bytes were changed after serialization",
+    "state_version": "format version {version}, this FMU reads version {known}",
+    # the plant
+    "start_beyond_limit": "parameter theta1_start = {start!r} rad is beyond "
+                          "theta1_limit = {limit!r} rad",
+    "slack_at_start": "tendon tension {T:.6g} N < 0 at the start t = {t:.6g} s: the taut-tendon "
+                      "assumption of the model is violated",
+    "slack": "tendon tension {T:.6g} N < 0 at t = {t:.6g} s: the taut-tendon assumption of the "
+             "model is violated",
+    "too_many_substeps": "communicationStepSize = {h!r} s needs {nsub} inner steps, more than the "
+                         "{max_substeps} one {prefix}DoStep takes (at most {longest:g} s): nothing "
+                         "integrated, the FMU stays at t = {time!r} s",
+    "diverged": "plant diverged in the step to t = {t:.6g} s: theta1 = {theta1!r} rad, "
+                "omega1 = {omega1!r} rad/s, tau_a = {tau_a!r} N.m (|theta1| bound "
+                "theta1_limit = {limit!r} rad, E = {E!r} V)",
+    # the controller
+    "sensor_not_finite": "input {name} = {value!r} at t = {t!r}: E is NaN",
+    "no_voltage": "the control law gives no finite voltage at t = {t!r} (E_demand = {demand!r}): "
+                  "E is NaN",
+    "voltage_limited": "voltage limited at t = {t:.6g} s: the law asks E = {demand:.6g} V, beyond "
+                       "E_max = {E_max!r} V (output E_demand shows the demand)",
+    "step_not_Ts": "communication step {h!r} s differs from Ts = {Ts!r} s that law 2 holds the "
+                   "voltage for",
+}

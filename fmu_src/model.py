@@ -6,6 +6,7 @@ references, the paper's backstepping law (eq. 31) with its analytic derivatives,
 the sampled-data law for a held voltage. It imports nothing but the standard library,
 so that it can run inside any FMU host, and it works in plain floats on the hot path.
 Used by the plant FMU, the controller FMU and the monolithic reference alike.
+fmu_src/native/finger_model.c mirrors it operation for operation (keep them in step).
 
 State of the reduced plant: x1 = theta1 [rad], x2 = omega1 [rad/s], x3 = tau_a [N.m].
 """
@@ -20,6 +21,17 @@ from enum import IntEnum
 from typing import NamedTuple
 
 # --- codes and bounds: the one registry of what a parameter may be ----------------------
+
+# The words of a value check, as str.format templates: the FMUs' messages (fmu_src.contract
+# MESSAGES) and the native FMUs' config.h (cosim/build/cheader.py) take them from here.
+CHECK_WORDS: dict[str, str] = {
+    "parameter_value": "parameter {name} = {value!r} {problem}",
+    "unknown_code": "is not a known code ({codes})",
+    "not_finite": "is not finite",
+    "above": "must be > {bound:g}",
+    "at_least": "must be >= {bound:g}",
+    "at_most": "must be <= {bound:g}",
+}
 
 
 class Law(IntEnum):
@@ -67,8 +79,9 @@ def code_of(codes: type[IntEnum], name: str, value: int) -> IntEnum:
     try:
         return codes(value)
     except ValueError:
+        problem = CHECK_WORDS["unknown_code"].format(codes=describe_codes(codes))
         raise ValueError(
-            f"parameter {name} = {value!r} is not a known code ({describe_codes(codes)})"
+            CHECK_WORDS["parameter_value"].format(name=name, value=value, problem=problem)
         ) from None
 
 
@@ -89,14 +102,14 @@ class Bound:
         """What is wrong with value ('must be > 0', 'is not finite'), or None."""
         if math.isnan(value) or (math.isinf(value) and not (self.allow_inf and value > 0.0)):
             if not (math.isinf(value) and self.lower is not None and value < 0.0):
-                return "is not finite"
+                return CHECK_WORDS["not_finite"]
         if self.lower is not None:
             if self.lower_strict and not value > self.lower:
-                return f"must be > {self.lower:g}"
+                return CHECK_WORDS["above"].format(bound=self.lower)
             if not self.lower_strict and not value >= self.lower:
-                return f"must be >= {self.lower:g}"
+                return CHECK_WORDS["at_least"].format(bound=self.lower)
         if self.upper is not None and not value <= self.upper:
-            return f"must be <= {self.upper:g}"
+            return CHECK_WORDS["at_most"].format(bound=self.upper)
         return None
 
     def text(self) -> str:
@@ -120,7 +133,8 @@ def check_value(name: str, value: float, bound: Bound) -> None:
     """ValueError 'parameter NAME = VALUE must be ...' when value breaks bound."""
     problem = bound.violation(value)
     if problem is not None:
-        raise ValueError(f"parameter {name} = {value!r} {problem}")
+        raise ValueError(CHECK_WORDS["parameter_value"].format(name=name, value=value,
+                                                               problem=problem))
 
 
 def _param(default: float, bound: Bound, name: str | None = None):

@@ -24,12 +24,22 @@ from typing import NoReturn
 
 from . import model
 from .contract import (
+    ALLOWED,
     CONTROLLER_DESCRIPTION,
     CONTROLLER_VARIABLES,
-    FMI_STATES,
+    FATAL,
+    INITIALIZATION_MODE,
+    INSTANTIATED,
+    MESSAGES,
     PLANT_DESCRIPTION,
     PLANT_PARAMETER_NAMES,
     PLANT_VARIABLES,
+    STATE_FORMAT_VERSION,
+    STATE_MAGIC,
+    STATE_WORDS,
+    STEP_COMPLETE,
+    STEP_FAILED,
+    TERMINATED,
     Var,
     allowed_set_states,
     validity,
@@ -57,22 +67,6 @@ def time_matches(current: float, expected: float, step: float) -> bool:
     return math.isclose(current, expected, rel_tol=1e-9, abs_tol=1e-9 * max(step, 1e-300))
 
 
-# The co-simulation states (contract.FMI_STATES, FMI 2.0's names) and where each callback
-# is allowed, in the manner of the Reference FMUs' masks; function names without prefix.
-INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED, _, FATAL = FMI_STATES
-_ANYWHERE = frozenset(s for s in FMI_STATES if s != FATAL)
-ALLOWED: dict[str, frozenset[str]] = {
-    "SetupExperiment": frozenset({INSTANTIATED}),
-    "EnterInitializationMode": frozenset({INSTANTIATED}),
-    "ExitInitializationMode": frozenset({INITIALIZATION_MODE}),
-    "DoStep": frozenset({STEP_COMPLETE}),
-    "Terminate": frozenset({STEP_COMPLETE, STEP_FAILED}),
-    "Get": frozenset({INITIALIZATION_MODE, STEP_COMPLETE, STEP_FAILED, TERMINATED}),
-    "Set": frozenset({INSTANTIATED, INITIALIZATION_MODE, STEP_COMPLETE}),
-    "GetFMUState": _ANYWHERE,
-    "SetFMUState": _ANYWHERE,
-}
-
 
 # --- the FMU's identity and its serialized FMU states ---------------------------------------
 #
@@ -85,8 +79,6 @@ ALLOWED: dict[str, frozenset[str]] = {
 # their C data layout there). Deserialization checks, in this order: magic, length (cut
 # short or bytes after the state), checksum, format version, GUID (another FMU's state),
 # payload code, payload.
-STATE_MAGIC = b"FMUSTATE"
-STATE_FORMAT_VERSION = 1
 STATE_PAYLOAD_CODE = zlib.crc32(b"fingerfmu pythonfmu state: JSON of the state dict")
 _U32 = struct.Struct("<I")
 _STATE_FIXED = 8 + 4 * 5  # magic; version, payload code, GUID length, payload length, CRC
@@ -145,7 +137,7 @@ def state_problem(guid: str, data: bytes) -> tuple[str | None, dict | None]:
     (None, the state dict). Checks before decoding anything."""
     n = len(data)
     if n < 8 or data[:8] != STATE_MAGIC:
-        return f"the {n} bytes are not an FMU state of this FMU (bad magic)", None
+        return MESSAGES["state_magic"].format(nbytes=n), None
     if n < _STATE_FIXED:
         return f"truncated: size {n}, at least {_STATE_FIXED} expected", None
     glen = _U32.unpack_from(data, 16)[0]
@@ -158,10 +150,10 @@ def state_problem(guid: str, data: bytes) -> tuple[str | None, dict | None]:
     if total != n:
         return f"{n - total} bytes after the FMU state: size {n}, expected {total}", None
     if zlib.crc32(data[:-4]) != _U32.unpack_from(data, n - 4)[0]:
-        return f"checksum mismatch: the {n} bytes were changed after serialization", None
+        return MESSAGES["state_checksum"].format(nbytes=n), None
     version = _U32.unpack_from(data, 8)[0]
     if version != STATE_FORMAT_VERSION:
-        return f"format version {version}, this FMU reads version {STATE_FORMAT_VERSION}", None
+        return MESSAGES["state_version"].format(version=version, known=STATE_FORMAT_VERSION), None
     made_by = data[20:20 + glen]
     if made_by != guid.encode("utf-8"):
         return f"made by another FMU ({_text(made_by)}), this is {guid}", None
@@ -178,37 +170,46 @@ def state_problem(guid: str, data: bytes) -> tuple[str | None, dict | None]:
 
 def not_allowed(function: str, state: str) -> str:
     """The words for a call made in a state where FMI forbids it."""
-    return f"{function} is not allowed in state {state}"
+    return MESSAGES["not_allowed"].format(function=function, state=state)
 
 
 @dataclass(frozen=True)
 class FmiVersion:
-    """What differs in the words of the two FMI versions."""
+    """What differs between the two FMI versions: names, words and allowed states."""
 
     prefix: str  # of the function names: "fmi2"
-    states: dict[str, str] = field(default_factory=dict)  # state -> its words in this version
     types: dict[str, str] = field(default_factory=dict)  # contract type -> this version's type
 
+    @property
+    def states(self) -> dict[str, str]:
+        """state -> its words in this version (contract.STATE_WORDS)."""
+        return STATE_WORDS[self.prefix]
 
-FMI2 = FmiVersion("fmi2", {s: s for s in FMI_STATES},
-                  {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"})
-# FMI 3.0 has no "step failed" state: a discarded step leaves the FMU in step mode with
-# terminateSimulation true; these FMUs then allow what FMI 2.0's step failed allows.
-FMI3 = FmiVersion("fmi3", {**{s: s for s in FMI_STATES}, STEP_COMPLETE: "step mode",
-                           STEP_FAILED: "step mode after a discarded step"},
-                  {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"})
+    @property
+    def allowed(self) -> dict[str, tuple[str, ...]]:
+        """function name without prefix -> the states it may be called in (contract.ALLOWED)."""
+        return ALLOWED[self.prefix]
+
+
+FMI2 = FmiVersion("fmi2", {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean",
+                           "String": "String"})
+FMI3 = FmiVersion("fmi3", {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean",
+                           "String": "String"})
 
 
 class ContractLogic:
     """Registers the variables of a contract list, holds the FMI state machine and checks
     every call against it; values live in plain attributes. Version-free: a subclass that
     also derives from pythonfmu's Fmi2Slave or pythonfmu3's Fmi3Slave names its FMI version
-    (`fmi`), its status enum (`status`) and how a contract variable is registered
-    (`make_variable`)."""
+    (`fmi`), its status enum (`status`) and the classes and enums a contract variable is
+    registered with (`variable_classes`, `causalities`, `variabilities`)."""
 
     variables: tuple[Var, ...] = ()
     fmi: FmiVersion  # the FMI version's function prefix, state words and type names
     status: type  # pythonfmu's Fmi2Status or pythonfmu3's Fmi3Status
+    variable_classes: dict[str, type]  # contract type -> pythonfmu's variable class
+    causalities: type  # pythonfmu's Fmi2Causality or pythonfmu3's Fmi3Causality
+    variabilities: type  # and its Fmi2Variability or Fmi3Variability
     model_name = ""  # the FMU's modelName and modelIdentifier
 
     def __init__(self, **kwargs) -> None:
@@ -243,12 +244,21 @@ class ContractLogic:
                 self._set[v.type][var.value_reference] = var.setter
             self._set_states[var.value_reference] = frozenset(allowed_set_states(v))
         self._input_bounds = tuple(
-            (_attr(v.name), f"{v.name} = {{!r}}" + (f" {v.unit}" if v.unit else ""), v.bound)
+            (_attr(v.name), v.name, f" {v.unit}" if v.unit else "", v.bound)
             for v in self.variables if v.causality == "input" and v.bound is not None)
 
     def make_variable(self, v: Var, getter, setter):
-        """The pythonfmu variable object for contract variable v; subclasses."""
-        raise NotImplementedError
+        """The pythonfmu variable object for contract variable v, of the subclass's
+        variable_classes (contract type -> pythonfmu's Real, Float64, ...), causalities and
+        variabilities (pythonfmu's enums)."""
+        return self.variable_classes[v.type](
+            v.name,
+            causality=getattr(self.causalities, v.causality),
+            variability=getattr(self.variabilities, v.fmi_variability),
+            description=v.full_description,
+            getter=getter,
+            setter=setter,
+        )
 
     def register_variable(self, var, *args, **kwargs) -> None:
         """pythonfmu's register_variable, with value references from 1: each is the
@@ -280,7 +290,7 @@ class ContractLogic:
     def _require(self, function: str) -> None:
         """Refuse function (Fatal, nothing changed) unless the state allows it; function
         is the name without the version prefix ("DoStep")."""
-        if self.fmi_state not in ALLOWED[function]:
+        if self.fmi_state not in self.fmi.allowed[function]:
             self.reject(self.not_allowed(function))
 
     def not_allowed(self, function: str) -> str:
@@ -292,7 +302,8 @@ class ContractLogic:
         """Start the slave's clock at start_time."""
         self._require("SetupExperiment")
         if not math.isfinite(start_time):
-            self.reject(f"{self.fmi.prefix}SetupExperiment: startTime = {start_time!r} is not finite")
+            self.reject(MESSAGES["start_not_finite"].format(
+                function=f"{self.fmi.prefix}SetupExperiment", start=start_time))
         self.time = float(start_time)
         self._start_given = True
         self._dirty = True
@@ -308,7 +319,8 @@ class ContractLogic:
                 value = getattr(self, _attr(v.name))
                 problem = validity(v, value)
                 if problem is not None:
-                    return f"parameter {v.name} = {value!r} {problem}"
+                    return MESSAGES["parameter_value"].format(name=v.name, value=value,
+                                                              problem=problem)
         return None
 
     def exit_initialization_mode(self) -> None:
@@ -328,7 +340,7 @@ class ContractLogic:
         """Check what the bounds cannot (ValueError) and build the model; subclasses."""
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.fmi_state not in ALLOWED["DoStep"]:
+        if self.fmi_state not in self.fmi.allowed["DoStep"]:
             # pythonfmu's least severe non-OK answer for a step is Discard
             self.error(f"{self.instance_name}: {self.not_allowed('DoStep')}")
             return False
@@ -362,10 +374,11 @@ class ContractLogic:
 
     def check_inputs(self, current_time: float) -> bool:
         """Reject a step whose inputs break their bounds, naming the input and value."""
-        for attr, text, bound in self._input_bounds:
+        for attr, name, unit, bound in self._input_bounds:
             value = getattr(self, attr)
             if bound.violation(value) is not None:
-                self.error(f"{self.instance_name}: input {text.format(value)} at t = {current_time!r}")
+                self.error(f"{self.instance_name}: " + MESSAGES["bad_input"].format(
+                    name=name, value=value, unit=unit, t=current_time))
                 return False
         return True
 
@@ -376,16 +389,17 @@ class ContractLogic:
     def _no_variable(self, function: str, kind: str, vr: int) -> NoReturn:
         v = self._var_of.get(vr)
         if v is None:
-            self.reject(f"{function}: no variable has value reference {vr}")
+            self.reject(MESSAGES["no_variable"].format(function=function, vr=vr))
         if v.type != kind:
             types = self.fmi.types
-            self.reject(f"{function}: {v.name} (value reference {vr}) is of type {types[v.type]}, "
-                        f"not {types[kind]}")
-        self.reject(f"{function}: {v.name} is an output: it cannot be set")
+            self.reject(MESSAGES["wrong_type"].format(function=function, name=v.name, vr=vr,
+                                                      type=types[v.type], kind=types[kind]))
+        self.reject(MESSAGES["not_settable"].format(function=function, name=v.name,
+                                                    what="an output"))
 
     def _getter_values(self, kind: str, vrs: list[int]) -> list:
         function = f"{self.fmi.prefix}Get{self.fmi.types[kind]}"
-        if self.fmi_state not in ALLOWED["Get"]:
+        if self.fmi_state not in self.fmi.allowed["Get"]:
             self.reject(not_allowed(function, self.fmi.states[self.fmi_state]))
         getters = self._get[kind]
         out_names = self._real_out if kind == "Real" else {}
@@ -406,7 +420,7 @@ class ContractLogic:
 
     def _set_values(self, kind: str, vrs: list[int], values: list) -> None:
         function = f"{self.fmi.prefix}Set{self.fmi.types[kind]}"
-        if self.fmi_state not in ALLOWED["Set"]:
+        if self.fmi_state not in self.fmi.allowed["Set"]:
             self.reject(not_allowed(function, self.fmi.states[self.fmi_state]))
         setters = self._set[kind]
         checked = []
@@ -416,16 +430,17 @@ class ContractLogic:
                 self._no_variable(function, kind, vr)
             v = self._var_of[vr]
             if self.fmi_state not in self._set_states[vr]:
-                if v.causality == "parameter" and self.fmi_state == STEP_COMPLETE:
-                    self.reject(f"{function}: parameter {v.name} is {v.fmi_variability}: it cannot "
-                                f"be set in state {self.fmi.states[self.fmi_state]} (only before "
-                                f"{self.fmi.prefix}ExitInitializationMode)")
-                self.reject(f"{function}: {v.name} cannot be set in state "
-                            f"{self.fmi.states[self.fmi_state]}")
+                state = self.fmi.states[self.fmi_state]
+                if v.causality == "parameter" and self.fmi_state == STEP_COMPLETE:  # a fixed one
+                    self.reject(MESSAGES["fixed_parameter"].format(
+                        function=function, name=v.name, state=state, prefix=self.fmi.prefix))
+                self.reject(MESSAGES["not_settable_now"].format(function=function, name=v.name,
+                                                                state=state))
             if v.causality == "parameter" and self.fmi_state == STEP_COMPLETE:
                 problem = validity(v, value)  # a tunable parameter is checked as it is set
                 if problem is not None:
-                    self.reject(f"{function}: parameter {v.name} = {value!r} {problem}")
+                    self.reject(MESSAGES["set_parameter"].format(function=function, name=v.name,
+                                                                 value=value, problem=problem))
             checked.append((set_value, value))
         for set_value, value in checked:  # all or nothing
             set_value(value)
@@ -485,7 +500,7 @@ class ContractLogic:
     def _get_fmu_state(self) -> dict:
         """Everything a later step depends on: inputs, parameters and internal state, and
         the FMU's GUID."""
-        self._require("GetFMUState")
+        self._require("FMUState")
         state = {v.name: getattr(self, _attr(v.name)) for v in self.variables
                  if v.causality != "output"}
         for name in self.state_attributes:
@@ -495,7 +510,7 @@ class ContractLogic:
         return state
 
     def _set_fmu_state(self, state: dict) -> None:
-        self._require("SetFMUState")
+        self._require("FMUState")
         function = self._function_name("SetFMUState")
         if not isinstance(state, dict):
             self.reject(f"{function}: the FMU state given is not one of this FMU")
@@ -588,13 +603,11 @@ class ContractLogic:
     def check_step(self, current_time: float, step_size: float) -> bool:
         """Reject a wrong communication point or a step <= 0, logging both values."""
         if not (step_size > 0.0 and math.isfinite(step_size)):
-            self.error(f"{self.instance_name}: communicationStepSize = {step_size!r} must be > 0")
+            self.error(f"{self.instance_name}: " + MESSAGES["step_size"].format(h=step_size))
             return False
         if not time_matches(current_time, self.time, step_size):
-            self.error(
-                f"{self.instance_name}: currentCommunicationPoint = {current_time!r} "
-                f"but the FMU is at t = {self.time!r}"
-            )
+            self.error(f"{self.instance_name}: " + MESSAGES["step_time"].format(t=current_time,
+                                                                                 time=self.time))
             return False
         return True
 
@@ -623,20 +636,15 @@ class PlantLogic(ContractLogic):
 
     def initialize(self) -> None:
         if abs(self.theta1_start) > self.theta1_limit:
-            raise ValueError(
-                f"parameter theta1_start = {self.theta1_start!r} rad is beyond "
-                f"theta1_limit = {self.theta1_limit!r} rad"
-            )
+            raise ValueError(MESSAGES["start_beyond_limit"].format(start=self.theta1_start,
+                                                                   limit=self.theta1_limit))
         self._model, self.x = self._build()
         self._integrator = model.HeldVoltageIntegrator(self._model)
         self._dirty = True
         self._slack = self._model.tendon_tension(*self.x) < 0.0
         if self._slack:
-            self.log(
-                f"tendon tension {self._model.tendon_tension(*self.x):.6g} N < 0 at the start "
-                f"t = {self.time:.6g} s: the taut-tendon assumption of the model is violated",
-                self.status.warning,
-            )
+            self.log(MESSAGES["slack_at_start"].format(T=self._model.tendon_tension(*self.x),
+                                                       t=self.time), self.status.warning)
 
     def restored(self) -> None:
         super().restored()
@@ -673,24 +681,18 @@ class PlantLogic(ContractLogic):
     def step(self, current_time: float, step_size: float) -> bool:
         nsub = self._integrator.substeps(step_size)
         if nsub > model.MAX_SUBSTEPS:
-            self.log(
-                f"{self.instance_name}: communicationStepSize = {step_size!r} s needs {nsub} inner "
-                f"steps, more than the {model.MAX_SUBSTEPS} one {self.fmi.prefix}DoStep takes (at most "
-                f"{model.MAX_SUBSTEPS * self._integrator.max_substep:g} s): nothing integrated, "
-                f"the FMU stays at t = {self.time!r} s",
-                self.status.discard,
-            )
+            self.log(f"{self.instance_name}: " + MESSAGES["too_many_substeps"].format(
+                h=step_size, nsub=nsub, max_substeps=model.MAX_SUBSTEPS, prefix=self.fmi.prefix,
+                longest=model.MAX_SUBSTEPS * self._integrator.max_substep, time=self.time),
+                self.status.discard)
             return False
         x = self._integrator.step(self.x, self.E, step_size)
         t_end = current_time + step_size
         if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])) \
                 or abs(x[0]) > self.theta1_limit:
-            self.log(
-                f"plant diverged in the step to t = {t_end:.6g} s: "
-                f"theta1 = {x[0]!r} rad, omega1 = {x[1]!r} rad/s, tau_a = {x[2]!r} N.m "
-                f"(|theta1| bound theta1_limit = {self.theta1_limit!r} rad, E = {self.E!r} V)",
-                self.status.discard,
-            )
+            self.log(MESSAGES["diverged"].format(t=t_end, theta1=x[0], omega1=x[1], tau_a=x[2],
+                                                 limit=self.theta1_limit, E=self.E),
+                     self.status.discard)
             return False
         self.x = x
         self.time = t_end
@@ -699,11 +701,7 @@ class PlantLogic(ContractLogic):
         self._dirty = False
         tension = self._outputs["tendon_tension"]
         if tension < 0.0 and not self._slack:
-            self.log(
-                f"tendon tension {tension:.6g} N < 0 at t = {t_end:.6g} s: "
-                "the taut-tendon assumption of the model is violated",
-                self.status.warning,
-            )
+            self.log(MESSAGES["slack"].format(T=tension, t=t_end), self.status.warning)
         self._slack = tension < 0.0
         return True
 
@@ -769,8 +767,8 @@ class ControllerLogic(ContractLogic):
         if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])):
             bad = next(n for n, v in zip(("theta1", "omega1", "tau_a"), x) if not math.isfinite(v))
             if self._model is not None:
-                self.error(f"{self.instance_name}: input {bad} = {getattr(self, bad)!r} at "
-                           f"t = {self.time!r}: E is NaN")
+                self.error(f"{self.instance_name}: " + MESSAGES["sensor_not_finite"].format(
+                    name=bad, value=getattr(self, bad), t=self.time))
             return self._nan_outputs()
         external = _NO_REFERENCE if refset.kind != model.REFERENCE_EXTERNAL else model.Reference(
             self.theta1_ref, self.dtheta1_ref, self.ddtheta1_ref, self.dddtheta1_ref
@@ -784,17 +782,14 @@ class ControllerLogic(ContractLogic):
             demand = math.nan
         if not math.isfinite(demand):
             if self._model is not None:
-                self.error(f"{self.instance_name}: the control law gives no finite voltage at "
-                           f"t = {self.time!r} (E_demand = {demand!r}): E is NaN")
+                self.error(f"{self.instance_name}: " + MESSAGES["no_voltage"].format(
+                    t=self.time, demand=demand))
             return self._nan_outputs()
         limited = model.limit(demand, gains.E_max)
         saturated = limited != demand
         if saturated and not self._saturated and self._model is not None:
-            self.log(
-                f"voltage limited at t = {self.time:.6g} s: the law asks E = {demand:.6g} V, "
-                f"beyond E_max = {gains.E_max!r} V (output E_demand shows the demand)",
-                self.status.warning,
-            )
+            self.log(MESSAGES["voltage_limited"].format(t=self.time, demand=demand,
+                                                        E_max=gains.E_max), self.status.warning)
         if self._model is not None:
             self._saturated = saturated
         return {
@@ -809,11 +804,9 @@ class ControllerLogic(ContractLogic):
 
     def step(self, current_time: float, step_size: float) -> bool:
         if not self._warned_step and not math.isclose(step_size, self.Ts, rel_tol=1e-9):
-            self.log(
-                f"{self.instance_name}: communication step {step_size!r} s differs from "
-                f"Ts = {self.Ts!r} s that law 2 holds the voltage for",
-                self.status.warning,
-            )
+            self.log(f"{self.instance_name}: " + MESSAGES["step_not_Ts"].format(h=step_size,
+                                                                                 Ts=self.Ts),
+                     self.status.warning)
             self._warned_step = True
         self.time = current_time + step_size
         self._dirty = True

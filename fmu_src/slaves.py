@@ -12,36 +12,19 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from .contract import DEFAULT_EXPERIMENT, Var
+from .contract import DEFAULT_EXPERIMENT
 from .pythonfmu_fixes import HostLog
 from .slave_logic import (
-    ALLOWED as _ALLOWED,
-)
-from .slave_logic import (
-    FATAL,
     FMI2,
-    INITIALIZATION_MODE,
-    INSTANTIATED,
-    STEP_COMPLETE,
-    STEP_FAILED,
-    TERMINATED,
     ContractLogic,
     ControllerLogic,
     FMICallRejected,
     PlantLogic,
-    not_allowed,
-    raise_in_fmu,
-    time_matches,
 )
 
-__all__ = ["FATAL", "INITIALIZATION_MODE", "INSTANTIATED", "STEP_COMPLETE", "STEP_FAILED", "TERMINATED",
-           "ALLOWED", "BacksteppingController", "FMICallRejected", "FingerPlant", "not_allowed",
-           "raise_in_fmu", "time_matches"]
+__all__ = ["BacksteppingController", "FMICallRejected", "FingerPlant"]
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
-# Where each FMI 2.0 callback is allowed (contract.ALLOWED under FMI 2.0's names)
-ALLOWED: dict[str, frozenset[str]] = {
-    "fmi2" + name.replace("FMUState", "FMUstate"): states for name, states in _ALLOWED.items()}
 
 
 class _ContractSlave(ContractLogic, Fmi2Slave):
@@ -49,6 +32,9 @@ class _ContractSlave(ContractLogic, Fmi2Slave):
 
     fmi = FMI2
     status = Fmi2Status
+    variable_classes = _TYPES
+    causalities = Fmi2Causality
+    variabilities = Fmi2Variability
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -56,15 +42,6 @@ class _ContractSlave(ContractLogic, Fmi2Slave):
         self.host_log = HostLog(kwargs.get("logger"), self.instance_name)
         self.default_experiment = DefaultExperiment(*DEFAULT_EXPERIMENT)
 
-    def make_variable(self, v: Var, getter, setter):
-        return _TYPES[v.type](
-            v.name,
-            causality=getattr(Fmi2Causality, v.causality),
-            variability=getattr(Fmi2Variability, v.fmi_variability),
-            description=v.full_description,
-            getter=getter,
-            setter=setter,
-        )
 
     # pythonfmu's own methods look up and type-check every variable on every call; these go
     # straight to the registered getters and setters, and check the state and the variable.

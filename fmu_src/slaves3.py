@@ -18,10 +18,9 @@ from pythonfmu3.enums import Fmi3Causality, Fmi3Status, Fmi3Variability
 from pythonfmu3.fmi3slave import Fmi3StepResult
 from pythonfmu3.variables import Boolean, Float64, Int32, String
 
-from .contract import DEFAULT_EXPERIMENT, Var
+from .contract import DEFAULT_EXPERIMENT, MESSAGES
 from .pythonfmu3_fixes import HostLog3
 from .slave_logic import (
-    ALLOWED,
     FMI3,
     ContractLogic,
     ControllerLogic,
@@ -38,6 +37,9 @@ class _Contract3Slave(ContractLogic, Fmi3Slave):
 
     fmi = FMI3
     status = Fmi3Status
+    variable_classes = _TYPES
+    causalities = Fmi3Causality
+    variabilities = Fmi3Variability
     debug_flag = {"debug": True}  # status OK messages: sent by the wrapper with logging on only
 
     def __init__(self, **kwargs) -> None:
@@ -52,41 +54,32 @@ class _Contract3Slave(ContractLogic, Fmi3Slave):
         self.time_vr = time.value_reference  # len(self.variables) + 1, as the native twin's
         self._get["Real"][self.time_vr] = time.getter
 
-    def make_variable(self, v: Var, getter, setter):
-        return _TYPES[v.type](
-            v.name,
-            causality=getattr(Fmi3Causality, v.causality),
-            variability=getattr(Fmi3Variability, v.fmi_variability),
-            description=v.full_description,
-            getter=getter,
-            setter=setter,
-        )
-
     def _no_variable(self, function: str, kind: str, vr: int) -> NoReturn:
         if vr == self.time_vr:
             if kind == "Real":
-                self.reject(f"{function}: time is the independent variable: it cannot be set")
-            self.reject(f"{function}: time (value reference {vr}) is of type Float64, not "
-                        f"{self.fmi.types.get(kind, kind)}")
+                self.reject(MESSAGES["time_not_settable"].format(function=function))
+            self.reject(MESSAGES["time_type"].format(function=function, vr=vr,
+                                                     kind=self.fmi.types.get(kind, kind)))
         super()._no_variable(function, kind, vr)
 
     def _no_type(self, function: str, kind: str, vrs: list[int]) -> list:
         """Get or set of a type the FMU has no variable of (Int64, UInt64, String)."""
         name = f"fmi3{function}{kind}"
-        if self.fmi_state not in ALLOWED[function]:
+        if self.fmi_state not in self.fmi.allowed[function]:
             self.reject(not_allowed(name, self.fmi.states[self.fmi_state]))
         for vr in vrs:
             v = self._var_of.get(vr)
             if v is None and vr != self.time_vr:
-                self.reject(f"{name}: no variable has value reference {vr}")
-            self.reject(f"{name}: {TIME if v is None else v.name} (value reference {vr}) is of type "
-                        f"{'Float64' if v is None else self.fmi.types[v.type]}, not {kind}")
+                self.reject(MESSAGES["no_variable"].format(function=name, vr=vr))
+            self.reject(MESSAGES["wrong_type"].format(
+                function=name, name=TIME if v is None else v.name, vr=vr,
+                type="Float64" if v is None else self.fmi.types[v.type], kind=kind))
         return []
 
     # --- what pythonfmu3 calls ----------------------------------------------------------------
 
     def do_step(self, current_time: float, step_size: float) -> Fmi3StepResult:
-        if self.fmi_state not in ALLOWED["DoStep"]:
+        if self.fmi_state not in self.fmi.allowed["DoStep"]:
             # FMI 3.0 answers a call where it is not allowed with fmi3Error, state unchanged
             self.error(f"{self.instance_name}: {self.not_allowed('DoStep')}")
             return Fmi3StepResult(status=Fmi3Status.error)

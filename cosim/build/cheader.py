@@ -1,10 +1,15 @@
 """config.h of a native FMU, written from the contract (fmu_src.contract): the variable
-table, the value references, the GUID, the log categories and the integrator's limits. The
-C sources have no list of their own."""
+table, the value references, the GUID, the log categories, the integrator's limits, the
+parameter structs and their mapping from the variables, the codes, the allowed-state masks
+and the words of every message the Python twins give too. The C sources have no list of
+their own."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import re
+from enum import IntEnum
 
 from fmu_src import contract, model
 from fmu_src.contract import Var
@@ -34,6 +39,98 @@ def _c_string(text: str) -> str:
 def _c_ident(name: str) -> str:
     """A C identifier for a variable name: der(theta1) -> der_theta1."""
     return name.replace("(", "_").replace(")", "").replace(".", "_")
+
+
+# The C names of the states (ModelState of model.h, bit k is 1 << k), by their words
+C_STATES = (("start and end", "StartAndEnd"), (contract.INSTANTIATED, "Instantiated"),
+            (contract.INITIALIZATION_MODE, "InitializationMode"),
+            (contract.STEP_COMPLETE, "StepComplete"), (contract.STEP_FAILED, "StepFailed"),
+            (contract.TERMINATED, "Terminated"), (contract.ERROR, "ErrorState"),
+            (contract.FATAL, "FatalState"), (contract.EVENT_MODE, "EventMode"),
+            (contract.CONTINUOUS_TIME_MODE, "ContinuousTimeMode"))
+_C_STATE = dict(C_STATES)
+
+# The C conversion of a message field other than %s (a string, or repr_double's text for
+# {x!r}), by field name
+C_CONVERSIONS = {"vr": "%u", "nbytes": "%lu", "version": "%lu", "known": "%d", "nsub": "%ld",
+                 "max_substeps": "%d"}
+
+# The C structs written from the parameter dataclasses of fmu_src.model, with the C name of
+# each: fields in the dataclass's order, each read from the variable of its FMI name
+C_STRUCTS = (("FINGER_PARAMETERS", model.FingerParameters),
+             ("CONTROLLER_GAINS", model.ControllerGains),
+             ("REFERENCE_SETTINGS", model.ReferenceSettings))
+C_CODES = (("LAW", model.Law), ("REFERENCE", model.ReferenceKind))
+
+
+def c_format(template: str) -> str:
+    """The printf format of a str.format template of fmu_src.contract.MESSAGES."""
+    def field(m: re.Match) -> str:
+        name, conversion, spec = m.group(1), m.group(2), m.group(3)
+        if conversion == "!r":
+            return "%s"
+        if spec:
+            return "%" + spec
+        return C_CONVERSIONS.get(name, "%s")
+
+    text = template.replace("%", "%%").replace("{{", "\x7b").replace("}}", "\x7d")
+    return re.sub(r"\{(\w+)(![rs])?(?::([^}]*))?\}", field, text)
+
+
+def _mask(states: tuple[str, ...]) -> str:
+    names = [c for word, c in C_STATES if word in states]
+    assert len(names) == len(set(states)), states
+    if not names:
+        return "0"
+    return names[0] if len(names) == 1 else "(" + " | ".join(names) + ")"
+
+
+def state_machine_lines() -> list[str]:
+    """The allowed-state masks, the set masks and the words of the states of both versions."""
+    lines = ["/* where each function may be called (fmu_src/contract.py ALLOWED) */"]
+    for prefix, table in contract.ALLOWED.items():
+        lines += [f"#define MASK_{prefix}{name} {_mask(states)}" for name, states in table.items()]
+    lines.append("/* where fmi*Set* may change a variable (contract.SET_STATES) */")
+    lines += [f"#define MASK_SET_{kind.upper()} {_mask(states)}"
+              for kind, states in contract.SET_STATES.items()]
+    lines.append("/* the words of each state, by ModelState bit (contract.STATE_WORDS) */")
+    for prefix, words in contract.STATE_WORDS.items():
+        lines.append(f"#define STATE_NAMES_{prefix} {{" + ", ".join(
+            _c_string(words.get(word, word)) for word, _ in C_STATES) + "}")
+    lines.append(f"#define N_MODEL_STATES {len(C_STATES)}")
+    assert len(contract.STATE_MAGIC) == 8
+    lines.append("/* the frame of a serialized FMU state (contract.STATE_MAGIC, STATE_FORMAT_VERSION) */")
+    lines.append(f"#define SER_MAGIC {_c_string(contract.STATE_MAGIC.decode('ascii'))}")
+    lines.append(f"#define SER_VERSION {contract.STATE_FORMAT_VERSION}")
+    return lines
+
+
+def message_lines() -> list[str]:
+    """MSG_<key>: the printf format of each message of fmu_src.contract.MESSAGES."""
+    return ["/* the words of the messages (fmu_src/contract.py MESSAGES), printf formats */"] + [
+        f"#define MSG_{key} {_c_string(c_format(text))}" for key, text in contract.MESSAGES.items()]
+
+
+def struct_lines() -> list[str]:
+    """<NAME>_FIELDS, the members of each parameter struct, and <NAME>_FROM(p, r, i), which
+    fills the struct *p from the Real and Integer variables r[], i[]; and the codes."""
+    lines = ["/* the parameter structs (fmu_src/model.py), each from its variables */"]
+    for cname, cls in C_STRUCTS:
+        members, reads = [], []
+        for f in dataclasses.fields(cls):
+            ctype, array = ("int", "i") if f.type == "int" else ("double", "r")
+            assert f.type in ("int", "float"), (cls, f.name, f.type)
+            members.append(f"{ctype} {f.name};")
+            reads.append(f"(p)->{f.name} = ({array})[VR_{_c_ident(model.fmi_name(f))}];")
+        lines.append(f"#define {cname}_FIELDS " + " ".join(members))
+        lines.append(f"#define {cname}_FROM(p, r, i) do {{ \\")
+        lines += [f"    {read} \\" for read in reads]
+        lines.append("} while (0)")
+    lines.append("/* the codes of the Integer parameters (fmu_src/model.py) */")
+    for cname, codes in C_CODES:
+        assert issubclass(codes, IntEnum)
+        lines += [f"#define {cname}_{c.name} {int(c)}" for c in codes]
+    return lines
 
 
 def config_header(variables: tuple[Var, ...], guid: str, data_header: str,
@@ -98,6 +195,7 @@ def config_header(variables: tuple[Var, ...], guid: str, data_header: str,
                      + "}")
         lines.append("#define STATE_NOMINALS {" + ", ".join(
             repr(contract.STATE_NOMINALS[d.derivative_of]) for d in ders) + "}")
+    lines += state_machine_lines() + message_lines() + struct_lines()
     lines.append("/* the variable table, by value reference (VarInfo of model.h) */")
     lines.append("#define VAR_TABLE { \\")
     lines.append('    {"", 0, 0, 0, 0.0, NAN, NAN, 0, "", ""}, /* value reference 0: none */ \\')

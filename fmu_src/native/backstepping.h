@@ -7,16 +7,17 @@
 #include "finger_model.h"
 INTERNAL_BEGIN
 
-enum { LAW_PAPER = 1, LAW_SAMPLED = 2 };                            /* model.Law */
-enum { REFERENCE_EXTERNAL = 0, REFERENCE_STEP = 1, REFERENCE_CUBIC = 2 }; /* model.ReferenceKind */
+/* The codes LAW_PAPER, LAW_SAMPLED (model.Law) and REFERENCE_EXTERNAL, _STEP, _CUBIC
+ * (model.ReferenceKind), and the fields of these two structs (ControllerGains and
+ * ReferenceSettings of fmu_src/model.py, in their order): config.h */
 
 typedef struct {
-    double lam, k1, k2, Ts, E_max; /* 1/s, 1/s, 1/s, s, V */
+    CONTROLLER_GAINS_FIELDS /* lam, k1, k2 [1/s], Ts [s], E_max [V] */
 } ControllerGains;
 
 typedef struct {
-    int kind;
-    double step_amplitude, step_time, cubic_a2, cubic_a3; /* rad, s, rad/s^2, rad/s^3 */
+    REFERENCE_SETTINGS_FIELDS /* kind; step_amplitude [rad], step_time [s], cubic_a2 [rad/s^2],
+                                 cubic_a3 [rad/s^3] */
 } ReferenceSettings;
 
 typedef struct {

@@ -8,23 +8,10 @@
 #include "model.h"
 #include "finger_parameters.h"
 
-static void settings(const ModelInstance *inst, ControllerGains *g, ReferenceSettings *s) {
-    const double *r = inst->r;
-    g->lam = r[VR_lambda];
-    g->k1 = r[VR_k1];
-    g->k2 = r[VR_k2];
-    g->Ts = r[VR_Ts];
-    g->E_max = r[VR_E_max];
-    s->kind = inst->i[VR_reference];
-    s->step_amplitude = r[VR_step_amplitude];
-    s->step_time = r[VR_step_time];
-    s->cubic_a2 = r[VR_cubic_a2];
-    s->cubic_a3 = r[VR_cubic_a3];
-}
-
 static void setup(ModelInstance *inst, ModelData *d) {
-    FingerParameters p = finger_parameters(inst->r);
-    settings(inst, &d->gains, &d->reference);
+    FingerParameters p = finger_parameters(inst);
+    CONTROLLER_GAINS_FROM(&d->gains, inst->r, inst->i);
+    REFERENCE_SETTINGS_FROM(&d->reference, inst->r, inst->i);
     reduced_model_init(&d->model, &p);
     sampled_law_init(&d->law, &d->model, &d->gains);
 }
@@ -66,8 +53,8 @@ static void outputs_for(ModelInstance *inst, ModelData *d) {
     for (int k = 0; k < 3; k++) {
         if (!isfinite(x[k])) {
             if (live)
-                log_message(inst, Error, "%s: input %s = %s at t = %s: E is NaN", inst->name,
-                            VARS[sensors[k]].name, repr_double(x[k], a), repr_double(inst->time, b));
+                log_message(inst, Error, "%s: " MSG_sensor_not_finite, inst->name, VARS[sensors[k]].name,
+                            repr_double(x[k], a), repr_double(inst->time, b));
             nan_outputs(inst);
             return;
         }
@@ -85,8 +72,7 @@ static void outputs_for(ModelInstance *inst, ModelData *d) {
                                      &d->reference, inst->time, ref);
     if (!isfinite(demand)) {
         if (live)
-            log_message(inst, Error, "%s: the control law gives no finite voltage at t = %s "
-                        "(E_demand = %s): E is NaN", inst->name, repr_double(inst->time, a),
+            log_message(inst, Error, "%s: " MSG_no_voltage, inst->name, repr_double(inst->time, a),
                         repr_double(demand, b));
         nan_outputs(inst);
         return;
@@ -94,9 +80,7 @@ static void outputs_for(ModelInstance *inst, ModelData *d) {
     double limited = limit_voltage(demand, d->gains.E_max);
     int saturated = limited != demand;
     if (saturated && !d->saturated && live)
-        log_message(inst, Warning, "voltage limited at t = %.6g s: the law asks E = %.6g V, beyond "
-                    "E_max = %s V (output E_demand shows the demand)", inst->time, demand,
-                    repr_double(d->gains.E_max, a));
+        log_message(inst, Warning, MSG_voltage_limited, inst->time, demand, repr_double(d->gains.E_max, a));
     if (live) d->saturated = saturated;
     inst->r[VR_E] = limited;
     inst->r[VR_E_demand] = demand;
@@ -130,8 +114,8 @@ Status model_do_step(ModelInstance *inst, double t, double h) {
     double Ts = inst->r[VR_Ts];
     /* math.isclose(h, Ts, rel_tol=1e-9) */
     if (!d->warned_step && !(h == Ts || fabs(h - Ts) <= 1e-9 * fmax(fabs(h), fabs(Ts)))) {
-        log_message(inst, Warning, "%s: communication step %s s differs from Ts = %s s that law 2 "
-                    "holds the voltage for", inst->name, repr_double(h, a), repr_double(Ts, b));
+        log_message(inst, Warning, "%s: " MSG_step_not_Ts, inst->name, repr_double(h, a),
+                    repr_double(Ts, b));
         d->warned_step = 1;
     }
     return OK;

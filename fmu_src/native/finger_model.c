@@ -1,6 +1,7 @@
-/* The reduced finger model and its held-voltage integrator: see finger_model.h. Every
- * expression follows fmu_src/model.py term by term and in the same order (x**2 is pow, as
- * in CPython), so that results agree to the bit. */
+/* The reduced finger model and its held-voltage integrator: see finger_model.h. It mirrors
+ * fmu_src/model.py operation for operation (keep them in step): every expression follows
+ * it term by term and in the same order (x**2 is pow, as in CPython), so that results
+ * agree to the bit. */
 #include "finger_model.h"
 
 #include <float.h>

@@ -9,11 +9,13 @@
 #ifndef FINGER_MODEL_H
 #define FINGER_MODEL_H
 #include "visibility.h"
+
+#include "config.h" /* FINGER_PARAMETERS_FIELDS: FingerParameters of fmu_src/model.py */
 INTERNAL_BEGIN
 
 /* Parameters in FingerParameters' field order (fmu_src/model.py) */
 typedef struct {
-    double m1, m2, l1, l2, r1, r2, ra, J, B, m_slider, k_s1, k_s2, g, L, Ra, Kt, Kb;
+    FINGER_PARAMETERS_FIELDS
 } FingerParameters;
 
 /* Constants of the reduced equation M''(th) th'' + Phi(th, w) = tau_a and of eq. (17) */

@@ -12,7 +12,7 @@
 
 /* The model and the start state from the parameters as set now */
 static void build(const ModelInstance *inst, ReducedModel *m, double x[3]) {
-    FingerParameters p = finger_parameters(inst->r);
+    FingerParameters p = finger_parameters(inst);
     reduced_model_init(m, &p);
     double th0 = inst->r[VR_theta1_start];
     x[0] = th0;
@@ -33,9 +33,8 @@ Status model_initialize(ModelInstance *inst) {
     ModelData *d = &inst->data;
     char a[32], b[32];
     if (fabs(inst->r[VR_theta1_start]) > inst->r[VR_theta1_limit]) {
-        log_message(inst, Error, "%s: parameter theta1_start = %s rad is beyond theta1_limit = %s rad",
-                    inst->name, repr_double(inst->r[VR_theta1_start], a),
-                    repr_double(inst->r[VR_theta1_limit], b));
+        log_message(inst, Error, "%s: " MSG_start_beyond_limit, inst->name,
+                    repr_double(inst->r[VR_theta1_start], a), repr_double(inst->r[VR_theta1_limit], b));
         return Error;
     }
     build(inst, &d->model, d->x);
@@ -44,8 +43,7 @@ Status model_initialize(ModelInstance *inst) {
     double T = tendon_tension(&d->model, d->x[0], d->x[1], d->x[2]);
     d->slack = T < 0.0;
     if (d->slack)
-        log_message(inst, Warning, "tendon tension %.6g N < 0 at the start t = %.6g s: the taut-tendon "
-                    "assumption of the model is violated", T, inst->time);
+        log_message(inst, Warning, MSG_slack_at_start, T, inst->time);
     return OK;
 }
 
@@ -106,8 +104,7 @@ Status model_completed_integrator_step(ModelInstance *inst) {
     }
     double T = tendon_tension(&d->model, x[0], x[1], x[2]);
     if (T < 0.0 && !d->slack)
-        log_message(inst, Warning, "tendon tension %.6g N < 0 at t = %.6g s: the taut-tendon assumption "
-                    "of the model is violated", T, inst->time);
+        log_message(inst, Warning, MSG_slack, T, inst->time);
     d->slack = T < 0.0;
     return OK;
 }
@@ -117,27 +114,22 @@ Status model_do_step(ModelInstance *inst, double t, double h) {
     char a[32], b[32], c[32], e[32], f[32];
     long nsub = integrator_substeps(&d->integrator, h);
     if (nsub > MAX_SUBSTEPS) {
-        log_message(inst, Discard, "%s: communicationStepSize = %s s needs %ld inner steps, more than "
-                    "the %d one fmi2DoStep takes (at most %g s): nothing integrated, the FMU stays "
-                    "at t = %s s", inst->name, repr_double(h, a), nsub, MAX_SUBSTEPS,
-                    MAX_SUBSTEPS * MAX_SUBSTEP, repr_double(inst->time, b));
+        log_message(inst, Discard, "%s: " MSG_too_many_substeps, inst->name, repr_double(h, a), nsub,
+                    MAX_SUBSTEPS, GLUE_PREFIX, MAX_SUBSTEPS * MAX_SUBSTEP, repr_double(inst->time, b));
         return Discard;
     }
     double x[3] = {d->x[0], d->x[1], d->x[2]}, E = inst->r[VR_E];
     double t_end = t + h, lim = inst->r[VR_theta1_limit];
     integrator_step(&d->integrator, x, E, h);
     if (!isfinite(x[0]) || !isfinite(x[1]) || !isfinite(x[2]) || fabs(x[0]) > lim) {
-        log_message(inst, Discard, "plant diverged in the step to t = %.6g s: theta1 = %s rad, omega1 = "
-                    "%s rad/s, tau_a = %s N.m (|theta1| bound theta1_limit = %s rad, E = %s V)", t_end,
-                    repr_double(x[0], a), repr_double(x[1], b), repr_double(x[2], c),
-                    repr_double(lim, e), repr_double(E, f));
+        log_message(inst, Discard, MSG_diverged, t_end, repr_double(x[0], a), repr_double(x[1], b),
+                    repr_double(x[2], c), repr_double(lim, e), repr_double(E, f));
         return Discard;
     }
     memcpy(d->x, x, sizeof x);
     double T = tendon_tension(&d->model, x[0], x[1], x[2]);
     if (T < 0.0 && !d->slack)
-        log_message(inst, Warning, "tendon tension %.6g N < 0 at t = %.6g s: the taut-tendon assumption "
-                    "of the model is violated", T, t_end);
+        log_message(inst, Warning, MSG_slack, T, t_end);
     d->slack = T < 0.0;
     return OK;
 }

@@ -15,65 +15,15 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#define GLUE_ERROR fmi2Error /* what BEGIN, REFUSE and the others of glue.h return */
 #include "glue.h"
 
 const char GLUE_PREFIX[] = "fmi2";
 
-/* ---- where each function may be called (FMI 2.0, section 4.2.4) ---------------------------- */
-#define MASK_fmi2SetDebugLogging (Instantiated | InitializationMode | ME_MODES | StepComplete | StepFailed | Terminated | ErrorState)
-#define MASK_fmi2FreeInstance MASK_fmi2SetDebugLogging
-#define MASK_fmi2SetupExperiment Instantiated
-#define MASK_fmi2EnterInitializationMode Instantiated
-#define MASK_fmi2ExitInitializationMode InitializationMode
-#define MASK_fmi2Terminate (ME_MODES | StepComplete | StepFailed)
-#define MASK_fmi2Reset MASK_fmi2FreeInstance
-#define MASK_fmi2Get (InitializationMode | ME_MODES | StepComplete | StepFailed | Terminated | ErrorState)
-#define MASK_fmi2Set (Instantiated | InitializationMode | ME_MODES | StepComplete)
-#define MASK_fmi2FMUstate MASK_fmi2FreeInstance
-#define MASK_fmi2GetDirectionalDerivative MASK_fmi2Get
-#define MASK_fmi2SetRealInputDerivatives (Instantiated | InitializationMode | StepComplete)
-#define MASK_fmi2GetRealOutputDerivatives (StepComplete | StepFailed | Terminated | ErrorState)
-#define MASK_fmi2DoStep StepComplete
-#define MASK_fmi2CancelStep 0
-#define MASK_fmi2GetStatus (StepComplete | StepFailed | Terminated)
-/* Model Exchange */
-#define MASK_fmi2EnterEventMode ME_MODES
-#define MASK_fmi2NewDiscreteStates EventMode
-#define MASK_fmi2EnterContinuousTimeMode EventMode
-#define MASK_fmi2CompletedIntegratorStep ContinuousTimeMode
-#define MASK_fmi2SetTime ME_MODES
-#define MASK_fmi2SetContinuousStates ContinuousTimeMode
-#define MASK_fmi2GetEventIndicators (InitializationMode | ME_MODES | Terminated | ErrorState)
-#define MASK_fmi2GetContinuousStates MASK_fmi2GetEventIndicators
-#define MASK_fmi2GetDerivatives (ME_MODES | Terminated | ErrorState)
-#define MASK_fmi2GetNominalsOfContinuousStates (Instantiated | ME_MODES | Terminated | ErrorState)
-
-const char *state_name(ModelState s) {
-    switch (s) {
-    case Instantiated: return "instantiated";
-    case InitializationMode: return "initialization mode";
-    case StepComplete: return "step complete";
-    case StepFailed: return "step failed";
-    case Terminated: return "terminated";
-    case ErrorState: return "error";
-    case FatalState: return "fatal";
-    case EventMode: return "event mode";
-    case ContinuousTimeMode: return "continuous-time mode";
-    default: return "start and end";
-    }
-}
-
-/* The call is refused: nothing changes, the host learns why */
-#define REFUSE(...)                                                                  \
-    do {                                                                             \
-        log_message(inst, Error, __VA_ARGS__);                                       \
-        return fmi2Error;                                                            \
-    } while (0)
-
-#define BEGIN(F, MASK)                                                               \
-    ModelInstance *inst = (ModelInstance *)c;                                        \
-    if (!inst) return fmi2Error;                                                     \
-    if (!allowed_state(inst, #F, MASK)) return fmi2Error
+/* Where each function may be called (FMI 2.0, section 4.2.4) is config.h's MASK_fmi2*
+ * macros, and the words of the states its STATE_NAMES_fmi2, both written from
+ * fmu_src/contract.py (ALLOWED, STATE_WORDS) */
+const char *const STATE_NAMES[N_MODEL_STATES] = STATE_NAMES_fmi2;
 
 const char *type_name(char t) {
     return t == 'R' ? "Real" : t == 'I' ? "Integer" : t == 'B' ? "Boolean" : "String";
@@ -154,7 +104,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol
     BEGIN(fmi2SetupExperiment, MASK_fmi2SetupExperiment);
     char v[32];
     if (!isfinite(start))
-        REFUSE("%s: fmi2SetupExperiment: startTime = %s is not finite", inst->name, repr_double(start, v));
+        REFUSE("%s: " MSG_start_not_finite, inst->name, "fmi2SetupExperiment", repr_double(start, v));
     inst->time = start;
     inst->dirty = 1;
     return fmi2OK;
@@ -261,38 +211,32 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 /* ---- FMU state (the bodies are glue.c's, shared with FMI 3.0) ------------------------------ */
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    BEGIN(fmi2GetFMUstate, MASK_fmi2FMUstate);
+    BEGIN(fmi2GetFMUstate, MASK_fmi2FMUState);
     return (fmi2Status)get_fmu_state(inst, "fmi2GetFMUstate", s);
 }
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
-    BEGIN(fmi2SetFMUstate, MASK_fmi2FMUstate);
+    BEGIN(fmi2SetFMUstate, MASK_fmi2FMUState);
     return (fmi2Status)set_fmu_state(inst, "fmi2SetFMUstate", s);
 }
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    BEGIN(fmi2FreeFMUstate, MASK_fmi2FMUstate);
+    BEGIN(fmi2FreeFMUstate, MASK_fmi2FMUState);
     return (fmi2Status)free_fmu_state(inst, "fmi2FreeFMUstate", s);
 }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
-    BEGIN(fmi2SerializedFMUstateSize, MASK_fmi2FMUstate);
+    BEGIN(fmi2SerializedFMUstateSize, MASK_fmi2FMUState);
     return (fmi2Status)serialized_fmu_state_size(inst, "fmi2SerializedFMUstateSize", s, n);
 }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
-    BEGIN(fmi2SerializeFMUstate, MASK_fmi2FMUstate);
+    BEGIN(fmi2SerializeFMUstate, MASK_fmi2FMUState);
     return (fmi2Status)serialize_fmu_state(inst, "fmi2SerializeFMUstate", s, (unsigned char *)b, n);
 }
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
-    BEGIN(fmi2DeSerializeFMUstate, MASK_fmi2FMUstate);
+    BEGIN(fmi2DeSerializeFMUstate, MASK_fmi2FMUState);
     return (fmi2Status)deserialize_fmu_state(inst, "fmi2DeSerializeFMUstate", (const unsigned char *)b,
                                              n, s);
 }
 
 /* ---- what this FMU does not offer (its capability flags say so) ------------------------------ */
-
-#define UNSUPPORTED(F, MASK, WHY)                                                    \
-    ModelInstance *inst = (ModelInstance *)c;                                        \
-    if (!inst) return fmi2Error;                                                     \
-    if (!allowed_state(inst, #F, MASK)) return fmi2Error;                            \
-    REFUSE("%s: %s is not supported (%s)", inst->name, #F, WHY)
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
@@ -380,13 +324,6 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2Stri
 
 /* ---- Model Exchange (HAS_MODEL_EXCHANGE: the model file has continuous states; the
  * functions' bodies are glue.c's, shared with FMI 3.0) -------------------------------------- */
-
-/* BEGIN, for a function of Model Exchange only: refused on a co-simulation instance in
- * any state */
-#define BEGIN_ME(F, MASK)                                                            \
-    ModelInstance *inst = (ModelInstance *)c;                                        \
-    if (!inst) return fmi2Error;                                                     \
-    if (check_model_exchange(inst, #F) || !allowed_state(inst, #F, MASK)) return fmi2Error
 
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
     BEGIN_ME(fmi2EnterEventMode, MASK_fmi2EnterEventMode);

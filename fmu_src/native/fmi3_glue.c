@@ -20,56 +20,17 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
+#define GLUE_ERROR fmi3Error /* what BEGIN, REFUSE and the others of glue.h return */
 #include "glue.h"
 
 const char GLUE_PREFIX[] = "fmi3";
 
-/* ---- where each function may be called (FMI 3.0, co-simulation and Model Exchange state
+/* Where each function may be called (FMI 3.0, co-simulation and Model Exchange state
  * machines; a co-simulation instance is never in event or continuous-time mode, a Model
- * Exchange one never in step mode) ------------------------------------------------------------ */
-#define ANY_STATE (Instantiated | InitializationMode | StepComplete | StepFailed | ME_MODES | Terminated | ErrorState)
-#define MASK_fmi3SetDebugLogging ANY_STATE
-#define MASK_fmi3Reset ANY_STATE
-#define MASK_fmi3EnterInitializationMode Instantiated
-#define MASK_fmi3ExitInitializationMode InitializationMode
-#define MASK_fmi3EnterConfigurationMode (Instantiated | StepComplete)
-#define MASK_fmi3Terminate (StepComplete | StepFailed | ME_MODES)
-#define MASK_fmi3Get (InitializationMode | StepComplete | StepFailed | ME_MODES | Terminated | ErrorState)
-#define MASK_fmi3Set (Instantiated | InitializationMode | StepComplete | ME_MODES)
-#define MASK_fmi3FMUState ANY_STATE
-#define MASK_fmi3GetDerivative MASK_fmi3Get
-#define MASK_fmi3GetOutputDerivatives (StepComplete | StepFailed | Terminated | ErrorState)
-#define MASK_fmi3Dependencies ANY_STATE
-#define MASK_fmi3DoStep StepComplete
-/* Model Exchange */
-#define MASK_fmi3EnterEventMode ContinuousTimeMode /* FMI 2.0: event mode too */
-#define MASK_fmi3UpdateDiscreteStates EventMode
-#define MASK_fmi3EnterContinuousTimeMode EventMode
-#define MASK_fmi3CompletedIntegratorStep ContinuousTimeMode
-#define MASK_fmi3SetTime ME_MODES
-#define MASK_fmi3SetContinuousStates ContinuousTimeMode
-#define MASK_fmi3GetContinuousStateDerivatives (InitializationMode | ME_MODES | Terminated | ErrorState)
-#define MASK_fmi3GetEventIndicators MASK_fmi3GetContinuousStateDerivatives
-#define MASK_fmi3GetContinuousStates MASK_fmi3GetContinuousStateDerivatives
-#define MASK_fmi3GetNominalsOfContinuousStates MASK_fmi3GetContinuousStateDerivatives
-#define MASK_fmi3GetNumberOf (Instantiated | InitializationMode | ME_MODES | Terminated | ErrorState)
-/* configuration mode's exit, step mode from event mode, clocks: never */
-#define NEVER 0
-
-const char *state_name(ModelState s) {
-    switch (s) {
-    case Instantiated: return "instantiated";
-    case InitializationMode: return "initialization mode";
-    case StepComplete: return "step mode";
-    case StepFailed: return "step mode after a discarded step";
-    case Terminated: return "terminated";
-    case ErrorState: return "error";
-    case FatalState: return "fatal";
-    case EventMode: return "event mode";
-    case ContinuousTimeMode: return "continuous-time mode";
-    default: return "start and end";
-    }
-}
+ * Exchange one never in step mode) is config.h's MASK_fmi3* macros, and the words of the
+ * states its STATE_NAMES_fmi3, both written from fmu_src/contract.py (ALLOWED,
+ * STATE_WORDS) */
+const char *const STATE_NAMES[N_MODEL_STATES] = STATE_NAMES_fmi3;
 
 const char *type_name(char t) {
     switch (t) {
@@ -90,18 +51,6 @@ const char *type_name(char t) {
     }
 }
 
-/* The call is refused: nothing changes, the host learns why */
-#define REFUSE(...)                                                                  \
-    do {                                                                             \
-        log_message(inst, Error, __VA_ARGS__);                                       \
-        return fmi3Error;                                                            \
-    } while (0)
-
-#define BEGIN(F, MASK)                                                               \
-    ModelInstance *inst = (ModelInstance *)c;                                        \
-    if (!inst) return fmi3Error;                                                     \
-    if (!allowed_state(inst, #F, MASK)) return fmi3Error
-
 /* FMI 3.0 declares the independent variable: time, value reference N_VARS (after the table) */
 #define VR_TIME N_VARS
 
@@ -109,8 +58,7 @@ const char *type_name(char t) {
 static int check_vr3(ModelInstance *inst, const char *function, unsigned vr, char t) {
     if (vr != VR_TIME) return check_vr(inst, function, vr, t);
     if (t == 'R') return 0;
-    log_message(inst, Error, "%s: %s: time (value reference %u) is of type Float64, not %s", inst->name,
-                function, vr, type_name(t));
+    log_message(inst, Error, "%s: " MSG_time_type, inst->name, function, vr, type_name(t));
     return 1;
 }
 
@@ -257,7 +205,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolDef, fmi3F
     BEGIN(fmi3EnterInitializationMode, MASK_fmi3EnterInitializationMode);
     char v[32];
     if (!isfinite(start))
-        REFUSE("%s: fmi3EnterInitializationMode: startTime = %s is not finite", inst->name,
+        REFUSE("%s: " MSG_start_not_finite, inst->name, "fmi3EnterInitializationMode",
                repr_double(start, v));
     inst->time = start;
     inst->dirty = 1;
@@ -321,7 +269,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     if (check_n(inst, "fmi3SetFloat64", n, nv)) return fmi3Error;
     for (size_t k = 0; k < n; k++) { /* all or nothing */
         if (vr[k] == VR_TIME)
-            REFUSE("%s: fmi3SetFloat64: time is the independent variable: it cannot be set", inst->name);
+            REFUSE("%s: " MSG_time_not_settable, inst->name, "fmi3SetFloat64");
         if (check_vr(inst, "fmi3SetFloat64", vr[k], 'R') || check_settable(inst, "fmi3SetFloat64", vr[k], v[k]))
             return fmi3Error;
     }
@@ -463,12 +411,6 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte b[], size_t n,
 
 /* ---- what this FMU does not offer (its capability flags say so) ------------------------------ */
 
-#define UNSUPPORTED(F, MASK, WHY)                                                    \
-    ModelInstance *inst = (ModelInstance *)c;                                        \
-    if (!inst) return fmi3Error;                                                     \
-    if (!allowed_state(inst, #F, MASK)) return fmi3Error;                            \
-    REFUSE("%s: %s is not supported (%s)", inst->name, #F, WHY)
-
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference vr, size_t *n) {
     (void)vr;
     (void)n;
@@ -586,34 +528,27 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], s
  * from event mode, model partitions): refused in every state -------------------------------- */
 
 fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) {
-    BEGIN(fmi3ExitConfigurationMode, NEVER);
+    BEGIN(fmi3ExitConfigurationMode, MASK_fmi3Never);
     return fmi3Error;
 }
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c) {
-    BEGIN(fmi3EvaluateDiscreteStates, NEVER);
+    BEGIN(fmi3EvaluateDiscreteStates, MASK_fmi3Never);
     return fmi3Error;
 }
 fmi3Status fmi3EnterStepMode(fmi3Instance c) {
-    BEGIN(fmi3EnterStepMode, NEVER); /* entered from event mode only */
+    BEGIN(fmi3EnterStepMode, MASK_fmi3Never); /* entered from event mode only */
     return fmi3Error;
 }
 fmi3Status fmi3ActivateModelPartition(fmi3Instance c, fmi3ValueReference clock, fmi3Float64 t) {
     (void)clock;
     (void)t;
-    BEGIN(fmi3ActivateModelPartition, NEVER);
+    BEGIN(fmi3ActivateModelPartition, MASK_fmi3Never);
     return fmi3Error;
 }
 
 /* ---- Model Exchange (HAS_MODEL_EXCHANGE; the bodies are glue.c's, shared with FMI 2.0).
  * fmi3EnterEventMode and fmi3UpdateDiscreteStates also belong to co-simulation with event
  * mode, which these FMUs do not have: a co-simulation instance is refused by its state. ---- */
-
-/* BEGIN, for a function of Model Exchange only: refused on a co-simulation instance in
- * any state */
-#define BEGIN_ME(F, MASK)                                                            \
-    ModelInstance *inst = (ModelInstance *)c;                                        \
-    if (!inst) return fmi3Error;                                                     \
-    if (check_model_exchange(inst, #F) || !allowed_state(inst, #F, MASK)) return fmi3Error
 
 fmi3Status fmi3EnterEventMode(fmi3Instance c) {
     BEGIN(fmi3EnterEventMode, MASK_fmi3EnterEventMode);

@@ -43,10 +43,15 @@ void log_message(ModelInstance *inst, Status status, const char *fmt, ...) {
     inst->logger(inst->env, inst->name, status, LOG_CATEGORY[cat], buf);
 }
 
+const char *state_name(ModelState s) {
+    for (int k = 1; k < N_MODEL_STATES; k++)
+        if ((int)s == 1 << k) return STATE_NAMES[k];
+    return STATE_NAMES[0]; /* start and end */
+}
+
 int allowed_state(ModelInstance *inst, const char *function, int mask) {
     if (inst->state & mask) return 1;
-    log_message(inst, Error, "%s: %s is not allowed in state %s", inst->name, function,
-                state_name(inst->state));
+    log_message(inst, Error, "%s: " MSG_not_allowed, inst->name, function, state_name(inst->state));
     return 0;
 }
 
@@ -106,21 +111,20 @@ const char *violation(int vr, double v, char *buf, size_t len) {
     if (!(info->flags & VAR_CHECKED)) return NULL;
     if (info->flags & VAR_CODES) {
         if (v >= info->min && v <= info->max) return NULL;
-        snprintf(buf, len, "is not a known code (%s)", info->codes);
+        snprintf(buf, len, MSG_unknown_code, info->codes);
         return buf;
     }
     if (isnan(v) || (isinf(v) && !((info->flags & VAR_ALLOW_INF) && v > 0.0))) {
-        if (!(isinf(v) && (info->flags & VAR_HAS_MIN) && v < 0.0)) return "is not finite";
+        if (!(isinf(v) && (info->flags & VAR_HAS_MIN) && v < 0.0)) return MSG_not_finite;
     }
     if (info->flags & VAR_HAS_MIN) {
         if ((info->flags & VAR_MIN_STRICT) ? !(v > info->min) : !(v >= info->min)) {
-            snprintf(buf, len, "must be %s %g", (info->flags & VAR_MIN_STRICT) ? ">" : ">=",
-                     info->min);
+            snprintf(buf, len, (info->flags & VAR_MIN_STRICT) ? MSG_above : MSG_at_least, info->min);
             return buf;
         }
     }
     if ((info->flags & VAR_HAS_MAX) && !(v <= info->max)) {
-        snprintf(buf, len, "must be <= %g", info->max);
+        snprintf(buf, len, MSG_at_most, info->max);
         return buf;
     }
     return NULL;
@@ -140,7 +144,7 @@ int invalid_parameter(const ModelInstance *inst, char *msg, size_t len) {
         const char *problem = violation(vr, v, why, sizeof why);
         if (problem) {
             value_text(inst->r, inst->i, vr, value);
-            snprintf(msg, len, "parameter %s = %s %s", VARS[vr].name, value, problem);
+            snprintf(msg, len, MSG_parameter_value, VARS[vr].name, value, problem);
             return 1;
         }
     }
@@ -161,12 +165,12 @@ void reset_values(ModelInstance *inst) {
 
 int check_vr(ModelInstance *inst, const char *function, unsigned vr, char t) {
     if (vr == 0 || vr >= N_VARS) { /* row 0 of the table is a placeholder */
-        log_message(inst, Error, "%s: %s: no variable has value reference %u", inst->name, function, vr);
+        log_message(inst, Error, "%s: " MSG_no_variable, inst->name, function, vr);
         return 1;
     }
     if (VARS[vr].type != t) {
-        log_message(inst, Error, "%s: %s: %s (value reference %u) is of type %s, not %s", inst->name,
-                    function, VARS[vr].name, vr, type_name(VARS[vr].type), type_name(t));
+        log_message(inst, Error, "%s: " MSG_wrong_type, inst->name, function, VARS[vr].name, vr,
+                    type_name(VARS[vr].type), type_name(t));
         return 1;
     }
     return 0;
@@ -175,23 +179,19 @@ int check_vr(ModelInstance *inst, const char *function, unsigned vr, char t) {
 int check_settable(ModelInstance *inst, const char *function, unsigned vr, double value) {
     const VarInfo *v = &VARS[vr];
     if (v->causality == 'o' || v->causality == 'l') {
-        log_message(inst, Error, "%s: %s: %s is %s: it cannot be set", inst->name, function, v->name,
+        log_message(inst, Error, "%s: " MSG_not_settable, inst->name, function, v->name,
                     v->causality == 'o' ? "an output" : "calculated by the FMU");
         return 1;
     }
-    /* Model Exchange: an input in event and continuous-time mode, a tunable parameter in
-     * event mode only */
-    int mask = v->causality == 'i' ? (Instantiated | InitializationMode | StepComplete | ME_MODES)
-               : v->variability == 't' ? (Instantiated | InitializationMode | StepComplete | EventMode)
-                                       : (Instantiated | InitializationMode);
+    int mask = v->causality == 'i' ? MASK_SET_INPUT : v->variability == 't' ? MASK_SET_TUNABLE
+                                                                           : MASK_SET_FIXED;
     if (!(inst->state & mask)) {
         if (v->causality == 'p' && v->variability == 'f' && (inst->state & (StepComplete | ME_MODES)))
-            log_message(inst, Error, "%s: %s: parameter %s is fixed: it cannot be set in state %s (only "
-                        "before %sExitInitializationMode)", inst->name, function, v->name,
+            log_message(inst, Error, "%s: " MSG_fixed_parameter, inst->name, function, v->name,
                         state_name(inst->state), GLUE_PREFIX);
         else
-            log_message(inst, Error, "%s: %s: %s cannot be set in state %s", inst->name, function,
-                        v->name, state_name(inst->state));
+            log_message(inst, Error, "%s: " MSG_not_settable_now, inst->name, function, v->name,
+                        state_name(inst->state));
         return 1;
     }
     if (v->causality == 'p' && (inst->state & (StepComplete | ME_MODES))) { /* a tunable one */
@@ -200,8 +200,8 @@ int check_settable(ModelInstance *inst, const char *function, unsigned vr, doubl
         if (problem) {
             if (v->type == 'R') repr_double(value, text);
             else snprintf(text, sizeof text, "%d", (int)value);
-            log_message(inst, Error, "%s: %s: parameter %s = %s %s", inst->name, function, v->name,
-                        text, problem);
+            log_message(inst, Error, "%s: " MSG_set_parameter, inst->name, function, v->name, text,
+                        problem);
             return 1;
         }
     }
@@ -262,21 +262,20 @@ Status do_step(ModelInstance *inst, double t, double h) {
     char a[32], b[32];
     Status status = OK;
     if (!(h > 0.0 && isfinite(h))) {
-        log_message(inst, Error, "%s: communicationStepSize = %s must be > 0", inst->name,
-                    repr_double(h, a));
+        log_message(inst, Error, "%s: " MSG_step_size, inst->name, repr_double(h, a));
         status = Discard;
     } else if (!time_matches(t, inst->time, h)) {
-        log_message(inst, Error, "%s: currentCommunicationPoint = %s but the FMU is at t = %s",
-                    inst->name, repr_double(t, a), repr_double(inst->time, b));
+        log_message(inst, Error, "%s: " MSG_step_time, inst->name, repr_double(t, a),
+                    repr_double(inst->time, b));
         status = Discard;
     } else {
         for (int vr = 0; vr < N_VARS && status == OK; vr++) {
-            char why[256];
+            char why[256], unit[40] = "";
             if (VARS[vr].causality != 'i' || VARS[vr].type != 'R') continue;
             if (violation(vr, inst->r[vr], why, sizeof why)) {
-                log_message(inst, Error, "%s: input %s = %s%s%s at t = %s", inst->name, VARS[vr].name,
-                            repr_double(inst->r[vr], a), *VARS[vr].unit ? " " : "", VARS[vr].unit,
-                            repr_double(t, b));
+                if (*VARS[vr].unit) snprintf(unit, sizeof unit, " %s", VARS[vr].unit);
+                log_message(inst, Error, "%s: " MSG_bad_input, inst->name, VARS[vr].name,
+                            repr_double(inst->r[vr], a), unit, repr_double(t, b));
                 status = Discard;
             }
         }
@@ -415,8 +414,8 @@ typedef struct FMUStateBox {
     Snapshot snap;
 } FMUStateBox;
 
-static const unsigned char SER_MAGIC[8] = {'F', 'M', 'U', 'S', 'T', 'A', 'T', 'E'};
-enum { SER_VERSION = 1, SER_FIXED = 8 + 4 + 4 + 4 + 4 + 4 }; /* magic, version, layout, lengths, crc */
+/* SER_MAGIC (8 bytes) and SER_VERSION: config.h, from fmu_src/contract.py */
+enum { SER_FIXED = 8 + 4 + 4 + 4 + 4 + 4 }; /* magic, version, layout, lengths, crc */
 
 /* The box in list whose address is p, or NULL (p is compared, never read) */
 static FMUStateBox *find_in(void *list, const void *p) {
@@ -741,8 +740,7 @@ Status deserialize_fmu_state(ModelInstance *inst, const char *function, const un
         return Error;
     }
     if (n < 8 || memcmp(bytes, SER_MAGIC, 8) != 0) {
-        log_message(inst, Error, "%s: %s: the %lu bytes are not an FMU state of this FMU (bad magic)",
-                    inst->name, function, nb);
+        log_message(inst, Error, "%s: %s: " MSG_state_magic, inst->name, function, nb);
         return Error;
     }
     if (n < SER_FIXED) {
@@ -764,13 +762,12 @@ Status deserialize_fmu_state(ModelInstance *inst, const char *function, const un
         return Error;
     }
     if (crc32_update(0, bytes, n - 4) != get_u32(bytes + n - 4)) {
-        log_message(inst, Error, "%s: %s: checksum mismatch: the %lu bytes were changed after "
-                    "serialization", inst->name, function, nb);
+        log_message(inst, Error, "%s: %s: " MSG_state_checksum, inst->name, function, nb);
         return Error;
     }
     if (get_u32(bytes + 8) != SER_VERSION) {
-        log_message(inst, Error, "%s: %s: format version %lu, this FMU reads version %d", inst->name,
-                    function, get_u32(bytes + 8), SER_VERSION);
+        log_message(inst, Error, "%s: %s: " MSG_state_version, inst->name, function, get_u32(bytes + 8),
+                    SER_VERSION);
         return Error;
     }
     if (g != guid_length() || memcmp(bytes + 20, MODEL_GUID, g) != 0) {

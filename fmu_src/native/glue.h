@@ -17,13 +17,43 @@ INTERNAL_BEGIN
 #define ME_MODES (EventMode | ContinuousTimeMode) /* Model Exchange's states (FMI 2.0 and 3.0) */
 
 /* ---- provided by each glue ------------------------------------------------------------------ */
-extern const char GLUE_PREFIX[]; /* "fmi2" or "fmi3" */
-/* The words for a state ("step complete", "step mode") */
-const char *state_name(ModelState s);
+/* GLUE_PREFIX, "fmi2" or "fmi3": model.h */
+/* The words of each state by ModelState bit: config.h's STATE_NAMES_fmi2 or _fmi3 */
+extern const char *const STATE_NAMES[N_MODEL_STATES];
 /* The FMI type name of a VarInfo type code ('R': "Real" or "Float64") */
 const char *type_name(char t);
 
+/* ---- the start of an FMI function (the glue defines GLUE_ERROR, fmi2Error or fmi3Error,
+ * before it includes this header); F: the function, MASK: its MASK_fmi* of config.h -------- */
+#ifdef GLUE_ERROR
+/* The call is refused: nothing changes, the host learns why */
+#define REFUSE(...)                                                                  \
+    do {                                                                             \
+        log_message(inst, Error, __VA_ARGS__);                                       \
+        return GLUE_ERROR;                                                           \
+    } while (0)
+
+#define BEGIN(F, MASK)                                                               \
+    ModelInstance *inst = (ModelInstance *)c;                                        \
+    if (!inst) return GLUE_ERROR;                                                    \
+    if (!allowed_state(inst, #F, MASK)) return GLUE_ERROR
+
+/* BEGIN, for a function of Model Exchange only: refused on a co-simulation instance in
+ * any state */
+#define BEGIN_ME(F, MASK)                                                            \
+    ModelInstance *inst = (ModelInstance *)c;                                        \
+    if (!inst) return GLUE_ERROR;                                                    \
+    if (check_model_exchange(inst, #F) || !allowed_state(inst, #F, MASK)) return GLUE_ERROR
+
+/* The body of a function this FMU does not offer (its capability flags say so: WHY) */
+#define UNSUPPORTED(F, MASK, WHY)                                                    \
+    BEGIN(F, MASK);                                                                  \
+    REFUSE("%s: %s is not supported (%s)", inst->name, #F, WHY)
+#endif
+
 /* ---- provided by glue.c --------------------------------------------------------------------- */
+/* The words for a state ("step complete", "step mode") */
+const char *state_name(ModelState s);
 /* 1 when the instance is in one of the states of mask; else log "F is not allowed in state S" */
 int allowed_state(ModelInstance *inst, const char *function, int mask);
 /* What is wrong with value v for variable vr ("must be > 0"), or NULL */

@@ -73,6 +73,7 @@ typedef struct ModelInstance {
 } ModelInstance;
 
 /* ---- provided by the glue ---------------------------------------------------------------- */
+extern const char GLUE_PREFIX[]; /* of the FMI function names: "fmi2" or "fmi3" */
 /* Log a message (category from the status) if its category is enabled */
 void log_message(ModelInstance *inst, Status status, const char *fmt, ...)
 #if defined(__GNUC__)
