@@ -163,22 +163,39 @@ def test_integrator_within_1e8_rad_of_tight_dop853_over_10s(p):
     assert worst < 1e-8
 
 
+def _surface(gains: model.ControllerGains, x: tuple[float, float, float],
+             ref: model.Reference) -> float:
+    """s = de/dt + lambda*e, e = theta1 - theta1_ref, written here (rad/s)."""
+    e = x[0] - ref.theta  # rad
+    de = x[1] - ref.dtheta  # rad/s
+    return de + gains.lam * e
+
+
 def test_sampled_law_hits_its_target_surface():
-    """With the controller's model equal to the plant, s(t_k+1) = exp(-k1 Ts) s(t_k)."""
+    """With the controller's model equal to the plant, s(t_k+1) = exp(-k1 Ts) s(t_k) along
+    the step response: s and the decay written here, not taken from the law (whose s is
+    checked against this one), within 1e-6 relative or 1e-9 rad/s (the held voltage's
+    one-step solution of its nonlinear equation)."""
     rm = model.ReducedModel(model.FingerParameters())
     gains = model.ControllerGains()
     law = model.SampledLaw(rm, gains)
     refset = model.ReferenceSettings()
     none = model.Reference(0, 0, 0, 0)
+    decay = math.exp(-gains.k1 * gains.Ts)  # ds/dt = -k1*s over one sample
     x = (0.0, 0.0, rm.equilibrium_torque(0.0))
+    moved = 0.0
     for k in range(50):
         t = k * gains.Ts
         ref = model.reference(refset, t, none)
         bt = model.backstepping_terms(rm, gains, x, ref)
+        s_now = _surface(gains, x, ref)
+        assert bt.s == pytest.approx(s_now, rel=1e-15, abs=1e-15)
         E = law.voltage(x, bt, model.reference_ahead(refset, t, ref, gains.Ts))
         x = law.integrator.step(x, E, gains.Ts)
-        s_next = model.backstepping_terms(rm, gains, x, model.reference(refset, t + gains.Ts, none)).s
-        assert s_next == pytest.approx(math.exp(-gains.k1 * gains.Ts) * bt.s, rel=1e-6, abs=1e-9)
+        s_next = _surface(gains, x, model.reference(refset, t + gains.Ts, none))
+        assert s_next == pytest.approx(decay * s_now, rel=1e-6, abs=1e-9), k
+        moved = max(moved, abs(s_now))
+    assert moved > 0.1  # rad/s: the step gives s something to decay
 
 
 def test_sampled_law_hits_its_target_from_states_off_the_trajectory():
