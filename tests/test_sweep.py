@@ -605,14 +605,14 @@ def test_a_worker_without_the_project_or_with_other_sources_stops_the_sweep(fmus
     import cosim
     import fmu_src
 
-    original = (Path(cosim.__file__).parent / "sweep.py").read_text()
+    original = (Path(cosim.__file__).parent / "studies" / "sweep" / "worker.py").read_text()
     copies = {}
     for name in ("other", "stale"):  # the project with one line changed, first on that worker
         copies[name] = tmp_path / name
         for pkg in (cosim, fmu_src):
             shutil.copytree(Path(pkg.__file__).parent, copies[name] / pkg.__name__,
                             ignore=shutil.ignore_patterns("__pycache__"))
-        (copies[name] / "cosim" / "sweep.py").write_text(original + "# changed\n")
+        (copies[name] / "cosim" / "studies" / "sweep" / "worker.py").write_text(original + "# changed\n")
     with process_cluster(tmp_path / "cluster") as cluster:
         cluster.add_worker("bare", without_project=True)
         for name, copy in copies.items():
@@ -622,8 +622,8 @@ def test_a_worker_without_the_project_or_with_other_sources_stops_the_sweep(fmus
         # "stale" imports the changed code, then its files become this client's again: it
         # still runs the changed code, and the check must say so
         with Client(cluster.address) as c:
-            c.run(importlib.import_module, "cosim.sweep", workers=[stale])
-        (copies["stale"] / "cosim" / "sweep.py").write_text(original)
+            c.run(importlib.import_module, "cosim.studies.sweep.worker", workers=[stale])
+        (copies["stale"] / "cosim" / "studies" / "sweep" / "worker.py").write_text(original)
         with pytest.raises(SweepError) as caught:
             run_sweep(SPECS, fmus["plant"], fmus["controller"], "cubic", 2, STOP,
                       scheduler=cluster.address, progress=False)
