@@ -13,7 +13,7 @@ and get the result as a numpy structured array, with units, metrics, a figure an
 The FMUs default to this project's, built into build_dir when missing; `set` takes the
 command line's --set names (contract names, role.name) and checks them against the FMUs'
 modelDescriptions before anything runs; `record` the --record columns. Longer runs give
-`data` as a read-only memory map of the .npy file (see cosim.recording).
+`data` as a read-only memory map of the .npy file (see cosim.master.recording).
 """
 
 from __future__ import annotations

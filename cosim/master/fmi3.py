@@ -1,13 +1,13 @@
-"""FMI 3.0 slaves for the master, beside the FMI 2.0 `master.Slave`.
+"""FMI 3.0 slaves for the master, beside the FMI 2.0 `Slave` of cosim.master.fmi2.
 
-`Slave3` has the interface of `master.Slave` (value references by name, feedthrough,
-preallocated calls for the stepping loop, start values, logging, reset, close), driven
-through fmpy's FMU3Slave (or FMU3Model for Model Exchange, which the master integrates as
-master.Slave does for FMI 2.0): fmi3GetFloat64/fmi3SetFloat64 with nValues, fmi3DoStep
-with its out-arguments, fmi3EnterInitializationMode with the start and stop time (FMI 3.0
-has no fmi3SetupExperiment). `open_slave` picks the class from the modelDescription's
-fmiVersion, so the master mixes versions: an FMI 2.0 plant with an FMI 3.0 controller and
-the other way round.
+`Slave3` has the interface of `Slave` (value references by name, feedthrough, preallocated
+calls for the stepping loop, start values, logging, reset, close), driven through fmpy's
+FMU3Slave (or FMU3Model for Model Exchange, which the master integrates as it does for
+FMI 2.0): fmi3GetFloat64/fmi3SetFloat64 with nValues, fmi3DoStep with its out-arguments,
+fmi3EnterInitializationMode with the start and stop time (FMI 3.0 has no
+fmi3SetupExperiment). `open_slave` (cosim.master.slaves) picks the class from the
+modelDescription's fmiVersion, so the master mixes versions: an FMI 2.0 plant with an
+FMI 3.0 controller and the other way round.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def ssp_type(fmi_type: str) -> str:
 
 class Slave3(Slave):
     """One FMI 3.0 instance driven through fmpy's FMU3Slave (co-simulation) or FMU3Model
-    (Model Exchange, integrated by the master as master.Slave does for FMI 2.0)."""
+    (Model Exchange, integrated by the master as Slave does for FMI 2.0)."""
 
     fmi = "3.0"
     _FMU_CLASSES = {"cs": FMU3Slave, "me": FMU3Model}
@@ -62,13 +62,13 @@ class Slave3(Slave):
         # FMI 3.0's callback has no instance name: the FMUs' messages begin with it
         self._record_log(self.name, status, category, message)
 
-    # --- preallocated calls for the stepping loop (as master.Slave's) ---------------------
+    # --- preallocated calls for the stepping loop (as Slave's) ---------------------
     # The master's call plan works in FMI 2.0's kinds (Real, Integer, Boolean) on staging
     # arrays of fmi2Real, fmi2Integer and fmi2Boolean: Float64 and Int32 have the same C
     # types and are read and written in place; fmi3Boolean (C bool) goes through a buffer.
 
     def variable(self, name: str) -> VarInfo:
-        """As master.Slave.variable, with FMI 3.0's Float64 and Int32 under FMI 2.0's names
+        """As Slave.variable, with FMI 3.0's Float64 and Int32 under FMI 2.0's names
         Real and Integer, so that the call plan connects variables of both versions."""
         v = super().variable(name)
         return dataclasses.replace(v, type=_FMI2_TYPES.get(v.type, v.type))

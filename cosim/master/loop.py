@@ -146,7 +146,7 @@ class Master:
             progress: Callable[[float, float], None] | None = None) -> RunResult:
         """Initialize, step to stop_time and record every output_interval-th
         communication point (and the last); stop at the first non-OK status, or at the
-        next point after an interrupt (cosim.interrupt: status "interrupted", rows kept).
+        next point after an interrupt (cosim.master.interrupt: status "interrupted", rows kept).
 
         `record` is {slave: [variable, ...]} or [(slave, variable), ...], in the order of
         the recorder's columns. Names and types are checked before any FMI call.
