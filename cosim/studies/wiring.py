@@ -25,8 +25,12 @@ def names(role: str, *causalities: str) -> tuple[str, ...]:
 
 
 def unit(role: str, name: str) -> str | None:
-    """The unit of `role`'s contract variable `name` (None for a variable without one)."""
-    return contract.variable(VARIABLES[role], name).unit
+    """The unit of `role`'s contract variable `name` (None for a variable without one);
+    KeyError naming it when the contract has no such variable."""
+    for v in VARIABLES[role]:
+        if v.name == name:
+            return v.unit
+    raise KeyError(f"{role}: the contract has no variable named '{name}'")
 
 
 def _loop() -> tuple[tuple[tuple[str, str], tuple[str, str]], ...]:
