@@ -590,7 +590,7 @@ class HeldVoltageIntegrator:
     tau_a at the interval's start: it holds the stiff electrical mode (Ra/L = 4000 1/s
     against a 10 ms step) and its coupling into the finger, and is integrated exactly;
     the rest (gravity, springs, Coriolis, the change of M'' along the step) goes through
-    the fourth-order stages. Its accuracy, as tested: README, "What the scenarios show".
+    the fourth-order stages. Its accuracy, as tested: docs/model.md, "Accuracy".
     """
 
     def __init__(self, model: ReducedModel, max_substep: float = MAX_SUBSTEP) -> None:
@@ -626,7 +626,7 @@ class HeldVoltageIntegrator:
     def voltage_gain(self, x: tuple, h: float) -> VoltageGain:
         """(d theta1, d omega1)/dE [rad/V, rad/(s.V)] after one substep of h from x, of the
         linear part alone (leaves out how gravity and springs change with theta1 in the
-        step; how much that is: README, law 2). Only for h within one substep."""
+        step; how much that is: docs/model.md, Accuracy). Only for h within one substep."""
         linear = self._linear_part(x, h)
         if linear.nsub != 1:
             raise ValueError(f"voltage_gain: h = {h!r} s is more than one substep")
@@ -795,14 +795,14 @@ class SampledLaw:
     solution. When the linear part's slope was off by more than 0.3 % (states far from
     the quasi-static torque, fast motion over a long Ts that moves M''(theta1) within the
     step), a third prediction and a second secant step follow. The misses measured on the
-    scenarios and on random states: README, law 2.
+    scenarios and on random states: docs/model.md, Accuracy.
     """
 
     def __init__(self, model: ReducedModel, gains: ControllerGains) -> None:
         self.model = model
         self.gains = gains
-        # The plant's method with one substep over Ts: its prediction error (~1e-8 rad per
-        # step) leaves the scenarios' figures unchanged at half the cost of two substeps.
+        # The plant's method with one substep over Ts: half the cost of two substeps, with
+        # the scenarios' figures unchanged (docs/model.md, Accuracy).
         self.integrator = HeldVoltageIntegrator(model, max_substep=gains.Ts)
         self.decay = math.exp(-gains.k1 * gains.Ts)  # -, s(t_k+1)/s(t_k)
 

@@ -183,7 +183,7 @@ def test_fmusim_model_exchange_with_cvode_follows_the_cosimulation(name, toleran
       range;
     - tolerance 1e-10: no longer CVode's (from 1e-10 to 1e-11 the difference stays at
       6.7e-9 rad; at 1e-12 CVode gives up), but the co-simulation's own integration error,
-      which the README bounds by 1e-8 rad of DOP853 at rtol 1e-12: 1e-8 rad on theta1,
+      which docs/model.md, Accuracy, bounds by 1e-8 rad of DOP853 at rtol 1e-12: 1e-8 rad on theta1,
       1e-6 of each output's range (omega1's 2.5e-7 right after the start, where the
       electrical transient is fastest)."""
     fmu = fmu_named(name)
