@@ -135,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|",
         *pairs,
         "",
+        "Sweeps through Dask (runs per second with 1, 2 and 4 worker processes): "
+        "`bash docs/sweep_throughput.sh`, measured in docs/sweeps.md, \"Throughput\".",
+        "",
     ]
     args.out.write_text("\n".join(lines))
     print(f"wrote {args.out}")
