@@ -54,7 +54,7 @@ __all__ = ["{model}"]
 # The script pythonfmu3 loads. pythonfmu3 finds the slave class by a regular expression on
 # this file ("class NAME(... Fmi3Slave ...):"), so the class is declared here, deriving
 # from the twin. Unlike pythonfmu 0.7.0's, pythonfmu3 0.3.4's loader keeps its references
-# to the module balanced (tests/test_fmi3.py creates instances again and again), so this
+# to the module balanced (tests/test_pythonfmu3_faults.py creates instances again and again), so this
 # entry point takes no extra reference.
 ENTRY_POINT3 = '''"""FMU entry point: the {model} slave class (FMI 3.0)."""
 from pythonfmu3 import Fmi3Slave
