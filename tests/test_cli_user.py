@@ -114,6 +114,7 @@ def test_arguments_are_checked_up_front(fmus, tmp_path, capsys):
     assert not ssp.exists()
 
 
+@pytest.mark.slow  # cosim run of an SSP package
 def test_run_ssp_uses_the_packages_experiment_and_refuses_options_beside_it(fmus, tmp_path,
                                                                             capsys):
     ssp = tmp_path / "loop.ssp"
@@ -251,6 +252,7 @@ def test_sweep_arguments_are_checked_before_any_run(fmus, tmp_path, capsys, args
     assert words in capsys.readouterr().err and not out.exists()
 
 
+@pytest.mark.slow  # sweep runs and figures
 def test_sweep_figures_are_drawn_against_what_was_varied(tmp_path):
     """mismatch: one panel per perturbed parameter (no empty one); gains: max error
     against lambda, and a settling panel only when some run settles."""

@@ -80,6 +80,7 @@ def test_python_plant_answers_each_rule(fmus, case):
     _check(str(fmus["plant"]), case, refused=4)
 
 
+@pytest.mark.slow  # an instance per case (the plant's cases stay quick)
 @pytest.mark.parametrize("case", CONTROLLER_RULE_CASES, ids=[c.id for c in CONTROLLER_RULE_CASES])
 def test_python_controller_answers_each_rule(fmus, case):
     _check(str(fmus["controller"]), case, refused=4)

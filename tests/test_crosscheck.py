@@ -1,5 +1,6 @@
-"""FMI cross-check artefacts: valid for fmpy's cross-check validator, and each FMU
-re-simulated from its _in.csv reproduces its own _ref.csv."""
+"""FMI cross-check artefacts of the Python FMUs of both FMI versions: laid out by the
+cross-check rules, valid for fmpy's cross-check validator, and each FMU re-simulated from
+its _in.csv reproduces its own _ref.csv."""
 
 from __future__ import annotations
 
@@ -10,29 +11,39 @@ from fmpy.util import read_csv, read_ref_opt_file
 
 from cosim.build.crosscheck import generate, simulate
 
+pytestmark = pytest.mark.slow  # generating the artefacts runs both FMUs, then again each
+TOOL = {"2.0": "pythonfmu ", "3.0": "pythonfmu3 "}  # what ReadMe.md names as the exporting tool
 
-@pytest.fixture(scope="module")
-def dirs(fmus, tmp_path_factory):
-    return generate(fmus["plant"], fmus["controller"], tmp_path_factory.mktemp("xc"))
+
+@pytest.fixture(scope="module", params=["2.0", "3.0"])
+def dirs(request, fmus, fmus3, tmp_path_factory):
+    """The cross-check folders of the plant and the controller, and their FMI version."""
+    if request.param == "2.0":
+        pair = fmus["plant"], fmus["controller"]
+    else:
+        pair = fmus3["FingerPlant3"], fmus3["BacksteppingController3"]
+    return request.param, generate(*pair, tmp_path_factory.mktemp("xc"))
 
 
 def test_layout_follows_the_cross_check_rules(dirs):
-    assert [d.name for d in dirs] == ["FingerPlant", "BacksteppingController"]
-    for d in dirs:
-        assert d.parts[-6:-1] == ("2.0", "cs", "linux64", "fingerfmu", "0.1.0")
-        for suffix in (".fmu", "_in.csv", "_ref.csv", "_ref.opt"):
-            assert (d / f"{d.name}{suffix}").is_file()
-        assert (d / "ReadMe.md").is_file()
+    version, folders = dirs
+    suffix = "3" if version == "3.0" else ""
+    assert [d.name for d in folders] == [f"FingerPlant{suffix}", f"BacksteppingController{suffix}"]
+    for d in folders:
+        assert d.parts[-6:-1] == (version, "cs", "linux64", "fingerfmu", "0.1.0")
+        for end in (".fmu", "_in.csv", "_ref.csv", "_ref.opt"):
+            assert (d / f"{d.name}{end}").is_file()
+        assert f"({TOOL[version]}" in (d / "ReadMe.md").read_text()
 
 
 @pytest.mark.parametrize("index", [0, 1], ids=["plant", "controller"])
 def test_fmpy_cross_check_validator_finds_no_problem(dirs, index):
-    assert validate_test_fmu(str(dirs[index])) == []
+    assert validate_test_fmu(str(dirs[1][index])) == []
 
 
 @pytest.mark.parametrize("index", [0, 1], ids=["plant", "controller"])
 def test_resimulation_reproduces_the_reference(dirs, index):
-    d = dirs[index]
+    d = dirs[1][index]
     opts = read_ref_opt_file(str(d / f"{d.name}_ref.opt"))
     ref = read_csv(str(d / f"{d.name}_ref.csv"))
     inputs = read_csv(str(d / f"{d.name}_in.csv"))

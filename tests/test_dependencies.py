@@ -216,12 +216,14 @@ def _check(path, points, kind: str) -> None:
     assert not never, f"declared but never seen at {[p.name for p in points]}: " + ", ".join(never)
 
 
+@pytest.mark.slow  # an instance per perturbation
 @pytest.mark.parametrize("fmu_kind", KINDS)
 def test_outputs_depend_on_exactly_the_declared_inputs(request, fmu_kind):
     path, points = _fmu(request, fmu_kind)
     _check(path, points, "outputs")
 
 
+@pytest.mark.slow  # an instance per perturbation
 @pytest.mark.parametrize("fmu_kind", KINDS)
 def test_initial_unknowns_depend_on_exactly_the_declared_variables(request, fmu_kind):
     path, points = _fmu(request, fmu_kind)

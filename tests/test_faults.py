@@ -353,6 +353,7 @@ print(json.dumps(logs))
 """
 
 
+@pytest.mark.slow  # several instances
 def test_each_fmi2_slave_keeps_its_own_messages_while_another_is_alive_or_gone(fmus):
     """fmpy's logger proxy keeps one FMI 2.0 logger per process (the last one given): the
     master routes every message by its instance's componentEnvironment, so the plant's
@@ -388,6 +389,7 @@ print(json.dumps({"status": again.result.status, "message": again.result.message
 """
 
 
+@pytest.mark.slow  # several instances
 def test_master_takes_fmpys_logger_proxy_back_from_another_user(fmus):
     """fmpy.simulate_fmu with a logger between two runs of kept slaves takes over fmpy's
     one process-wide logger proxy, and its callback is gone after it: the next run of the

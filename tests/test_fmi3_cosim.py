@@ -8,24 +8,16 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
-import numpy as np
 import pytest
 from fmpy import read_model_description
-from fmpy.cross_check import validate_result
-from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 from fmpy.ssp.ssd import read_ssd
-from fmpy.util import read_csv, read_ref_opt_file
+from twins import same_rows
 
-from cosim.build.crosscheck import generate, simulate
 from cosim.cli import main
 from cosim.studies.scenarios import start_values
 from cosim.studies.ssp import SSD, export_ssp, run_ssp
 
-
-def _same(a, b) -> bool:
-    """The same recorded rows, bit for bit."""
-    a, b = np.asarray(a), np.asarray(b)
-    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+pytestmark = pytest.mark.slow  # cosim runs of the FMI 3.0 pair beside the FMI 2.0 pair's
 
 
 @pytest.fixture(scope="module")
@@ -74,34 +66,7 @@ def test_ssp_with_fmi3_fmus_reads_and_runs_as_the_fmi2_package(fmus, fmi3, tmp_p
     r3, _ = run_ssp(p3, tmp_path / "o3", 0.01, 2.0, echo=None)
     r2, _ = run_ssp(p2, tmp_path / "o2", 0.01, 2.0, echo=None)
     assert r3.status == r2.status == "ok"
-    assert _same(r3.recorder.rows, r2.recorder.rows) and len(r3.recorder.rows) == 201
-
-
-@pytest.fixture(scope="module")
-def dirs3(fmi3, tmp_path_factory):
-    return generate(fmi3["plant"], fmi3["controller"], tmp_path_factory.mktemp("xc3"))
-
-
-def test_cross_check_artefacts_lie_under_fmi_3(dirs3):
-    assert [d.name for d in dirs3] == ["FingerPlant3", "BacksteppingController3"]
-    for d in dirs3:
-        assert d.parts[-6:-1] == ("3.0", "cs", "linux64", "fingerfmu", "0.1.0")
-        for suffix in (".fmu", "_in.csv", "_ref.csv", "_ref.opt"):
-            assert (d / f"{d.name}{suffix}").is_file()
-        assert "(pythonfmu3 " in (d / "ReadMe.md").read_text()
-
-
-@pytest.mark.parametrize("index", [0, 1], ids=["plant", "controller"])
-def test_fmi3_cross_check_validates_and_resimulates(dirs3, index):
-    d = dirs3[index]
-    assert validate_test_fmu(str(d)) == []
-    opts = read_ref_opt_file(str(d / f"{d.name}_ref.opt"))
-    ref = read_csv(str(d / f"{d.name}_ref.csv"))
-    result = simulate(d / f"{d.name}.fmu", read_csv(str(d / f"{d.name}_in.csv")),
-                      list(ref.dtype.names[1:]))
-    assert validate_result(result, ref, opts["StartTime"], opts["StopTime"]) is None
-    for name in ref.dtype.names[1:]:
-        assert max(abs(a - b) for a, b in zip(result[name], ref[name])) <= 1e-12, name
+    assert same_rows(r3.recorder.rows, r2.recorder.rows) and len(r3.recorder.rows) == 201
 
 
 @pytest.mark.slow  # build_fmu.py: every FMU, four of them compiled

@@ -147,6 +147,7 @@ CASES = [pytest.param(name, state, label, id=f"{name}-{state.replace(' ', '_')}-
          if not (state == "error" and name in PYTHON3)]  # pythonfmu3: Fatal, no error state
 
 
+@pytest.mark.slow  # every FMU instance in every state: hundreds of instances
 @pytest.mark.parametrize(("name", "state", "label"), CASES)
 def test_every_function_in_every_state(fmu_named, name, state, label):
     s = Slave3(str(fmu_named(name)), name, None)
@@ -294,6 +295,7 @@ PARAMETER_CASES = [pytest.param(n, c, id=f"{n}-{c.id}", marks=[pytest.mark.slow]
                    (PLANT_RULE_CASES if n.startswith("FingerPlant") else CONTROLLER_RULE_CASES)]
 
 
+@pytest.mark.slow  # an instance per case (test_contract_bounds has them quick for FMI 2.0)
 @pytest.mark.parametrize(("name", "case"), PARAMETER_CASES)
 def test_bad_parameters_answer_with_the_fmi2_words(fmu_named, name, case):
     """fmi3Error from the native FMUs, fmi3Fatal from pythonfmu3 (a slave that raises), and

@@ -148,6 +148,7 @@ def _start(s: Slave3) -> None:
     s.fmu.exitInitializationMode()
 
 
+@pytest.mark.slow  # 800 steps, 2 instances
 @pytest.mark.parametrize("name", PYTHON3)
 def test_fmu_state_restores_and_serializes_bit_for_bit(fmu_named, name):
     """Saved at 2 s, run to 4 s, restored, run again: the same outputs; serialized,
@@ -185,6 +186,7 @@ def test_fmu_state_restores_and_serializes_bit_for_bit(fmu_named, name):
         other.close()
 
 
+@pytest.mark.slow  # 4 master runs
 @pytest.mark.parametrize("equilibrium", [True, False])
 def test_int32_and_boolean_variables_are_recorded_as_the_fmi2_pairs(fmu_named, equilibrium):
     """The master's Integer and Boolean kinds through fmi3GetInt32 and fmi3GetBoolean (C

@@ -171,6 +171,7 @@ CASES = [_param(kind, state, label, id=f"{kind}-{state.replace(' ', '_')}-{label
 ALL_KINDS = [_param(kind, id=kind) for kind in KINDS]
 
 
+@pytest.mark.slow  # every FMU instance in every state: hundreds of instances
 @pytest.mark.parametrize(("kind", "state", "label"), CASES)
 def test_every_function_in_every_state(request, kind, state, label):
     s = _open(request, kind)

@@ -174,6 +174,7 @@ def test_recorded_csv_holds_connected_and_monitoring_variables(step_run):
     assert t[-1] == 10.0 and t[1] == 0.01 and t[500] == 500 * 0.01
 
 
+@pytest.mark.slow  # cosim run
 def test_law1_sampled_stops_with_message_and_partial_results(fmus, tmp_path, capsys):
     out = tmp_path / "law1"
     rc = cli.main(["run", "--scenario", "step", "--law", "1", "--no-reference",
@@ -200,6 +201,7 @@ def _renamed_plant(src, dst, renames):
             zout.writestr(item, data)
 
 
+@pytest.mark.slow  # cosim run
 def test_name_map_runs_a_plant_named_otherwise(fmus, tmp_path, step_run):
     renames = {"theta1": "q_prox", "omega1": "dq_prox", "tau_a": "motor.torque", "E": "u_volt"}
     other = tmp_path / "OtherPlant.fmu"

@@ -39,6 +39,7 @@ def _jacobi(fmus):
     return rec.column("plant.theta1")[1:]  # libcosim observes after each step
 
 
+@pytest.mark.slow  # libcosim run
 def test_libcosim_matches_our_jacobi_run(fmus):
     vp = {v.name: v.valueReference for v in read_model_description(str(fmus["plant"])).modelVariables}
     vc = {v.name: v.valueReference
@@ -79,6 +80,7 @@ def test_fmpy_reads_and_validates_the_ssp(ssp):
     assert float(values["k1"]) == 28.0
 
 
+@pytest.mark.slow  # libcosim run
 def test_libcosim_runs_the_ssp_like_our_jacobi_run(fmus, ssp):
     ex = CosimExecution.from_ssp_file(str(ssp))
     ip = ex.slave_index_from_instance_name("plant")
@@ -87,6 +89,7 @@ def test_libcosim_runs_the_ssp_like_our_jacobi_run(fmus, ssp):
     assert max(abs(a - b) for a, b in zip(theirs, _jacobi(fmus))) <= TOL
 
 
+@pytest.mark.slow  # cosim run of an SSP package
 def test_cosim_run_ssp_equals_the_direct_run(fmus, ssp, tmp_path, capsys):
     assert cli.main(["run", "--ssp", str(ssp), "--out", str(tmp_path)]) == 0
     assert "FingerLoop.ssp: cosim" in capsys.readouterr().out

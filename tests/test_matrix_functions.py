@@ -223,6 +223,7 @@ def test_matrix_functions_on_real_and_complex_paths(eigenvalues):
     check_matrix_functions(block(*eigenvalues), 5e-3, RTOL)
 
 
+@pytest.mark.slow  # 36 cases against expm
 @pytest.mark.parametrize("split", [0.0, 1e-9, 1e-7, 1e-6, 1e-5, 1e-3, -1e-7, -1e-5, -1e-3])
 @pytest.mark.parametrize("mean", [-4000.0, -2000.0, -15.0, -0.5])
 def test_matrix_functions_near_a_double_eigenvalue(mean, split):

@@ -208,6 +208,7 @@ def _check_against_step_info(time, theta, theta_d, voltage, t_step, amp) -> metr
     ([25.0], [1.0, 7.0, 25.0]),  # zeta 0.7
     ([-9.0], [1.0, 1.2, 9.0]),  # a step down, zeta 0.2
 ], ids=["first-order", "zeta=0.2", "zeta=0.7", "step-down"])
+@pytest.mark.slow  # scipy step responses
 def test_metrics_agree_with_step_info_on_control_step_responses(num, den):
     import control
 
@@ -226,6 +227,7 @@ def test_metrics_agree_with_step_info_on_control_step_responses(num, den):
     {"controller": {"lambda": 2.0, "k1": 3.0}},  # slow gains
     {"controller": {"Kt": 0.024}},  # a 4.6 deg offset: never within the 2 % band
 ], ids=["paper", "Kt-mismatch", "slow-gains", "never-settles"])
+@pytest.mark.slow  # 4 scenario runs
 def test_scenario_metrics_agree_with_step_info(fmus, extra):
     run = run_scenario(fmus["plant"], fmus["controller"], "step", 2, extra_start_values=extra,
                        echo=None)

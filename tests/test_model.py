@@ -37,6 +37,7 @@ def _lagrangian(p: model.FingerParameters):
     return (q1, q2, dq1, dq2), T, Vg, Vs
 
 
+@pytest.mark.slow  # sympy
 def test_two_link_terms_match_sympy_lagrangian():
     """M = d2T/ddq2, C*dq from Christoffel symbols, G = dVg/dq, against link_terms."""
     p = model.FingerParameters()
@@ -55,6 +56,7 @@ def test_two_link_terms_match_sympy_lagrangian():
         assert [M11, M12, M22, C1, C2, G1, G2] == pytest.approx(ref, rel=1e-12, abs=1e-15)
 
 
+@pytest.mark.slow  # sympy
 @pytest.mark.parametrize("p", [model.FingerParameters(), ODD], ids=["r1=ra", "r1!=ra"])
 def test_reduced_dynamics_match_constrained_lagrangian(p):
     """The constrained Lagrangian with rotor and slider, scaled by ra/r1, gives M'', Phi.

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
@@ -29,6 +30,7 @@ def parameters(draw):
     )
 
 
+@pytest.mark.slow  # 40 random states, each integrated with DOP853
 @settings(max_examples=40, deadline=None, derandomize=True)
 @given(p=parameters(), th=_in(-1.2, 1.2), w=_in(-3.0, 3.0), tau=_in(-0.2, 0.2),
        E=_in(-24.0, 24.0))

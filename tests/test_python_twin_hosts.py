@@ -155,6 +155,7 @@ def test_errors_and_warnings_pass_any_category_filter(built, tmp_path, v3):
         h.close()
 
 
+@pytest.mark.slow  # an instance per case
 @pytest.mark.parametrize("v3", [False, True], ids=["fmi2", "fmi3"])
 @pytest.mark.parametrize("logging_on", [False, True], ids=["off", "on"])
 def test_status_ok_messages_follow_logging_on(built, tmp_path, v3, logging_on):
@@ -177,6 +178,7 @@ def test_status_ok_messages_follow_logging_on(built, tmp_path, v3, logging_on):
 
 # --- FMI 3.0 twins from a start time other than 0 --------------------------------------------
 
+@pytest.mark.slow  # runs of both versions
 @pytest.mark.parametrize("kind", ["plant", "controller"])
 def test_fmi3_twin_from_start_time_5_equals_the_fmi2_twin_bit_for_bit(built, tmp_path, kind):
     """fmpy FMU3Slave and FMU2Slave from startTime = 5, 100 steps of 0.01 with the same
@@ -241,6 +243,7 @@ CASES = {  # name -> (bytes from a good blob of this FMU and one of the other FM
 }
 
 
+@pytest.mark.slow  # an instance per case
 @pytest.mark.parametrize("v3", [False, True], ids=["fmi2", "fmi3"])
 @pytest.mark.parametrize("case", list(CASES))
 def test_bad_state_bytes_are_refused_with_words_before_the_fatal(built, tmp_path, v3, case):
@@ -266,6 +269,7 @@ def test_bad_state_bytes_are_refused_with_words_before_the_fatal(built, tmp_path
         h.close()
 
 
+@pytest.mark.slow  # instances of both versions
 def test_the_fmi2_twins_state_is_another_fmu_to_the_fmi3_twin(built, tmp_path):
     blob = _blob(built, tmp_path, "FingerPlant")
     h = Host(built["FingerPlant3"], tmp_path)
@@ -294,6 +298,7 @@ def test_refusals_in_a_row_keep_the_interpreter_whole(built, tmp_path, v3):
             h.close()
 
 
+@pytest.mark.slow  # several instances
 @pytest.mark.parametrize("v3", [False, True], ids=["fmi2", "fmi3"])
 def test_with_several_instances_bad_bytes_are_refused_where_the_state_is_set(built, tmp_path, v3):
     """The wrapper asks the slave class, not the instance, to decode the bytes: with two
@@ -326,6 +331,7 @@ def test_with_several_instances_bad_bytes_are_refused_where_the_state_is_set(bui
         b.close()
 
 
+@pytest.mark.slow  # runs of both versions
 @pytest.mark.parametrize("v3", [False, True], ids=["fmi2", "fmi3"])
 def test_good_bytes_restore_and_rerun_bit_for_bit(built, tmp_path, v3):
     name = _names(v3)["plant"]
@@ -392,6 +398,7 @@ def test_the_slave_knows_the_guid_its_modeldescription_has(built, tmp_path, name
         h.close()
 
 
+@pytest.mark.slow  # an instance per FMU
 @pytest.mark.parametrize("name", [*FMI2.values(), *FMI3.values()])
 def test_a_wrong_guid_is_not_seen_by_the_python_twins(built, tmp_path, name):
     """pythonfmu 0.7.0 and pythonfmu3 0.3.4 do not hand the GUID / instantiation token to

@@ -94,6 +94,7 @@ print(json.dumps({"good_cycles": good_cycles, "runs": runs, "pending": pending, 
 '''
 
 
+@pytest.mark.slow  # 100 failed initializations in a fresh interpreter
 def test_bad_parameter_message_reaches_the_log_on_every_failed_initialization(fmus):
     out = subprocess.run(
         [sys.executable, "-c", CHILD, str(fmus["plant"]), str(fmus["controller"]),
@@ -148,6 +149,7 @@ def _status_of(call, *args) -> int:
 @pytest.mark.parametrize(("logging_on", "categories"), [
     (True, []), (True, ["logStatusError"]), (True, ["logStatusWarning", "logAll"]), (False, []),
 ])
+@pytest.mark.slow  # two instances per case
 def test_errors_reach_the_host_once_whatever_the_debug_logging(fmus, logging_on,
                                                                           categories):
     """An error reaches the host once, whatever fmi2SetDebugLogging says (loggingOn and

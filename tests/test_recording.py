@@ -263,6 +263,7 @@ def test_decimation_bounds_the_points_and_keeps_extremes_in_time_order():
     assert 50.0 in whole["plant.E"][1]
 
 
+@pytest.mark.slow  # matplotlib figure
 def test_plot_from_the_file_reads_it_in_chunks(tmp_path, monkeypatch):
     data = _signal(30_000)
     path = tmp_path / "run.npy"

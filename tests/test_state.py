@@ -36,6 +36,7 @@ def _steps(p, c, k0, k1):
     return out
 
 
+@pytest.mark.slow  # runs of 10 s, replayed
 @pytest.mark.parametrize("law,reference", [(2, 2), (2, 1)], ids=["cubic", "step-limited"])
 def test_get_set_state_replays_bit_identically(fmus, law, reference):
     p, c = _pair(fmus, law, reference)

@@ -89,6 +89,7 @@ def test_a_type_mismatch_is_rejected_before_the_run_with_the_names(fmus):
         assert result.recorder.column("controller.law") == [2] * 11
 
 
+@pytest.mark.slow  # two runs of 10 s
 def test_a_streamed_run_equals_a_run_in_memory_bit_for_bit(fmus, tmp_path):
     kw = dict(stop_time=3.0, echo=None)
     kept = run_scenario(fmus["plant"], fmus["controller"], "step", 2, out_dir=tmp_path / "m", **kw)
