@@ -73,3 +73,19 @@ def loop_rows(stdout: str) -> tuple[str, list[list[float]]]:
 def max_difference(a: list[list[float]], b: list[list[float]]) -> float:
     """The largest difference between two tables of the same shape."""
     return max(abs(x - y) for ra, rb in zip(a, b, strict=True) for x, y in zip(ra, rb, strict=True))
+
+
+def linux_and_wine_rows(cc: str, source: str, pair: tuple[Path, Path], tmp: Path
+                        ) -> tuple[list[list[float]], list[list[float]]]:
+    """The loop host's rows on Linux and, built with mingw-w64, under Wine, on the same
+    (plant, controller) pair (which must carry its win64 DLLs); neither has a Python."""
+    linux = subprocess.run([str(compile_host(cc, source, tmp)), *loop_host_args(pair, tmp / "l")],
+                           capture_output=True, text=True, timeout=120, check=True)
+    env = dict(os.environ, WINEDEBUG="-all", WINEPREFIX=str(tmp / "wineprefix"))
+    win = subprocess.run([WINE, str(compile_host(cc, source, tmp, win64=True)),
+                          *loop_host_args(pair, tmp / "w", "Z:")],
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert win.returncode == 0, win.stderr[-2000:]
+    (lp, lrows), (wp, wrows) = loop_rows(linux.stdout), loop_rows(win.stdout)
+    assert lp == wp == "python: absent"
+    return lrows, wrows

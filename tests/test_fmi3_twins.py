@@ -9,13 +9,19 @@ that the master's own FMI 3.0 path (cosim/master/fmi3.py) is tested against it.
 from __future__ import annotations
 
 import math
-import os
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-from c_hosts import WINE, compile_host, loop_host_args, loop_rows, max_difference, without_python_env
+from c_hosts import (
+    WINE,
+    compile_host,
+    linux_and_wine_rows,
+    loop_host_args,
+    max_difference,
+    without_python_env,
+)
 from fmi_state_tables import CONTROLLER, PLANT, status_of
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
@@ -265,16 +271,7 @@ def test_a_c_host_runs_the_fmi3_native_pair_as_the_fmi2_one(natives, cc, tmp_pat
 @pytest.mark.skipif(WINE is None, reason="wine64 not installed (.ci/run installs it)")
 def test_the_fmi3_win64_binaries_run_the_loop_under_wine(natives, cc, tmp_path):
     pair3 = (natives.win64("FingerPlantNative3"), natives.win64("BacksteppingControllerNative3"))
-    linux = subprocess.run([str(compile_host(cc, "loop_host3", tmp_path)),
-                            *loop_host_args(pair3, tmp_path / "l")],
-                           capture_output=True, text=True, timeout=120, check=True)
-    env = dict(os.environ, WINEDEBUG="-all", WINEPREFIX=str(tmp_path / "wineprefix"))
-    win = subprocess.run([WINE, str(compile_host(cc, "loop_host3", tmp_path, win64=True)),
-                          *loop_host_args(pair3, tmp_path / "w", "Z:")],
-                         capture_output=True, text=True, timeout=300, env=env)
-    assert win.returncode == 0, win.stderr[-2000:]
-    (lp, lrows), (wp, wrows) = loop_rows(linux.stdout), loop_rows(win.stdout)
-    assert lp == wp == "python: absent"
+    lrows, wrows = linux_and_wine_rows(cc, "loop_host3", pair3, tmp_path)
     assert len(wrows) == len(lrows) == 1001
     # the Windows C runtime's sin, cos, exp and pow may round differently in the last bit
     assert max_difference(lrows, wrows) <= 1e-12

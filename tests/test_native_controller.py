@@ -4,14 +4,21 @@ bit), a closed loop with no Python in the process, and the win64 binaries under 
 from __future__ import annotations
 
 import math
-import os
 import random
 import subprocess
 import zipfile
 from pathlib import Path
 
 import pytest
-from c_hosts import WINE, compile_host, loop_host_args, loop_rows, max_difference, without_python_env
+from c_hosts import (
+    WINE,
+    compile_host,
+    linux_and_wine_rows,
+    loop_host_args,
+    loop_rows,
+    max_difference,
+    without_python_env,
+)
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
@@ -196,17 +203,7 @@ def test_a_c_host_runs_the_native_pair_without_python(pair, cc, tmp_path):
 
 @pytest.mark.skipif(WINE is None, reason="wine64 not installed (.ci/run installs it)")
 def test_win64_binaries_run_the_loop_under_wine(pair64, cc, tmp_path):
-    fmus = (pair64["plant"], pair64["controller"])
-    linux = subprocess.run([str(compile_host(cc, "loop_host", tmp_path)),
-                            *loop_host_args(fmus, tmp_path / "l")],
-                           capture_output=True, text=True, timeout=120, check=True)
-    env = dict(os.environ, WINEDEBUG="-all", WINEPREFIX=str(tmp_path / "wineprefix"))
-    win = subprocess.run([WINE, str(compile_host(cc, "loop_host", tmp_path, win64=True)),
-                          *loop_host_args(fmus, tmp_path / "w", "Z:")],
-                         capture_output=True, text=True, timeout=300, env=env)
-    assert win.returncode == 0, win.stderr[-2000:]
-    (lp, lrows), (wp, wrows) = loop_rows(linux.stdout), loop_rows(win.stdout)
-    assert lp == wp == "python: absent"
+    lrows, wrows = linux_and_wine_rows(cc, "loop_host", (pair64["plant"], pair64["controller"]), tmp_path)
     assert len(wrows) == len(lrows) == 1001
     # the Windows C runtime's sin, cos, exp and pow may round differently in the last bit
     assert max_difference(lrows, wrows) <= 1e-12

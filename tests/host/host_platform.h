@@ -1,5 +1,6 @@
 /* What the C test hosts share: loading a shared library on Linux (dlopen) and Windows
- * (LoadLibrary), and whether a libpython is in the process (from its own module list).
+ * (LoadLibrary), an FMU's binary from its unzipped folder, the status check of a call,
+ * and whether a libpython is in the process (from its own module list).
  * The includer defines BINARIES, the FMI version's platform folder. */
 #ifndef HOST_PLATFORM_H
 #define HOST_PLATFORM_H
@@ -41,4 +42,24 @@ static int python_loaded(void) {
     return found;
 }
 #endif
+
+/* dir/binaries/BINARIES/id.so (or .dll) loaded, its path in path; NULL, said on stderr,
+ * when it cannot be loaded */
+static inline Library open_binary(const char *dir, const char *id, char *path, size_t size) {
+    Library lib;
+    snprintf(path, size, "%s/binaries/%s/%s%s", dir, BINARIES, id, SUFFIX);
+    lib = open_library(path);
+    if (!lib) fprintf(stderr, "cannot load %s\n", path);
+    return lib;
+}
+
+/* return 4 from the calling function when call's status is worse than warning */
+#define CHECK_STATUS(call, warning)                                                  \
+    do {                                                                             \
+        int s_ = (int)(call);                                                        \
+        if (s_ > (int)(warning)) {                                                   \
+            fprintf(stderr, "%s -> %d\n", #call, s_);                                \
+            return 4;                                                                \
+        }                                                                            \
+    } while (0)
 #endif

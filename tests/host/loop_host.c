@@ -46,24 +46,13 @@ typedef struct {
     fmi2Component c;
 } Fmu;
 
-#define CHECK(call)                                                                  \
-    do {                                                                             \
-        fmi2Status s_ = (call);                                                      \
-        if (s_ > fmi2Warning) {                                                      \
-            fprintf(stderr, "%s -> %d\n", #call, (int)s_);                           \
-            return 4;                                                                \
-        }                                                                            \
-    } while (0)
+#define CHECK(call) CHECK_STATUS(call, fmi2Warning)
 
 static int load(Fmu *f, const char *dir, const char *id, const char *guid, const char *name,
                 const fmi2CallbackFunctions *cb) {
     char path[4096];
-    snprintf(path, sizeof path, "%s/binaries/%s/%s%s", dir, BINARIES, id, SUFFIX);
-    Library lib = open_library(path);
-    if (!lib) {
-        fprintf(stderr, "cannot load %s\n", path);
-        return 3;
-    }
+    Library lib = open_binary(dir, id, path, sizeof path);
+    if (!lib) return 3;
     f->instantiate = (fmi2InstantiateTYPE *)symbol(lib, "fmi2Instantiate");
     f->setup = (fmi2SetupExperimentTYPE *)symbol(lib, "fmi2SetupExperiment");
     f->enter = (fmi2EnterInitializationModeTYPE *)symbol(lib, "fmi2EnterInitializationMode");

@@ -40,23 +40,12 @@ typedef struct {
     fmi3Instance c;
 } Fmu;
 
-#define CHECK(call)                                                                  \
-    do {                                                                             \
-        fmi3Status s_ = (call);                                                      \
-        if (s_ > fmi3Warning) {                                                      \
-            fprintf(stderr, "%s -> %d\n", #call, (int)s_);                           \
-            return 4;                                                                \
-        }                                                                            \
-    } while (0)
+#define CHECK(call) CHECK_STATUS(call, fmi3Warning)
 
 static int load(Fmu *f, const char *dir, const char *id, const char *token, const char *name) {
     char path[4096];
-    snprintf(path, sizeof path, "%s/binaries/%s/%s%s", dir, BINARIES, id, SUFFIX);
-    Library lib = open_library(path);
-    if (!lib) {
-        fprintf(stderr, "cannot load %s\n", path);
-        return 3;
-    }
+    Library lib = open_binary(dir, id, path, sizeof path);
+    if (!lib) return 3;
     f->instantiate = (fmi3InstantiateCoSimulationTYPE *)symbol(lib, "fmi3InstantiateCoSimulation");
     f->enter = (fmi3EnterInitializationModeTYPE *)symbol(lib, "fmi3EnterInitializationMode");
     f->exit_init = (fmi3ExitInitializationModeTYPE *)symbol(lib, "fmi3ExitInitializationMode");
