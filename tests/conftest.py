@@ -5,10 +5,10 @@
 - `cc`: the C compiler; a test or fixture that compiles C asks for it, and without one
   it is skipped with the reason;
 - `natives`: the native FMUs of both FMI versions by modelIdentifier, compiled (linux64)
-  into the same folder the first time one is asked for, the four of them side by side;
+  once, in threads beside the first tests when a selected test may need them;
   `natives.win64(name)`: the same FMU with its mingw-w64 DLL too;
-- `fmu_named`: any of these by modelIdentifier, built only when a test asks for it (so
-  that a test of a pythonfmu FMU compiles no C);
+- `fmu_named`: any of these by modelIdentifier, built when a test first asks for it (a
+  test of a pythonfmu FMU does not wait for the C compiler);
 - `native`, `native_controller`, `native3`, `native_controller3`: the native plants and
   controllers of FMI 2.0 and 3.0.
 
@@ -19,9 +19,10 @@ A test that is slow says so itself, with @pytest.mark.slow (or a module's pytest
 from __future__ import annotations
 
 import shutil
+import tempfile
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -38,14 +39,29 @@ def find_cc() -> str | None:
 class NativeFmus:
     """The native FMUs (FMI 2.0 and 3.0) by modelIdentifier, each compiled once.
 
-    The first one asked for compiles all of them at once, in parallel: most tests that need
-    one native FMU need its partner or its twin too."""
+    All four are compiled together, two at a time, in threads: from the end of the
+    collection when a selected test may ask for one (so that the compiler runs beside the
+    first tests), else when one is first asked for."""
 
-    def __init__(self, out: Path, cc: str) -> None:
-        self.out, self.cc = out, cc
-        self._built: dict[str, Path] = {}
+    def __init__(self, cc: str) -> None:
+        self.cc = cc
+        self.out = Path(tempfile.mkdtemp(prefix="fingerfmu-natives-"))
+        self._pool = ThreadPoolExecutor(max_workers=2)
+        self._builds: dict[str, Future] = {}
         self._win64: dict[str, Path] = {}
         self._lock = threading.Lock()
+
+    def start(self) -> None:
+        """Start compiling every native FMU (at most once)."""
+        with self._lock:
+            for name in (*NATIVE_FMUS, *NATIVE3_FMUS):
+                if name not in self._builds:
+                    self._builds[name] = self._pool.submit(build_native, self.out, self.cc, name,
+                                                           win64=False)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        shutil.rmtree(self.out, ignore_errors=True)
 
     def __contains__(self, name: object) -> bool:
         return name in NATIVE_FMUS or name in NATIVE3_FMUS
@@ -54,14 +70,8 @@ class NativeFmus:
         if name not in self:
             raise KeyError(f"{name} is not a native FMU: one of "
                            f"{sorted([*NATIVE_FMUS, *NATIVE3_FMUS])}")
-        with self._lock:
-            if not self._built:
-                names = [*NATIVE_FMUS, *NATIVE3_FMUS]
-                with ThreadPoolExecutor(max_workers=len(names)) as pool:
-                    paths = pool.map(lambda n: build_native(self.out, self.cc, n, win64=False),
-                                     names)
-                self._built = dict(zip(names, paths))
-        return self._built[name]
+        self.start()
+        return self._builds[name].result()
 
     def win64(self, name: str) -> Path:
         """The FMU with its win64 DLL beside the linux64 binary (skipped without mingw-w64)."""
@@ -72,6 +82,28 @@ class NativeFmus:
             if name not in self._win64:
                 self._win64[name] = build_native(self.out / "win64", self.cc, name, win64=True)
         return self._win64[name]
+
+
+_NATIVES: list[NativeFmus] = []  # the session's, once made
+
+
+def _natives(cc: str) -> NativeFmus:
+    if not _NATIVES:
+        _NATIVES.append(NativeFmus(cc))
+    return _NATIVES[0]
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start the native builds now when a selected test may use them."""
+    cc = find_cc()
+    may_need = {"natives", "fmu_named"}
+    if cc and any(may_need & set(getattr(item, "fixturenames", ())) for item in session.items):
+        _natives(cc).start()
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    if _NATIVES:
+        _NATIVES.pop().close()
 
 
 @pytest.fixture(scope="session")
@@ -97,8 +129,8 @@ def cc() -> str:
 
 
 @pytest.fixture(scope="session")
-def natives(fmus, cc) -> NativeFmus:
-    return NativeFmus(fmus["dir"], cc)
+def natives(cc) -> NativeFmus:
+    return _natives(cc)
 
 
 @pytest.fixture(scope="session")

@@ -18,7 +18,6 @@ from fmpy import read_model_description
 
 from cosim.build.description import model_description, model_description3
 from cosim.build.native import NATIVE3_FMUS, NATIVE_FMUS
-from cosim.build.python_fmus import build_all3
 from fmu_src import contract
 from fmu_src.slaves import BacksteppingController, FingerPlant
 from fmu_src.slaves3 import BacksteppingController3, FingerPlant3
@@ -27,10 +26,10 @@ _STRUCTURE3 = ("Output", "ContinuousStateDerivative", "InitialUnknown")
 
 
 @pytest.fixture(scope="module")
-def descriptions(fmus, tmp_path_factory) -> dict[str, bytes]:
+def descriptions(fmus, fmus3) -> dict[str, bytes]:
     """modelDescription.xml of all eight FMUs, by model identifier."""
     out: dict[str, bytes] = {}
-    for fmu in [fmus["plant"], fmus["controller"], *build_all3(fmus["dir"])]:
+    for fmu in [fmus["plant"], fmus["controller"], *fmus3.values()]:
         with zipfile.ZipFile(fmu) as z:
             out[Path(fmu).stem] = z.read("modelDescription.xml")
     for name, spec in NATIVE_FMUS.items():
