@@ -3,7 +3,10 @@
 One description of every FMI variable: name, type, causality, variability, start value,
 unit, description and dependencies. The slave classes register their variables from it
 (in this order: value references are the list index + 1, see value_reference) and the build
-writes the modelDescription.xml from it, so the two cannot drift apart.
+writes the modelDescription.xml from it, so the two cannot drift apart. Beside it, what the
+Python and the native FMUs share beyond the variables: the state machines (ALLOWED,
+SET_STATES, STATE_WORDS, TYPE_WORDS), the serialized state's frame and the words of every
+message (MESSAGES); the build writes them into the native FMUs' config.h.
 """
 
 from __future__ import annotations
@@ -345,6 +348,12 @@ STATE_WORDS: dict[str, dict[str, str]] = {
              STEP_FAILED: "step mode after a discarded step"},
 }
 
+# contract type -> its name in each FMI version's function names and messages
+TYPE_WORDS: dict[str, dict[str, str]] = {
+    "fmi2": {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"},
+    "fmi3": {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"},
+}
+
 _ANYWHERE = (INSTANTIATED, INITIALIZATION_MODE, *ME_STATES, STEP_COMPLETE, STEP_FAILED,
              TERMINATED, ERROR)
 _GET = (INITIALIZATION_MODE, *ME_STATES, STEP_COMPLETE, STEP_FAILED, TERMINATED, ERROR)
@@ -432,6 +441,9 @@ STATE_FORMAT_VERSION = 1  # the format of the frame
 # templates leave out; function: the FMI function's name, with its version prefix.
 MESSAGES: dict[str, str] = {
     **CHECK_WORDS,
+    # instantiation (the native FMUs': pythonfmu instantiates the Python ones)
+    "empty_name": "instanceName is empty",
+    "only_cosimulation": "only co-simulation is supported",
     # the state machine and the calls' arguments
     "not_allowed": "{function} is not allowed in state {state}",
     "start_not_finite": "{function}: startTime = {start!r} is not finite",

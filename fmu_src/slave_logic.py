@@ -18,7 +18,7 @@ import struct
 import uuid
 import weakref
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
 
@@ -40,6 +40,7 @@ from .contract import (
     STEP_COMPLETE,
     STEP_FAILED,
     TERMINATED,
+    TYPE_WORDS,
     Var,
     allowed_set_states,
     validity,
@@ -178,7 +179,11 @@ class FmiVersion:
     """What differs between the two FMI versions: names, words and allowed states."""
 
     prefix: str  # of the function names: "fmi2"
-    types: dict[str, str] = field(default_factory=dict)  # contract type -> this version's type
+
+    @property
+    def types(self) -> dict[str, str]:
+        """contract type -> this version's type name (contract.TYPE_WORDS)."""
+        return TYPE_WORDS[self.prefix]
 
     @property
     def states(self) -> dict[str, str]:
@@ -191,10 +196,8 @@ class FmiVersion:
         return ALLOWED[self.prefix]
 
 
-FMI2 = FmiVersion("fmi2", {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean",
-                           "String": "String"})
-FMI3 = FmiVersion("fmi3", {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean",
-                           "String": "String"})
+FMI2 = FmiVersion("fmi2")
+FMI3 = FmiVersion("fmi3")
 
 
 class ContractLogic:

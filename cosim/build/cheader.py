@@ -98,6 +98,9 @@ def state_machine_lines() -> list[str]:
         lines.append(f"#define STATE_NAMES_{prefix} {{" + ", ".join(
             _c_string(words.get(word, word)) for word, _ in C_STATES) + "}")
     lines.append(f"#define N_MODEL_STATES {len(C_STATES)}")
+    lines.append("/* the type names, by VarInfo type code (contract.TYPE_WORDS) */")
+    for prefix, words in contract.TYPE_WORDS.items():
+        lines += [f"#define TYPE_NAME_{prefix}_{t[0]} {_c_string(word)}" for t, word in words.items()]
     assert len(contract.STATE_MAGIC) == 8
     lines.append("/* the frame of a serialized FMU state (contract.STATE_MAGIC, STATE_FORMAT_VERSION) */")
     lines.append(f"#define SER_MAGIC {_c_string(contract.STATE_MAGIC.decode('ascii'))}")

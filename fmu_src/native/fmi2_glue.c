@@ -26,7 +26,8 @@ const char GLUE_PREFIX[] = "fmi2";
 const char *const STATE_NAMES[N_MODEL_STATES] = STATE_NAMES_fmi2;
 
 const char *type_name(char t) {
-    return t == 'R' ? "Real" : t == 'I' ? "Integer" : t == 'B' ? "Boolean" : "String";
+    return t == 'R' ? TYPE_NAME_fmi2_R : t == 'I' ? TYPE_NAME_fmi2_I : t == 'B' ? TYPE_NAME_fmi2_B
+                                                                               : TYPE_NAME_fmi2_S;
 }
 
 /* ---- FMI 2.0 functions ---------------------------------------------------------------------- */
@@ -50,10 +51,10 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     if (!cb || !cb->logger) return NULL;
     const char *who = name ? name : "(null)";
     const char *problem = NULL;
-    if (!name || !*name) problem = "fmi2Instantiate: instanceName is empty";
+    if (!name || !*name) problem = "fmi2Instantiate: " MSG_empty_name;
     else if (type != fmi2CoSimulation && !(type == fmi2ModelExchange && HAS_MODEL_EXCHANGE))
         problem = HAS_MODEL_EXCHANGE ? "fmi2Instantiate: unknown fmuType"
-                                     : "fmi2Instantiate: only co-simulation is supported";
+                                     : "fmi2Instantiate: " MSG_only_cosimulation;
     else if (!guid || strcmp(guid, MODEL_GUID) != 0)
         problem = "fmi2Instantiate: the GUID does not match the modelDescription's " MODEL_GUID;
     if (problem) {

@@ -32,11 +32,14 @@ const char GLUE_PREFIX[] = "fmi3";
  * STATE_WORDS) */
 const char *const STATE_NAMES[N_MODEL_STATES] = STATE_NAMES_fmi3;
 
+/* The contract's types as config.h names them (TYPE_NAME_fmi3_*), and the other types of
+ * FMI 3.0, which no variable has */
 const char *type_name(char t) {
     switch (t) {
-    case 'R': return "Float64";
-    case 'I': return "Int32";
-    case 'B': return "Boolean";
+    case 'R': return TYPE_NAME_fmi3_R;
+    case 'I': return TYPE_NAME_fmi3_I;
+    case 'B': return TYPE_NAME_fmi3_B;
+    case 'S': return TYPE_NAME_fmi3_S;
     case 'f': return "Float32";
     case '1': return "Int8";
     case '2': return "UInt8";
@@ -45,7 +48,6 @@ const char *type_name(char t) {
     case '5': return "UInt32";
     case '6': return "Int64";
     case '7': return "UInt64";
-    case 'S': return "String";
     case 'Y': return "Binary";
     default: return "Clock";
     }
@@ -126,7 +128,7 @@ static ModelInstance *new_instance(const char *name, int model_exchange, fmi3Boo
 
 /* What is wrong with the instance name or the token, or NULL */
 static const char *instance_problem(const char *name, const char *token) {
-    if (!name || !*name) return "instanceName is empty";
+    if (!name || !*name) return MSG_empty_name;
     if (!token || strcmp(token, MODEL_GUID) != 0)
         return "the instantiation token does not match the modelDescription's " MODEL_GUID;
     return NULL;
@@ -161,7 +163,7 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi
                                           fmi3InstanceEnvironment env, fmi3LogMessageCallback log) {
     (void)resources;
     (void)visible;
-    const char *problem = HAS_MODEL_EXCHANGE ? instance_problem(name, token) : "only co-simulation is supported";
+    const char *problem = HAS_MODEL_EXCHANGE ? instance_problem(name, token) : MSG_only_cosimulation;
     if (problem) {
         refuse_instance(env, log, name ? name : "(null)", "fmi3InstantiateModelExchange", problem);
         return NULL;
@@ -183,7 +185,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token
     (void)lockPreemption;
     (void)unlockPreemption;
     refuse_instance(env, log, name ? name : "(null)", "fmi3InstantiateScheduledExecution",
-                    "only co-simulation is supported");
+                    MSG_only_cosimulation);
     return NULL;
 }
 
