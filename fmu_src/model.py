@@ -846,7 +846,7 @@ def demanded_voltage(
         return paper_law(model, gains, bt, x)
     if law == Law.SAMPLED:
         return sampled.voltage(x, bt, reference_ahead(settings, t, ref, gains.Ts))
-    raise ValueError(f"law = {law!r} is not a known code ({describe_codes(Law)})")
+    raise ValueError(f"law = {law!r} " + CHECK_WORDS["unknown_code"].format(codes=describe_codes(Law)))
 
 
 def limit(E: float, E_max: float) -> float:
