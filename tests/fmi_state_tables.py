@@ -131,3 +131,11 @@ def check_call(s, call: Callable[[], object], expected: Expected,
         if expected.recovers:
             assert status_of(lambda: still_there(s)) in (0, 1), s.messages()
     assert not any(PY_EXCEPTION.search(e.message) for e in s.log), [e.message for e in s.log]
+
+
+def check_refused(s, call: Callable[[], object], status: int, words: str) -> None:
+    """The call on s answers status, a log line holds words, and no Python exception text
+    reached the log."""
+    assert status_of(call) == status, s.messages()
+    assert any(words in e.message for e in s.log), (words, s.messages())
+    assert not any(PY_EXCEPTION.search(e.message) for e in s.log), s.messages()

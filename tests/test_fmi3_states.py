@@ -16,9 +16,9 @@ from fmi_state_tables import (
     CONTROLLER,
     FMI3,
     PLANT,
-    PY_EXCEPTION,
     Expected,
     check_call,
+    check_refused,
     common_calls,
     common_labels,
     expected_words,
@@ -217,11 +217,8 @@ def test_wrong_variables_are_named_in_words(fmu_named, name, call, words):
     try:
         _reach(s, "step mode")
         assert s.fmu.getFloat64([s.vr("time")]) == [0.0]
-        status = status_of(lambda: call(s))
-        assert status == (3 if name in NATIVE3 else 4)
-        words = words.format(time=s.vr("time"))
-        assert any(words in e.message for e in s.log), s.messages()
-        assert not any(PY_EXCEPTION.search(e.message) for e in s.log), s.messages()
+        check_refused(s, lambda: call(s), 3 if name in NATIVE3 else 4,
+                      words.format(time=s.vr("time")))
     finally:
         s.close()
 

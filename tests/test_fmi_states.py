@@ -19,9 +19,9 @@ from fmi_state_tables import (
     CONTROLLER,
     FMI2,
     PLANT,
-    PY_EXCEPTION,
     Expected,
     check_call,
+    check_refused,
     common_calls,
     common_labels,
     expected_words,
@@ -219,10 +219,7 @@ def test_wrong_variables_are_named_in_words(request, kind, call, words):
     s = _open(request, kind)
     try:
         _reach(s, "step complete")
-        status = status_of(lambda: call(s))
-        assert status == (3 if kind in NATIVE_KINDS else 4)
-        assert any(words in e.message for e in s.log), s.messages()
-        assert not any(PY_EXCEPTION.search(e.message) for e in s.log), s.messages()
+        check_refused(s, lambda: call(s), 3 if kind in NATIVE_KINDS else 4, words)
     finally:
         s.close()
 
