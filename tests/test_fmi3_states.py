@@ -201,6 +201,26 @@ def test_a_discarded_step_asks_to_terminate_with_the_fmi2_words(fmu_named, name,
         s.close()
 
 
+@pytest.mark.parametrize("name", by_name(["FingerPlant3", "FingerPlantNative3"]))
+def test_a_step_too_long_to_integrate_is_discarded_in_fmi3_words(fmu_named, name):
+    """1e6 s in one fmi3DoStep: fmi3Discard, nothing integrated, and both FMI 3.0 plants
+    name the FMI 3.0 function (the words of the FMI 2.0 twins with fmi3 for fmi2)."""
+    s = Slave3(str(fmu_named(name)), name, None)
+    try:
+        _reach(s, "step mode")
+        s.fmu.doStep(0.0, 0.01)
+        with pytest.raises(FMICallException) as exc:
+            s.stepper()(0.01, 1e6)
+        assert exc.value.status == 2
+        words = ("communicationStepSize = 1000000.0 s needs 200000000 inner steps, more than the "
+                 "10000 one fmi3DoStep takes (at most 50 s): nothing integrated, the FMU stays at "
+                 "t = 0.01 s")
+        assert any(words in e.message for e in s.log), s.messages()
+        assert not any("fmi2" in e.message for e in s.log), s.messages()
+    finally:
+        s.close()
+
+
 @pytest.mark.parametrize("name", by_name(ALL3))
 @pytest.mark.parametrize(("call", "words"), [
     (lambda s: s.fmu.getFloat64([987654]), "fmi3GetFloat64: no variable has value reference 987654"),
