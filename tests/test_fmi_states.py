@@ -316,3 +316,21 @@ def test_native_logging_categories_are_honoured(native):
         assert "unknown log category 'logNoSuchThing'" in s.log[-1].message
     finally:
         s.close()
+
+
+@pytest.mark.parametrize("kind", ["plant", "native", "controller", "native-controller"])
+def test_the_step_time_is_compared_with_isclose_at_1e_9(request, kind):
+    """currentCommunicationPoint is the FMU's time to within math.isclose's rel_tol = 1e-9
+    (time t0 + k*h computed by the host, rounded otherwise): a point 2e-10 relative off is
+    taken, one 1e-7 relative off is refused (fmi2Discard) and named, in both twins."""
+    s = _open(request, kind)
+    try:
+        _reach(s, "step complete")
+        s.fmu.doStep(0.0, 0.01)
+        assert status_of(lambda: s.fmu.doStep(0.01 * (1 + 2e-10), 0.01)) == 0
+        off = 0.02 * (1 + 1e-7)
+        assert status_of(lambda: s.fmu.doStep(off, 0.01)) == 2
+        assert any(f"currentCommunicationPoint = {off!r} but the FMU is at t = 0.02" in e.message
+                   for e in s.log), s.messages()
+    finally:
+        s.close()

@@ -139,3 +139,18 @@ def test_kept_slaves_give_the_runs_of_fresh_ones(fmus):
         assert rows(cache=cache) == fresh
     finally:
         cache.close()
+
+
+@pytest.mark.parametrize(("h", "start", "stop", "n"), [
+    (0.01, 0.0, 10.0, 1000), (0.1, 0.0, 0.3, 3), (0.012, 0.0, 1.2, 100), (0.01, 0.5, 1.0, 50)])
+def test_the_number_of_steps_is_the_span_over_the_step(h, start, stop, n):
+    """stop - start = n*h to within rounding (0.1*3 is 0.30000000000000004): n steps."""
+    assert Master({}, [], h, start, stop).n_steps == n
+
+
+@pytest.mark.parametrize(("h", "stop"), [(0.01, 1.005), (0.01, 10.001), (0.012, 1.0)])
+def test_a_span_that_is_not_a_multiple_of_the_step_is_refused(h, stop):
+    """The master never stops beside the asked stop time: a span that is not a
+    multiple of the step (by 0.01 % and more here) is refused, the step named."""
+    with pytest.raises(ValueError, match=f"is not a multiple of step_size = {h!r}"):
+        Master({}, [], h, 0.0, stop)
