@@ -379,7 +379,7 @@ def test_omsimulator_closed_loop_is_the_masters(pair, scenario, fmu_named, omsim
     with the controller's `reference` code of the scenario; every row of its .mat result
     (full doubles) has a time within 1e-9 s of a master point k*h (OMSimulator accumulates
     its time, so it ends with a step of 1.7e-13 s, and writes some points twice) and
-    theta1 within 1e-12 rad of the master's (Gauss-Seidel, cosim/scenarios.py) there;
+    theta1 within 1e-12 rad of the master's (Gauss-Seidel, cosim/studies/scenarios.py) there;
     every master point is among them."""
     plant, controller = (fmu_named(n) for n in pair)
     mat = tmp_path / "loop.mat"

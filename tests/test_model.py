@@ -146,7 +146,7 @@ def test_equilibrium_torque_holds_the_finger():
 def test_integrator_within_1e8_rad_of_tight_dop853_over_10s(p):
     """10 s (1000 held-voltage steps of 10 ms) against DOP853 at rtol 1e-12.
 
-    The tolerance 1e-8 rad is the issue's target; the measured error is about 1e-9.
+    The tolerance 1e-8 rad is the accuracy asked of the plant integrator; the measured error is about 1e-9.
     """
     rm = model.ReducedModel(p)
     integ = model.HeldVoltageIntegrator(rm)

@@ -1,4 +1,4 @@
-"""Helpers of tests/test_hosts.py: where the independent hosts are, how to call them,
+"""Support code for tests/test_hosts.py: where the independent hosts are, how to call them,
 how to read what they write, and fmpy's reference run of one FMU on the same input.
 
 The hosts (fmusim, the FMU Compliance Checker, OMSimulator) are not part of this project;

@@ -76,7 +76,7 @@ def fingerprint_function():
             for folder, dirs, files in _os.walk(root):  # top-down, in sorted order
                 dirs[:] = sorted(d for d in dirs if d != "__pycache__")
                 for f in sorted(files):
-                    if f.endswith((".py", ".c")):
+                    if f.endswith((".py", ".c", ".h")):
                         path = _os.path.join(folder, f)
                         h.update(f"{package}/{_os.path.relpath(path, root)}\0".encode())
                         with open(path, "rb") as fh:
