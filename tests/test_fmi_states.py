@@ -318,7 +318,8 @@ def test_native_logging_categories_are_honoured(native):
         s.close()
 
 
-@pytest.mark.parametrize("kind", ["plant", "native", "controller", "native-controller"])
+@pytest.mark.parametrize("kind", ["plant", "controller", pytest.param("native", marks=pytest.mark.slow),
+                                  pytest.param("native-controller", marks=pytest.mark.slow)])
 def test_the_step_time_is_compared_with_isclose_at_1e_9(request, kind):
     """currentCommunicationPoint is the FMU's time to within math.isclose's rel_tol = 1e-9
     (time t0 + k*h computed by the host, rounded otherwise): a point 2e-10 relative off is
