@@ -284,7 +284,15 @@ def test_fmpy_simulate_after_a_discard_keeps_its_rows(request, tmp_path, kind):
     out = tmp_path / "out.csv"
     r = subprocess.run(["fmpy", "simulate", str(fmu), "--start-values", "E", "100",
                         "--output-file", str(out)], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stdout + r.stderr
+    # pythonfmu 0.7.0 frees its embedded Python in a library destructor at process exit,
+    # after the static that holds it is gone (cosim.master.fmi2.release_embedded_python,
+    # which the master calls and fmpy's command line cannot): now and then glibc aborts
+    # the process then, after the run and its output are complete. That abort, and only
+    # it, is let through for the Python plant.
+    exit_abort = (kind == "plant" and r.returncode == -6
+                  and r.stderr.strip() == "corrupted double-linked list")
+    assert r.returncode == 0 or exit_abort, r.stdout + r.stderr
+    assert "diverged in the step to t = 0.11 s" in r.stdout, r.stdout
     rows = out.read_text().splitlines()
     assert len(rows) > 5 and rows[-1].startswith("0.1,")  # up to the last successful time
 
