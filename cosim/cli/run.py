@@ -1,0 +1,233 @@
+"""`cosim run`: co-simulate the scenarios (or an SSP package's system), run the monolithic
+references, print the table, write CSV, `.npy` and figures."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+from cosim.build.fmus import ensure_fmus
+from cosim.cli.common import LAW_HELP, LAWS, add_command, check_e_max, e_max_for, fmu_arguments, fmu_sets
+from cosim.master.interrupt import EXIT_INTERRUPTED, INTERRUPTED
+from cosim.master.recording import WARN_BYTES, write_csv
+from cosim.studies import monolithic
+from cosim.studies.metrics import Metrics, compute
+from cosim.studies.plots import plot_run
+from cosim.studies.scenarios import SCENARIOS, run_scenario, step_of
+from fmu_src import model
+from fmu_src.contract import DEFAULT_LAW
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return format("-", ">" + spec.split(".")[0])
+    return format(value, spec)
+
+
+def format_table(rows: list[tuple[str, str, Metrics | None, float]]) -> str:
+    """One line per run: settling, overshoot, max |e|, final |e|, peak |E|, wall time."""
+    w = max([40, *(len(name) for name, _, _, _ in rows)])
+    head = (f"{'run':<{w}} {'status':<11} {'t_settle 2% [s]':>15} {'overshoot [deg]':>15} "
+            f"{'max|e| [deg]':>13} {'final|e| [deg]':>14} {'peak|E| [V]':>11} {'wall [s]':>9}")
+    lines = [head, "-" * len(head)]
+    for name, status, m, wall in rows:
+        if m is None:
+            lines.append(f"{name:<{w}} {status:<11}")
+            continue
+        lines.append(
+            f"{name:<{w}} {status:<11} {_fmt(m.settling_time, '15.2f')} "
+            f"{_fmt(m.overshoot_deg, '15.3g')} {_fmt(m.max_error_deg, '13.4g')} "
+            f"{_fmt(m.final_error_deg, '14.3g')} {_fmt(m.peak_voltage, '11.2f')} {wall:9.2f}"
+        )
+    return "\n".join(lines)
+
+
+def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: float,
+                     out: Path, sets: dict[str, dict] | None = None,
+                     cache_dir: Path | None = None
+                     ) -> tuple[list[tuple[str, str, Metrics | None, float]], list[tuple[str, object]]]:
+    """The two monolithic references of a scenario (ZOH at h with this run's law and limit;
+    continuous with law 1 and the FMU's default limit), with this run's --set values, from
+    the cache when computed before. Rows for the table, and (label, trajectory) to plot."""
+    from cosim.studies.scenarios import start_values
+
+    step = step_of(scenario)
+    rows, trajectories = [], []
+    runs = (
+        (f"monolithic ZOH {h:g}s, law {law}", law, e_max, "sampled",
+         {"step": h, "stop_time": stop}),
+        ("monolithic continuous, law 1", model.LAW_PAPER, model.ControllerGains().E_max,
+         "continuous", {"stop_time": stop, "output_step": h}),
+    )
+    for name, run_law, limit, kind, kwargs in runs:
+        values = start_values(scenario, run_law, limit, sets)
+        values["controller"]["Ts"] = h
+        setup = monolithic.setup_for(values)
+        wall = time.perf_counter()
+        tr = monolithic.cached(kind, setup, str(cache_dir) if cache_dir else None, **kwargs)
+        wall = time.perf_counter() - wall
+        m = compute(tr.time, tr.theta1, tr.theta1_d, tr.E, step)
+        rows.append((f"{scenario}: {name}", tr.status, m, wall))
+        trajectories.append((name, tr))
+        slug = name.split(",")[0].replace(" ", "_").replace(".", "p")
+        write_csv(out / f"{scenario}_{slug}_law{run_law}.csv", *monolithic.as_rows(tr))
+        if INTERRUPTED.is_set():
+            break
+    return rows, trajectories
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """`cosim run`: co-simulate the scenarios, print the table, write CSV and figures."""
+    if args.ssp is not None:
+        return _run_ssp(args)
+    from cosim.master.connections import load_name_map
+
+    args.scenario = args.scenario or "all"
+    args.law = args.law or int(DEFAULT_LAW)
+    args.step_size = args.step_size if args.step_size is not None else 0.01
+    args.stop_time = args.stop_time if args.stop_time is not None else 10.0
+    check_e_max(args.e_max)
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
+    name_map = load_name_map(args.name_map)
+    sets = fmu_sets(args, plant, controller, name_map)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    scenarios = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
+    e_max = e_max_for(args.law, args.e_max)
+    rows = []
+    failed = []
+    record = None
+    if args.record is not None:
+        record = [c.strip() for c in args.record.split(",") if c.strip()]
+        if not record:
+            raise ValueError(f"--record {args.record!r} names no variable")
+
+    def progress(t: float, wall: float) -> None:
+        print(f"  t = {t:.6g} s of {args.stop_time:g} s ({100 * t / args.stop_time:.0f} %), "
+              f"{wall:.0f} s of wall time", flush=True)
+
+    interrupted = False
+    for scenario in scenarios:
+        run = run_scenario(
+            plant, controller, scenario, args.law, args.step_size, args.stop_time, out,
+            name_map, e_max, args.scheme, extra_start_values=sets, record=record,
+            output_interval=args.output_interval, warn_bytes=WARN_BYTES,
+            interface=args.interface, progress=progress,
+        )
+        res = run.result
+        name = f"{scenario}: cosim {args.scheme} {args.step_size:g}s, law {args.law}"
+        if args.interface == "me":
+            name += ", ME where offered"
+        rows.append((name, res.status, run.metrics, res.wall_time))
+        rows.extend(_references_and_figure(args, run, name, e_max, sets, out))
+        if res.status == "interrupted" or INTERRUPTED.is_set():
+            interrupted = True
+            print(f"{scenario}: {res.message or 'interrupted'}", file=sys.stderr)
+            break
+        if res.status != "ok":
+            failed.append((name, res.message))
+    print()
+    print(format_table(rows))
+    for name, message in failed:
+        print(f"\nFAILED {name}:\n{message}\nPartial results were kept on disk.", file=sys.stderr)
+    if interrupted:
+        print("\ninterrupted (Ctrl-C): the rows reached are kept on disk", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 1 if failed else 0
+
+
+def _references_and_figure(args: argparse.Namespace, run, name: str, e_max: float | None,
+                           sets: dict[str, dict], out: Path
+                           ) -> list[tuple[str, str, Metrics | None, float]]:
+    """After a scenario's run: its monolithic references (unless --no-reference or
+    interrupted) and its figure; the references' rows for the table."""
+    res, scenario = run.result, run.scenario
+    rec = res.recorder
+    rows: list[tuple[str, str, Metrics | None, float]] = []
+    references: list = []
+    if args.reference and res.status != "interrupted" and not INTERRUPTED.is_set():
+        rows, references = _monolithic_rows(
+            scenario, args.law,
+            e_max if e_max is not None else model.ControllerGains().E_max,
+            args.step_size, args.stop_time, out, sets, args.build_dir / "reference-cache")
+    if len(rec):
+        limit = sets["controller"].get("E_max", e_max if e_max is not None
+                                       else model.ControllerGains().E_max)
+        figure = plot_run(run.npy, f"{name} ({res.status})",
+                          out / f"{scenario}_law{args.law}.{args.format}",
+                          references=references, e_max=limit)
+        print(f"wrote {run.csv}, {run.npy} ({len(rec)} rows) and {figure}")
+    if run.metrics is None and len(rec):
+        print(f"{scenario}: no metrics (they need plant.theta1 and plant.E recorded)")
+    return rows
+
+
+def _run_ssp(args: argparse.Namespace) -> int:
+    from cosim.studies.ssp import package_experiment, run_ssp
+
+    given = [f"--{n.replace('_', '-')}" for n in ("scenario", "law", "plant", "controller",
+                                                    "name_map", "e_max", "step_size", "stop_time",
+                                                    "set", "record")
+             if getattr(args, n) is not None]
+    if args.output_interval != 1:
+        given.append("--output-interval")
+    if args.interface != "cs":
+        given.append("--interface")
+    if given:
+        raise ValueError(f"--ssp runs the package's own system, parameters and experiment: "
+                         f"{', '.join(given)} cannot be given with it (export the package again "
+                         "with cosim export-ssp to change them)")
+    out = Path(args.out)
+    start, stop, step = package_experiment(args.ssp)
+    result, metrics = run_ssp(args.ssp, out)
+    name = f"{Path(args.ssp).name}: cosim gauss-seidel {step:g}s to {stop:g}s"
+    print(f"wrote {out / (Path(args.ssp).stem + '.csv')} ({len(result.recorder)} rows)")
+    print()
+    print(format_table([(name, result.status, metrics, result.wall_time)]))
+    if result.status == "interrupted":
+        print(f"\n{result.message}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if result.status != "ok":
+        print(f"\nFAILED {name}:\n{result.message}\nPartial results were kept on disk.",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def add(sub) -> None:
+    """`cosim run`'s options."""
+    run = add_command(sub, "run", help="co-simulate the paper's scenarios")
+    run.add_argument("--scenario", choices=[*SCENARIOS, "all"],
+                     help="which scenario (default: all)")
+    fmu_arguments(run)
+    run.add_argument("--law", type=int, choices=LAWS,
+                     help=f"{LAW_HELP} (default: {int(DEFAULT_LAW)})")
+    run.add_argument("--step-size", type=float,
+                     help="communication step [s]; the controller's Ts follows it unless --set "
+                     "controller.Ts=... (default: 0.01)")
+    run.add_argument("--stop-time", type=float, help="stop time [s] (default: 10)")
+    run.add_argument("--out", type=Path, default=Path("results"), help="output directory")
+    run.add_argument("--name-map", type=Path, help="JSON name map for FMUs named otherwise")
+    run.add_argument("--e-max", type=float,
+                     help="controller voltage limit E_max [V] (default: the FMU's, 24 V; law 1: "
+                     "none)")
+    run.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], default="gauss-seidel",
+                     help="coupling: in the order the declared dependencies allow, or all at once")
+    run.add_argument("--interface", choices=["cs", "me"], default="cs",
+                     help="an FMU that offers both: run it as co-simulation or as "
+                     "Model Exchange, integrated by the master with CVode (an FMU that offers "
+                     "one of them is run as that one)")
+    run.add_argument("--no-reference", dest="reference", action="store_false",
+                     help="skip the monolithic scipy reference runs")
+    run.add_argument("--ssp", type=Path, help="run the system of an SSP package instead")
+    run.add_argument("--record", metavar="COLUMNS",
+                     help="comma-separated role.name variables to record, e.g. "
+                     "plant.theta1,plant.E,controller.law (default: the contract's outputs)")
+    run.add_argument("--output-interval", type=int, default=1, metavar="N",
+                     help="record every N-th communication step (and the last)")
+    run.add_argument("--format", choices=["png", "pdf", "svg"], default="png",
+                     help="format of the figures")
+    run.set_defaults(func=cmd_run)

@@ -1,0 +1,146 @@
+"""`cosim sweep`: many runs with varied parameters on Dask, one CSV row each, and a plot."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from pathlib import Path
+
+from cosim.build.fmus import ensure_fmus
+from cosim.cli.common import LAW_HELP, LAWS, add_command, fmu_arguments, fmu_sets
+from cosim.master.interrupt import EXIT_INTERRUPTED
+from cosim.studies.scenarios import SCENARIOS
+from fmu_src.contract import DEFAULT_LAW
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """`cosim sweep`: many runs on Dask, one CSV row each, and a plot. Exit status 0 when
+    every run is ok, 1 when some run failed, 2 when the sweep could not run (bad
+    arguments, scheduler unreachable or lost, no worker, a worker without this project's
+    version), 130 on Ctrl-C (the rows done kept)."""
+    from cosim.studies.sweep import SweepError, SweepInterrupted, plot_rows, run_sweep, write_rows
+
+    if args.scheduler is None and args.workers < 1:
+        raise ValueError(f"--workers = {args.workers} must be >= 1")
+    runs_per_task = _runs_per_task(args.runs_per_task)
+    grids = _study_arguments(args)
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
+    fixed = fmu_sets(args, plant, controller)
+    specs = _sweep_specs(args, grids)
+    out = Path(args.out)
+    csv_path, png_path = out / f"sweep_{args.study}.csv", out / f"sweep_{args.study}.png"
+    try:
+        rows, rate = run_sweep(specs, plant, controller, args.scenario, args.law,
+                               args.stop_time, args.workers, args.scheduler,
+                               connect_timeout=args.connect_timeout,
+                               worker_timeout=args.worker_timeout, start_values=fixed,
+                               runs_per_task=runs_per_task)
+    except SweepError as exc:
+        if exc.rows:
+            write_rows(exc.rows, csv_path)
+            plot_rows(exc.rows, png_path, f"{args.study} sweep, {args.scenario} (stopped)",
+                      args.study)
+            print(f"cosim: wrote {csv_path} ({len(exc.rows)} rows, the runs not done failed) and "
+                  f"{png_path}", file=sys.stderr)
+        print(f"cosim: {exc}", file=sys.stderr)
+        return EXIT_INTERRUPTED if isinstance(exc, SweepInterrupted) else 2
+    write_rows(rows, csv_path)
+    plot_rows(rows, png_path, f"{args.study} sweep, {args.scenario}", args.study)
+    failed = [r for r in rows if r["status"] != "ok"]
+    where = args.scheduler or f"local cluster, {args.workers} workers"
+    print(f"{len(rows)} runs ({len(failed)} not ok) on {where}: {rate:.2f} runs/s; "
+          f"wrote {csv_path} and {png_path}")
+    for r in failed[:5]:
+        print(f"run {r['run']} {r['status']}: {r.get('message', '')}", file=sys.stderr)
+    if len(failed) > 5:
+        print(f"... and {len(failed) - 5} more failed runs, see {csv_path}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _runs_per_task(text: str) -> int | None:
+    """--runs-per-task: None for auto, else an integer >= 1."""
+    if text == "auto":
+        return None
+    try:
+        runs_per_task = int(text)
+    except ValueError:
+        runs_per_task = 0
+    if runs_per_task < 1:
+        raise ValueError(f"--runs-per-task = {text!r} must be 'auto' or an integer >= 1")
+    return runs_per_task
+
+
+def _study_arguments(args: argparse.Namespace) -> dict[str, list[float]]:
+    """Check the study's options (and fill in their defaults); the gains study's grids."""
+    other = {"mismatch": ("lambdas", "k1s"), "gains": ("runs", "spread")}[args.study]
+    given = [f"--{n}" for n in other if getattr(args, n) is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)} belong to the other study, not to --study "
+                         f"{args.study}")
+    args.runs = 20 if args.runs is None else args.runs
+    args.spread = 0.2 if args.spread is None else args.spread
+    args.lambdas = "2,3.4,5" if args.lambdas is None else args.lambdas
+    args.k1s = "14,28,56" if args.k1s is None else args.k1s
+    grids = {}
+    if args.study == "mismatch":
+        if args.runs < 1:
+            raise ValueError(f"--runs = {args.runs} must be >= 1")
+        if not (0.0 <= args.spread < 1.0):
+            raise ValueError(f"--spread = {args.spread!r} must be >= 0 and < 1 (a spread of 1 or "
+                             "more would draw masses and lengths of zero or less)")
+        return grids
+    for name in ("lambdas", "k1s"):
+        text = getattr(args, name)
+        try:
+            values = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise ValueError(f"--{name} {text!r}: expected comma-separated numbers") from None
+        if not values or not all(math.isfinite(v) for v in values):
+            raise ValueError(f"--{name} {text!r}: every value must be a finite number "
+                             "(one outside the gain's bound makes a failed run of its own)")
+        grids[name] = values
+    return grids
+
+
+def _sweep_specs(args: argparse.Namespace, grids: dict[str, list[float]]) -> list:
+    """The runs of the study."""
+    from cosim.studies.sweep import gain_specs, mismatch_specs
+
+    if args.study == "mismatch":
+        return mismatch_specs(args.runs, args.spread, args.seed)
+    return gain_specs(grids["lambdas"], grids["k1s"])
+
+
+def add(sub) -> None:
+    """`cosim sweep`'s options."""
+    sweep = add_command(sub, "sweep", help="many runs with varied parameters, on Dask")
+    sweep.add_argument("--study", choices=["mismatch", "gains"], default="mismatch",
+                       help="mismatch: the controller's copy of the plant parameters drawn off "
+                       "the plant's; gains: a grid over lambda and k1")
+    sweep.add_argument("--runs", type=int, help="mismatch: number of runs (default: 20)")
+    sweep.add_argument("--spread", type=float,
+                       help="mismatch: +- relative spread of the parameters (default: 0.2)")
+    sweep.add_argument("--seed", type=int, default=1, help="mismatch: random seed")
+    sweep.add_argument("--lambdas", help="gains: comma-separated lambda values (default: 2,3.4,5)")
+    sweep.add_argument("--k1s", help="gains: comma-separated k1 values (default: 14,28,56)")
+    sweep.add_argument("--scenario", choices=list(SCENARIOS), default="cubic",
+                       help="the scenario every run follows")
+    sweep.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
+    sweep.add_argument("--stop-time", type=float, default=10.0, help="stop time of each run [s]")
+    sweep.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                       help="local Dask workers (one per core)")
+    sweep.add_argument("--scheduler", help="address of a Dask scheduler (default: local cluster)")
+    sweep.add_argument("--runs-per-task", default="auto",
+                       help="runs per Dask task: an integer, or auto (about 8 tasks per worker thread, "
+                            "at most 32 runs each; a task costs about as much as a native run)")
+    sweep.add_argument("--connect-timeout", type=float, default=10.0,
+                       help="seconds to reach the scheduler before giving up (exit 2)")
+    sweep.add_argument("--worker-timeout", type=float, default=60.0,
+                       help="seconds without any worker before giving up: at the start, "
+                            "exit 2; mid-sweep, the runs not done fail")
+    fmu_arguments(sweep)
+    sweep.add_argument("--out", type=Path, default=Path("results"),
+                       help="where the CSV and the figure go")
+    sweep.set_defaults(func=cmd_sweep)

@@ -1,0 +1,125 @@
+"""The smaller `cosim` subcommands: `export-ssp`, `cross-check`, `bench`, `doctor`."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shutil
+from pathlib import Path
+
+from cosim.build.fmus import ensure_fmus
+from cosim.cli.common import (
+    DEFAULT_BUILD,
+    LAW_HELP,
+    LAWS,
+    add_command,
+    check_e_max,
+    e_max_for,
+    fmu_arguments,
+    fmu_sets,
+)
+from cosim.studies.scenarios import SCENARIOS
+from fmu_src.contract import DEFAULT_LAW
+
+
+def cmd_export_ssp(args: argparse.Namespace) -> int:
+    """`cosim export-ssp`: write the loop as an SSP 1.0 package."""
+    from cosim.studies.overrides import merge
+    from cosim.studies.scenarios import start_values
+    from cosim.studies.ssp import export_ssp
+
+    check_e_max(args.e_max)
+    for name in ("step_size", "stop_time"):
+        value = getattr(args, name)
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"--{name.replace('_', '-')} = {value!r} must be > 0")
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
+    sets = fmu_sets(args, plant, controller)
+    values = merge(start_values(args.scenario, args.law, e_max_for(args.law, args.e_max)), sets)
+    path = export_ssp(plant, controller, args.out, values, args.step_size, args.stop_time)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_cross_check(args: argparse.Namespace) -> int:
+    """`cosim cross-check`: FMI cross-check artefacts for both FMUs."""
+    from cosim.build.crosscheck import generate
+
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
+    for d in generate(plant, controller, args.out):
+        print(f"wrote {d}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """`cosim bench`: print the per-step cost report."""
+    from cosim.studies.bench import run_bench
+
+    if args.repeats < 1:
+        raise ValueError(f"--repeats = {args.repeats!r} must be >= 1")
+    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
+    sets = fmu_sets(args, plant, controller)
+    native, native_controller = args.native, args.native_controller
+    if shutil.which("cc") or shutil.which("gcc"):
+        from cosim.build.native import NATIVE_CONTROLLER_NAME, build_native
+
+        if native is None:
+            native = build_native(args.build_dir)
+        if native_controller is None:
+            native_controller = build_native(args.build_dir, name=NATIVE_CONTROLLER_NAME)
+    print(run_bench(plant, controller, native, args.repeats, args.profile, native_controller,
+                    extra_start_values=sets))
+    return 0
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    """`cosim doctor`: host settings for this machine; checks that built FMUs load."""
+    from cosim.doctor import report
+
+    text, ok = report(args.build_dir)
+    print(text)
+    return 0 if ok else 1
+
+
+def add_export_ssp(sub) -> None:
+    """`cosim export-ssp`'s options."""
+    ssp = add_command(sub, "export-ssp", help="write the loop as an SSP 1.0 package")
+    fmu_arguments(ssp)
+    ssp.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
+    ssp.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
+    ssp.add_argument("--e-max", type=float,
+                     help="controller voltage limit E_max [V] (law 1: none unless given)")
+    ssp.add_argument("--step-size", type=float, default=0.01, help="fixed communication step [s]")
+    ssp.add_argument("--stop-time", type=float, default=10.0, help="stop time [s]")
+    ssp.add_argument("--out", type=Path, default=Path("results/FingerLoop.ssp"))
+    ssp.set_defaults(func=cmd_export_ssp)
+
+
+def add_cross_check(sub) -> None:
+    """`cosim cross-check`'s options."""
+    xc = add_command(sub, "cross-check", help="FMI cross-check artefacts for both FMUs")
+    fmu_arguments(xc)
+    xc.add_argument("--out", type=Path, default=Path("build/cross-check"))
+    xc.set_defaults(func=cmd_cross_check)
+
+
+def add_bench(sub) -> None:
+    """`cosim bench`'s options."""
+    bench = add_command(sub, "bench", help="cost per communication step, with ratios")
+    fmu_arguments(bench)
+    bench.add_argument("--native", type=Path,
+                       help="native plant FMU for cases (b), (e) (default: build it with cc)")
+    bench.add_argument("--native-controller", type=Path,
+                       help="native controller FMU for case (e) (default: build it with cc)")
+    bench.add_argument("--repeats", type=int, default=5, help="runs per case")
+    bench.add_argument("--profile", action="store_true",
+                       help="also profile one run of (a) and print where a step goes")
+    bench.set_defaults(func=cmd_bench)
+
+
+def add_doctor(sub) -> None:
+    """`cosim doctor`'s options."""
+    doctor = add_command(sub, "doctor", help="what a non-Python host needs; do the FMUs load")
+    doctor.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD)
+    doctor.set_defaults(func=cmd_doctor)
+
