@@ -8,9 +8,9 @@ import argparse
 import math
 import sys
 
-from cosim.cli import run, sweep, tools
+from cosim.cli import run, ssp, sweep, tools
 from cosim.cli.common import Help
-from cosim.cli.run import format_table
+from cosim.cli.table import format_table
 from cosim.master.interrupt import deferred_sigint
 
 __all__ = ["build_parser", "format_table", "main"]
@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     run.add(sub)
-    tools.add_export_ssp(sub)
+    ssp.add_export_ssp(sub)
     tools.add_cross_check(sub)
     tools.add_bench(sub)
     sweep.add(sub)

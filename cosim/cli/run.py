@@ -4,13 +4,14 @@ references, print the table, write CSV, `.npy` and figures."""
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
 from cosim.cli.common import LAW_HELP, LAWS, add_command, check_e_max, e_max_for, fmu_arguments, fmu_sets
+from cosim.cli.ssp import run_ssp_package
+from cosim.cli.table import format_table
 from cosim.master.interrupt import EXIT_INTERRUPTED, INTERRUPTED
 from cosim.master.recording import WARN_BYTES, write_csv
 from cosim.studies import monolithic
@@ -19,30 +20,6 @@ from cosim.studies.plots import plot_run
 from cosim.studies.scenarios import SCENARIOS, run_scenario, step_of
 from fmu_src import model
 from fmu_src.contract import DEFAULT_LAW
-
-
-def _fmt(value: float | None, spec: str) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return format("-", ">" + spec.split(".")[0])
-    return format(value, spec)
-
-
-def format_table(rows: list[tuple[str, str, Metrics | None, float]]) -> str:
-    """One line per run: settling, overshoot, max |e|, final |e|, peak |E|, wall time."""
-    w = max([40, *(len(name) for name, _, _, _ in rows)])
-    head = (f"{'run':<{w}} {'status':<11} {'t_settle 2% [s]':>15} {'overshoot [deg]':>15} "
-            f"{'max|e| [deg]':>13} {'final|e| [deg]':>14} {'peak|E| [V]':>11} {'wall [s]':>9}")
-    lines = [head, "-" * len(head)]
-    for name, status, m, wall in rows:
-        if m is None:
-            lines.append(f"{name:<{w}} {status:<11}")
-            continue
-        lines.append(
-            f"{name:<{w}} {status:<11} {_fmt(m.settling_time, '15.2f')} "
-            f"{_fmt(m.overshoot_deg, '15.3g')} {_fmt(m.max_error_deg, '13.4g')} "
-            f"{_fmt(m.final_error_deg, '14.3g')} {_fmt(m.peak_voltage, '11.2f')} {wall:9.2f}"
-        )
-    return "\n".join(lines)
 
 
 def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: float,
@@ -82,7 +59,7 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
 def cmd_run(args: argparse.Namespace) -> int:
     """`cosim run`: co-simulate the scenarios, print the table, write CSV and figures."""
     if args.ssp is not None:
-        return _run_ssp(args)
+        return run_ssp_package(args)
     from cosim.master.connections import load_name_map
 
     args.scenario = args.scenario or "all"
@@ -163,38 +140,6 @@ def _references_and_figure(args: argparse.Namespace, run, name: str, e_max: floa
     if run.metrics is None and len(rec):
         print(f"{scenario}: no metrics (they need plant.theta1 and plant.E recorded)")
     return rows
-
-
-def _run_ssp(args: argparse.Namespace) -> int:
-    from cosim.studies.ssp import package_experiment, run_ssp
-
-    given = [f"--{n.replace('_', '-')}" for n in ("scenario", "law", "plant", "controller",
-                                                    "name_map", "e_max", "step_size", "stop_time",
-                                                    "set", "record")
-             if getattr(args, n) is not None]
-    if args.output_interval != 1:
-        given.append("--output-interval")
-    if args.interface != "cs":
-        given.append("--interface")
-    if given:
-        raise ValueError(f"--ssp runs the package's own system, parameters and experiment: "
-                         f"{', '.join(given)} cannot be given with it (export the package again "
-                         "with cosim export-ssp to change them)")
-    out = Path(args.out)
-    start, stop, step = package_experiment(args.ssp)
-    result, metrics = run_ssp(args.ssp, out)
-    name = f"{Path(args.ssp).name}: cosim gauss-seidel {step:g}s to {stop:g}s"
-    print(f"wrote {out / (Path(args.ssp).stem + '.csv')} ({len(result.recorder)} rows)")
-    print()
-    print(format_table([(name, result.status, metrics, result.wall_time)]))
-    if result.status == "interrupted":
-        print(f"\n{result.message}", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    if result.status != "ok":
-        print(f"\nFAILED {name}:\n{result.message}\nPartial results were kept on disk.",
-              file=sys.stderr)
-        return 1
-    return 0
 
 
 def add(sub) -> None:

@@ -1,44 +1,18 @@
-"""The smaller `cosim` subcommands: `export-ssp`, `cross-check`, `bench`, `doctor`."""
+"""The smaller `cosim` subcommands: `cross-check`, `bench`, `doctor`."""
 
 from __future__ import annotations
 
 import argparse
-import math
 import shutil
 from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
 from cosim.cli.common import (
     DEFAULT_BUILD,
-    LAW_HELP,
-    LAWS,
     add_command,
-    check_e_max,
-    e_max_for,
     fmu_arguments,
     fmu_sets,
 )
-from cosim.studies.scenarios import SCENARIOS
-from fmu_src.contract import DEFAULT_LAW
-
-
-def cmd_export_ssp(args: argparse.Namespace) -> int:
-    """`cosim export-ssp`: write the loop as an SSP 1.0 package."""
-    from cosim.studies.overrides import merge
-    from cosim.studies.scenarios import start_values
-    from cosim.studies.ssp import export_ssp
-
-    check_e_max(args.e_max)
-    for name in ("step_size", "stop_time"):
-        value = getattr(args, name)
-        if not (value > 0 and math.isfinite(value)):
-            raise ValueError(f"--{name.replace('_', '-')} = {value!r} must be > 0")
-    plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
-    sets = fmu_sets(args, plant, controller)
-    values = merge(start_values(args.scenario, args.law, e_max_for(args.law, args.e_max)), sets)
-    path = export_ssp(plant, controller, args.out, values, args.step_size, args.stop_time)
-    print(f"wrote {path}")
-    return 0
 
 
 def cmd_cross_check(args: argparse.Namespace) -> int:
@@ -79,20 +53,6 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     text, ok = report(args.build_dir)
     print(text)
     return 0 if ok else 1
-
-
-def add_export_ssp(sub) -> None:
-    """`cosim export-ssp`'s options."""
-    ssp = add_command(sub, "export-ssp", help="write the loop as an SSP 1.0 package")
-    fmu_arguments(ssp)
-    ssp.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
-    ssp.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
-    ssp.add_argument("--e-max", type=float,
-                     help="controller voltage limit E_max [V] (law 1: none unless given)")
-    ssp.add_argument("--step-size", type=float, default=0.01, help="fixed communication step [s]")
-    ssp.add_argument("--stop-time", type=float, default=10.0, help="stop time [s]")
-    ssp.add_argument("--out", type=Path, default=Path("results/FingerLoop.ssp"))
-    ssp.set_defaults(func=cmd_export_ssp)
 
 
 def add_cross_check(sub) -> None:
