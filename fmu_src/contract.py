@@ -305,6 +305,49 @@ CONTROLLER_DESCRIPTION = (
     "(law 1: the paper's eq. 31; law 2: sampled-data variant for a held voltage)"
 )
 
+# Where each parameter's default comes from, in words: the one home of the sources (`cosim
+# params` prints them, docs/model.md's Parameters table says the same). The controller's
+# copies of the plant parameters share the plant's. "paper, Section IV": the paper's
+# "Simulation results", which give the values in g and mm.
+_PAPER = "paper, Section IV"
+PARAMETER_SOURCES: dict[str, str] = {
+    "m1": _PAPER,
+    "m2": _PAPER,
+    "l1": _PAPER,
+    "l2": _PAPER,
+    "r1": "assumed: the paper gives no joint pulley radii; r1 = ra makes its eq. (13) exact",
+    "r2": "assumed: theta2 = 1.25*theta1, the distal joint turning faster as the finger curls",
+    "ra": _PAPER,
+    "J": _PAPER,
+    "B": _PAPER,
+    "m_slider": f"{_PAPER} (slider mass m)",
+    "k_s1": "assumed: the paper has the springs (to keep the tendon taut) but no values",
+    "k_s2": "assumed, as k_s1",
+    "g": "assumed: the paper has G(theta) but no orientation; finger in a vertical plane",
+    "L": "assumed: the paper models the motor's electrics (eq. 15-17) with no values; a small "
+         "DC motor",
+    "Ra": "assumed, as L (electrical time constant L/Ra = 0.25 ms)",
+    "Kt": "assumed, as L",
+    "Kb": "assumed: Kb = Kt, an ideal motor in SI units",
+    "theta1_start": "assumed (the paper states no initial state)",
+    "omega1_start": "assumed",
+    "start_at_equilibrium": "assumed: start held at rest (docs/model.md, Start)",
+    "theta1_limit": "the project: a step leaving |theta1| <= limit is discarded (tunable)",
+    "lambda": _PAPER,
+    "k1": _PAPER,
+    "k2": f"{_PAPER} (used by law 1 only)",
+    "law": "the project: 1 = the paper's eq. (31), 2 = the sampled-data law",
+    "Ts": f"{_PAPER} (\"step size for simulation\"), taken as the sampling period",
+    "E_max": "assumed: the paper sets no voltage limit; a small motor's supply",
+    "reference": "the project: 0 = external inputs, 1 = step, 2 = cubic",
+    "step_amplitude": f"{_PAPER}.A (60 deg)",
+    "step_time": "assumed",
+    "cubic_a2": f"{_PAPER}.B",
+    "cubic_a3": f"{_PAPER}.B",
+}
+assert set(PARAMETER_SOURCES) == {v.name for v in PLANT_VARIABLES + CONTROLLER_VARIABLES
+                                  if v.causality == "parameter"}
+
 
 # (startTime, stopTime, stepSize) [s] of both FMUs' DefaultExperiment
 DEFAULT_EXPERIMENT = (0.0, 10.0, 0.01)
@@ -474,6 +517,9 @@ MESSAGES: dict[str, str] = {
     "too_many_substeps": "communicationStepSize = {h!r} s needs {nsub} inner steps, more than the "
                          "{max_substeps} one {prefix}DoStep takes (at most {longest:g} s): nothing "
                          "integrated, the FMU stays at t = {time!r} s",
+    "joint_limit": "joint limit reached in the step to t = {t:.6g} s: theta1 = {theta1!r} rad, "
+                   "omega1 = {omega1!r} rad/s, tau_a = {tau_a!r} N.m (|theta1| beyond "
+                   "theta1_limit = {limit!r} rad, E = {E!r} V)",
     "diverged": "plant diverged in the step to t = {t:.6g} s: theta1 = {theta1!r} rad, "
                 "omega1 = {omega1!r} rad/s, tau_a = {tau_a!r} N.m (|theta1| bound "
                 "theta1_limit = {limit!r} rad, E = {E!r} V)",

@@ -691,10 +691,12 @@ class PlantLogic(ContractLogic):
             return False
         x = self._integrator.step(self.x, self.E, step_size)
         t_end = current_time + step_size
-        if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])) \
-                or abs(x[0]) > self.theta1_limit:
-            self.log(MESSAGES["diverged"].format(t=t_end, theta1=x[0], omega1=x[1], tau_a=x[2],
-                                                 limit=self.theta1_limit, E=self.E),
+        finite = math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])
+        if not finite or abs(x[0]) > self.theta1_limit:
+            # a finite state past the limit is the joint's stop, not a divergence
+            words = MESSAGES["joint_limit" if finite else "diverged"]
+            self.log(words.format(t=t_end, theta1=x[0], omega1=x[1], tau_a=x[2],
+                                  limit=self.theta1_limit, E=self.E),
                      self.status.discard)
             return False
         self.x = x

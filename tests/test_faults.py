@@ -101,7 +101,7 @@ def test_divergence_is_discarded_with_time_and_state(fmus):
                 s.fmu.doStep(k * 0.01, 0.01)
         assert exc.value.status == 2
         msg = s.log[-1].message
-        assert "plant diverged" in msg and "t = " in msg and "theta1 = " in msg
+        assert "joint limit reached" in msg and "t = " in msg and "theta1 = " in msg
     finally:
         s.close()
 
@@ -252,7 +252,7 @@ def test_master_leaves_rows_on_disk_when_a_run_fails(fmus, tmp_path):
     run = run_scenario(fmus["plant"], fmus["controller"], "step", 1, out_dir=tmp_path,
                        e_max=1e9, echo=None)
     assert run.result.status == "failed"
-    assert "plant diverged" in run.result.message
+    assert "joint limit reached" in run.result.message
     rows = run.csv.read_text().splitlines()
     assert len(rows) == run.result.steps + 2  # header + every communication point reached
 

@@ -292,7 +292,7 @@ def test_fmpy_simulate_after_a_discard_keeps_its_rows(request, tmp_path, kind):
     exit_abort = (kind == "plant" and r.returncode == -6
                   and r.stderr.strip() == "corrupted double-linked list")
     assert r.returncode == 0 or exit_abort, r.stdout + r.stderr
-    assert "diverged in the step to t = 0.11 s" in r.stdout, r.stdout
+    assert "joint limit reached in the step to t = 0.11 s" in r.stdout, r.stdout
     rows = out.read_text().splitlines()
     assert len(rows) > 5 and rows[-1].startswith("0.1,")  # up to the last successful time
 

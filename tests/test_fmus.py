@@ -182,7 +182,7 @@ def test_law1_sampled_stops_with_message_and_partial_results(fmus, tmp_path, cap
                    "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 1
-    assert "plant diverged" in err and "Partial results" in err
+    assert "joint limit reached" in err and "Partial results" in err
     with open(out / "step_law1.csv") as f:
         rows = list(csv.reader(f))
     assert 2 < len(rows) < 100  # some rows, written before the failure

@@ -334,7 +334,7 @@ def test_compliance_checker_sees_the_plant_discard_a_step(name, fmu_named, fmuch
     ran, log = _fmucheck(fmucheck, fmu, tmp_path, "-k", "cs", "-i", in_csv)
     _checked(ran, log, name)
     assert "[FMU status:Discard]" in log and "theta1_limit" in log, log[-3000:]
-    said = re.search(r"diverged in the step to t = (\S+) s", log)
+    said = re.search(r"joint limit reached in the step to t = (\S+) s", log)
     assert said, log[-3000:]
     discarded = float(said.group(1))
     assert math.isclose(discarded, 0.49, abs_tol=1e-9)

@@ -383,7 +383,7 @@ def test_beyond_theta1_limit_the_integrator_step_asks_to_terminate(me_plant):
         assert m.f.completedIntegratorStep() == (False, False)
         m.f.setContinuousStates(X3(7.0, 0.0, 0.0), 3)  # beyond theta1_limit (2*pi)
         assert m.f.completedIntegratorStep() == (False, True)
-        assert any("plant diverged at t = 0 s: theta1 = 7.0 rad" in w for w in m.messages())
+        assert any("joint limit reached at t = 0 s: theta1 = 7.0 rad" in w for w in m.messages())
     finally:
         m.close()
 

@@ -186,7 +186,7 @@ def test_native_discards_divergence_and_warns_on_slack(native):
             for k in range(200):
                 s.fmu.doStep(k * 0.01, 0.01)
         assert exc.value.status == 2
-        assert "plant diverged" in s.log[-1].message
+        assert "joint limit reached" in s.log[-1].message
         assert any("tendon tension" in e.message and e.status == "WARNING" for e in s.log)
     finally:
         s.close()

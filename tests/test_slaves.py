@@ -98,7 +98,7 @@ def test_plant_discards_a_diverging_step():
     s.set_real([vr["E"]], [24.0])
     ok = all(s.do_step(k * 0.01, 0.01) for k in range(50))
     assert not ok
-    assert "plant diverged" in s.log_queue[-1].msg
+    assert "joint limit reached" in s.log_queue[-1].msg
 
 
 def _controller(**params):

@@ -182,7 +182,7 @@ def test_native_plant_records_its_boolean_parameter(fmus, native):
 def test_a_failed_streamed_run_leaves_every_row_in_both_files(fmus, tmp_path):
     run = run_scenario(fmus["plant"], fmus["controller"], "step", 1, out_dir=tmp_path, e_max=1e9,
                        echo=None, memory_bytes=0, chunk_rows=4)
-    assert run.result.status == "failed" and "plant diverged" in run.result.message
+    assert run.result.status == "failed" and "joint limit reached" in run.result.message
     rows = run.result.steps + 1  # every communication point reached, the failing one too
     assert rows % 4 and len(run.result.recorder) == rows  # a partial chunk at the failure
     on_disk = np.load(run.npy)

@@ -95,11 +95,13 @@ Status model_completed_integrator_step(ModelInstance *inst) {
     ModelData *d = &inst->data;
     char a[32], b[32], c[32], e[32];
     const double *x = d->x, lim = inst->r[VR_theta1_limit];
-    if (!isfinite(x[0]) || !isfinite(x[1]) || !isfinite(x[2]) || fabs(x[0]) > lim) {
-        log_message(inst, Discard, "plant diverged at t = %.6g s: theta1 = %s rad, omega1 = %s rad/s, "
-                    "tau_a = %s N.m (|theta1| bound theta1_limit = %s rad): the simulation should "
-                    "terminate", inst->time, repr_double(x[0], a), repr_double(x[1], b),
-                    repr_double(x[2], c), repr_double(lim, e));
+    int finite = isfinite(x[0]) && isfinite(x[1]) && isfinite(x[2]);
+    if (!finite || fabs(x[0]) > lim) {
+        log_message(inst, Discard, "%s at t = %.6g s: theta1 = %s rad, omega1 = %s rad/s, "
+                    "tau_a = %s N.m (|theta1| %s theta1_limit = %s rad): the simulation should "
+                    "terminate", finite ? "joint limit reached" : "plant diverged", inst->time,
+                    repr_double(x[0], a), repr_double(x[1], b), repr_double(x[2], c),
+                    finite ? "beyond" : "bound", repr_double(lim, e));
         return Discard;
     }
     double T = tendon_tension(&d->model, x[0], x[1], x[2]);
@@ -121,9 +123,12 @@ Status model_do_step(ModelInstance *inst, double t, double h) {
     double x[3] = {d->x[0], d->x[1], d->x[2]}, E = inst->r[VR_E];
     double t_end = t + h, lim = inst->r[VR_theta1_limit];
     integrator_step(&d->integrator, x, E, h);
-    if (!isfinite(x[0]) || !isfinite(x[1]) || !isfinite(x[2]) || fabs(x[0]) > lim) {
-        log_message(inst, Discard, MSG_diverged, t_end, repr_double(x[0], a), repr_double(x[1], b),
-                    repr_double(x[2], c), repr_double(lim, e), repr_double(E, f));
+    int finite = isfinite(x[0]) && isfinite(x[1]) && isfinite(x[2]);
+    if (!finite || fabs(x[0]) > lim) {
+        /* a finite state past the limit is the joint's stop, not a divergence */
+        log_message(inst, Discard, finite ? MSG_joint_limit : MSG_diverged, t_end,
+                    repr_double(x[0], a), repr_double(x[1], b), repr_double(x[2], c),
+                    repr_double(lim, e), repr_double(E, f));
         return Discard;
     }
     memcpy(d->x, x, sizeof x);

@@ -1,0 +1,71 @@
+"""The plant's words when a step ends outside |theta1| <= theta1_limit: "joint limit reached"
+for a finite state, "plant diverged" for a non-finite one, the same in every plant FMU and
+in the monolithic reference."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from cosim.studies.monolithic import Setup, sampled
+from cosim.studies.scenarios import run_scenario
+from fmu_src import model
+
+# the pairs of one FMI version and language: (plant, controller) modelIdentifiers
+PAIRS = {
+    "python2": ("FingerPlant", "BacksteppingController"),
+    "python3": ("FingerPlant3", "BacksteppingController3"),
+    "native2": ("FingerPlantNative", "BacksteppingControllerNative"),
+    "native3": ("FingerPlantNative3", "BacksteppingControllerNative3"),
+}
+QUICK = ["python2"]
+DIVERGING = {"E_max": 1e9, "lambda": 1e8}
+OTHERS = [pytest.param(k, marks=pytest.mark.slow) for k in ("python3", "native2", "native3")]
+
+
+def _message(fmu_named, pair: str, controller: dict, plant: dict | None = None) -> str:
+    plant_fmu, controller_fmu = (fmu_named(name) for name in PAIRS[pair])
+    run = run_scenario(plant_fmu, controller_fmu, "step", 2, stop_time=1.5, echo=None,
+                       extra_start_values={"controller": controller, "plant": plant or {}})
+    assert run.result.status == "failed"
+    return run.result.message
+
+
+def _plant_words(message: str) -> str:
+    """The plant's own sentence out of the master's failure message."""
+    start = message.index("plant: ") + len("plant: ")
+    return message[start:].splitlines()[0]
+
+
+@pytest.mark.parametrize("pair", QUICK + OTHERS)
+def test_a_60_rad_step_reaches_the_joint_limit(fmu_named, pair):
+    """step_amplitude = 60 (rad, meant as degrees) drives theta1 at E_max = 24 V into the
+    limit pi at 0.95 s with a finite state: the words say so, with the limit, theta1 and t,
+    and the same words (to the last digit) as the pythonfmu plant's."""
+    words = _plant_words(_message(fmu_named, pair, {"step_amplitude": 60.0}))
+    assert words.startswith("joint limit reached in the step to t = 0.95 s: theta1 = 3.14"), words
+    assert f"theta1_limit = {math.pi!r} rad" in words and "diverged" not in words
+    if pair != "python2":
+        assert words == _plant_words(_message(fmu_named, "python2", {"step_amplitude": 60.0}))
+
+
+@pytest.mark.parametrize("pair", QUICK + OTHERS)
+def test_a_non_finite_state_is_still_a_divergence(fmu_named, pair):
+    """lambda = 1e8 and E_max = 1e9 V: the second step's 1e9 V throws the state to infinity
+    (measured: theta1 = inf at 0.02 s): the words stay "plant diverged". (A finite state far
+    past the limit, 1e162 rad with E_max = 1e7 V, is "joint limit reached": the joint stops
+    the finger before any such angle.)"""
+    words = _plant_words(_message(fmu_named, pair, DIVERGING))
+    assert words.startswith("plant diverged in the step to t = 0.02 s: theta1 = inf rad"), words
+    if pair != "python2":
+        assert words == _plant_words(_message(fmu_named, "python2", DIVERGING))
+
+
+def test_the_monolithic_reference_says_joint_limit_too():
+    """The ZOH reference of the same 60 rad step stops at the limit with the same words."""
+    setup = Setup(reference=model.ReferenceSettings(step_amplitude=60.0))
+    tr = sampled(setup, 0.01, 1.5)
+    assert tr.status == "failed"
+    assert tr.message.startswith("joint limit reached in the step to t = 0.95 s"), tr.message
+    assert f"theta1_limit = {math.pi!r} rad" in tr.message
