@@ -15,7 +15,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import NoReturn
 
-from fmpy import extract, read_model_description
+from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Model,
@@ -31,6 +31,9 @@ from fmpy.fmi2 import (
     fmi2Warning,
 )
 
+from .errors import UnknownName, UserError, did_you_mean
+from .fmu_files import check_fmu, label
+from .fmu_files import interface_of as _interface_of
 from .model_exchange import ModelExchangeStepper
 from .plan import VarInfo
 
@@ -68,13 +71,9 @@ def release_embedded_python(dll: ctypes.CDLL) -> None:
 
 
 def interface_of(md, prefer: str, filename: str = "") -> str:
-    """'cs' or 'me': the interface a Slave uses for an FMU with modelDescription md."""
-    if prefer not in ("cs", "me"):
-        raise ValueError(f"interface = {prefer!r} must be 'cs' or 'me'")
-    offered = [k for k, spec in (("cs", md.coSimulation), ("me", md.modelExchange)) if spec]
-    if not offered:
-        raise ValueError(f"{filename}: the FMU offers neither co-simulation nor Model Exchange")
-    return prefer if prefer in offered else offered[0]
+    """'cs' or 'me': the interface a Slave uses for an FMU with modelDescription md
+    (cosim.master.fmu_files.interface_of, which has the words)."""
+    return _interface_of(md, prefer, filename)
 
 
 class Slave:
@@ -96,21 +95,13 @@ class Slave:
         own integrator) or "me" (Model Exchange, integrated by the master)."""
         self.filename = str(filename)
         self.name = instance_name
-        self.md = read_model_description(self.filename)
-        self.interface = interface_of(self.md, prefer, self.filename)
+        self.md, self.interface = check_fmu(self.filename, instance_name, prefer)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.log: list[LogEntry] = []
         self._echo = echo
         self._dir = extract(self.filename, tempfile.mkdtemp(prefix=f"cosim_{instance_name}_"))
         try:
-            spec = self.md.coSimulation if self.interface == "cs" else self.md.modelExchange
-            self.fmu = self._FMU_CLASSES[self.interface](
-                guid=getattr(self.md, self._TOKEN),
-                unzipDirectory=self._dir,
-                modelIdentifier=spec.modelIdentifier,
-                instanceName=instance_name,
-            )
-            self._instantiate()
+            self._load(instance_name)
             self._me = (ModelExchangeStepper(self.fmu, self.md, instance_name)
                         if self.interface == "me" else None)
         except BaseException:
@@ -119,6 +110,28 @@ class Slave:
         self._alive = True
         self.initialized = False  # fmi2ExitInitializationMode returned OK
         self.failed = False  # a call returned fmi2Error or fmi2Fatal: no fmi2Terminate
+
+    def _load(self, instance_name: str) -> None:
+        """Load the FMU's binary and instantiate it; UserError naming the file when the
+        library cannot be loaded or the FMU refuses to make an instance."""
+        spec = self.md.coSimulation if self.interface == "cs" else self.md.modelExchange
+        what = label(self.filename, instance_name)
+        try:
+            self.fmu = self._FMU_CLASSES[self.interface](
+                guid=getattr(self.md, self._TOKEN),
+                unzipDirectory=self._dir,
+                modelIdentifier=spec.modelIdentifier,
+                instanceName=instance_name,
+            )
+        except Exception as exc:  # noqa: BLE001 - fmpy reports a failed load as plain Exception
+            raise UserError(f"{what}: its binary cannot be loaded: {exc}") from None
+        try:
+            self._instantiate()
+        except Exception:  # noqa: BLE001 - fmpy reports a refused instantiation as plain Exception
+            said = self.messages(0) or "no message from the FMU"
+            forget_log_target(getattr(self, "_log_key", 0))
+            raise UserError(f"{what} refused to make an instance (fmi{self.fmi[0]}Instantiate "
+                            f"returned no instance): {said}") from None
 
     def _instantiate(self) -> None:
         """fmi2Instantiate with logging on, the log kept by _logger: the instance's
@@ -159,10 +172,12 @@ class Slave:
 
     def vr(self, name: str) -> int:
         """Value reference of the variable `name` (KeyError naming the FMU if absent)."""
-        try:
-            return self.vars[name].valueReference
-        except KeyError:
-            raise KeyError(f"{self.filename}: no variable named '{name}'") from None
+        return self.variable(name).vr
+
+    def unknown(self, name: str, why: str = "") -> UnknownName:
+        """The error for a variable the FMU lacks: file, name, the closest names."""
+        return UnknownName(f"{label(self.filename, self.name)} has no variable named "
+                           f"'{name}'{why}{did_you_mean(name, self.vars)}")
 
     def feedthrough(self) -> dict[str, set[str]]:
         """For each output, the inputs it depends on at the same instant."""
@@ -193,7 +208,7 @@ class Slave:
         """Name, value reference, type, causality and variability of one variable."""
         v = self.vars.get(name)
         if v is None:
-            raise KeyError(f"{self.filename}: no variable named '{name}'")
+            raise self.unknown(name)
         return VarInfo(v.name, v.valueReference, v.type, v.causality, v.variability)
 
     def reader(self, kind: str, vrs: list[int] | tuple[int, ...], values: ctypes.Array
@@ -278,10 +293,11 @@ class Slave:
         for name, value in values.items():
             v = self.vars.get(name)
             if v is None:
-                raise KeyError(f"{self.filename}: no variable named '{name}' (value {value!r})")
+                raise self.unknown(name, f" to set to {value!r}")
             setter = self._SETTERS.get(v.type)
             if setter is None:
-                raise TypeError(f"{name}: unsupported type {v.type}")
+                raise UserError(f"{label(self.filename, self.name)}: {name} is of type {v.type}, "
+                                f"which the master cannot set (to {value!r})")
             method, convert = setter
             getattr(self.fmu, method)([v.valueReference], [convert(value)])
 

@@ -1,5 +1,7 @@
 """Opening slaves: the FMI version from the modelDescription, `loaded` (slaves freed on
-every path out) and `SlaveCache` (slaves kept loaded between runs of the same FMUs).
+every path out) and `SlaveCache` (slaves kept loaded between runs of the same FMUs). A file
+that is not an FMU the master can run is refused in words (cosim.master.fmu_files) before
+anything is unzipped.
 """
 
 from __future__ import annotations
@@ -7,22 +9,24 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-from fmpy import read_model_description
-
 from .fmi2 import Slave
 from .fmi3 import Slave3
+from .fmu_files import check_fmu, read_description
+
+__all__ = ["SlaveCache", "check_fmu", "fmi_version", "loaded", "open_slave", "read_description"]
 
 
-def fmi_version(filename: str) -> str:
-    """The fmiVersion of an FMU ("2.0", "3.0")."""
-    return read_model_description(str(filename)).fmiVersion
+def fmi_version(filename: str, role: str | None = None) -> str:
+    """The fmiVersion of an FMU ("2.0", "3.0"); UserError naming the file (and its role)
+    when it is not an FMU."""
+    return read_description(filename, role).fmiVersion
 
 
 def open_slave(filename: str, instance_name: str, echo: Callable[[str], None] | None = print,
                prefer: str = "cs") -> Slave:
     """A Slave for an FMI 2.0 FMU, a Slave3 for an FMI 3.0 one (prefer: the interface,
     "cs" or "me", of an FMU that offers both)."""
-    if fmi_version(filename).startswith("3"):
+    if fmi_version(filename, instance_name).startswith("3"):
         return Slave3(filename, instance_name, echo, prefer)
     return Slave(filename, instance_name, echo, prefer)
 

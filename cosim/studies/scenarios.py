@@ -2,23 +2,46 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from cosim.master.connections import CONTROLLER, PLANT, fmu_name, load_name_map
+from cosim.master.connections import (
+    CONTROLLER,
+    PLANT,
+    check_name_map,
+    check_roles,
+    fmu_name,
+    load_name_map,
+    loop_needs,
+)
+from cosim.master.errors import UnknownName, UserError, did_you_mean
 from cosim.master.loop import Master, RunResult
 from cosim.master.recording import CHUNK_ROWS, MEMORY_BYTES, Recorder
-from cosim.master.slaves import SlaveCache, loaded
+from cosim.master.slaves import SlaveCache, check_fmu, loaded
 from fmu_src import model
 
 from .metrics import Metrics, Tracker
-from .wiring import CONTROLLER_RECORD, PLANT_RECORD, loop_connections
+from .wiring import CONTROLLER_RECORD, PLANT_RECORD, VARIABLES, loop_connections
 
 SCENARIOS = {"step": model.REFERENCE_STEP, "cubic": model.REFERENCE_CUBIC}
 UNLIMITED_VOLTAGE = 1e9  # V, E_max for the paper's law "as written" (no limit)
+CUBIC_END = 10.0  # s, the paper's cubic is its 0 to 60 deg move over 0..10 s
+PAST_CUBIC_MARK = "*"  # after the table row of a cubic run past CUBIC_END
+
+
+def past_cubic_end(scenario: str, stop_time: float) -> str | None:
+    """The warning for a cubic run past CUBIC_END (the polynomial has its maximum there and
+    falls away after it, so the errors then measure an extrapolation), else None."""
+    if scenario != "cubic" or stop_time <= CUBIC_END:
+        return None
+    return (f"warning: cubic: stop time {stop_time:g} s goes past the cubic trajectory's end "
+            f"at {CUBIC_END:g} s (theta1_d = a2*t^2 + a3*t^3 is the paper's 0 to 60 deg move "
+            f"over 0..{CUBIC_END:g} s and falls away after it); its rows are marked "
+            f"{PAST_CUBIC_MARK} in the table")
 
 
 @dataclass
@@ -53,17 +76,70 @@ def default_record(nm: dict[str, dict[str, str]], variables: dict[str, set[str]]
 
 
 def parse_record(columns: Sequence[str]) -> list[tuple[str, str]]:
-    """(role, contract name) of each 'role.name' column; ValueError naming a bad one."""
+    """(role, contract name) of each 'role.name' column; UserError naming a bad one."""
     out = []
     for column in columns:
         role, dot, name = column.partition(".")
         if not dot or role not in (PLANT, CONTROLLER) or not name:
-            raise ValueError(f"record: {column!r} must be plant.NAME or controller.NAME")
+            near = did_you_mean(column, [f"{r}.{name}" for r in (PLANT, CONTROLLER)]) \
+                if dot and name else ""
+            raise UserError(f"record: {column!r} must be plant.NAME or controller.NAME{near}")
         out.append((role, name))
     dup = sorted({c for c in columns if list(columns).count(c) > 1})
     if dup:
-        raise ValueError(f"record: {', '.join(dup)} given more than once")
+        raise UserError(f"record: {', '.join(dup)} given more than once")
     return out
+
+
+def check_record(columns: Sequence[str], nm: dict[str, dict[str, str]],
+                 variables: dict[str, Iterable[str]], files: dict[str, str | Path]) -> None:
+    """UnknownName for a recorded column whose FMU lacks the variable: the column, the
+    FMU's file, the closest names (as the columns would name them, through the name map)."""
+    for role, name in parse_record(columns):
+        fname = fmu_name(nm, role, name)
+        have = set(variables[role])
+        if fname not in have:
+            back = {v: k for k, v in nm.get(role, {}).items()}
+            names = [f"{role}.{back.get(v, v)}" for v in have]
+            raise UnknownName(f"record: column '{role}.{name}': the {role} FMU {files[role]} has "
+                              f"no variable named '{fname}'"
+                              f"{did_you_mean(f'{role}.{name}', names)}")
+
+
+def check_scenario(fmus: dict[str, str | Path], scenario: str, law: int, step_size: float,
+                   stop_time: float, name_map: dict[str, dict[str, str]] | None = None,
+                   e_max: float | None = None, record: Sequence[str] | None = None,
+                   interface: str = "cs", extra: dict[str, dict[str, float]] | None = None,
+                   descriptions: dict[str, object] | None = None,
+                   name_map_source: str | Path | None = None) -> None:
+    """Everything a run checks before it loads or writes anything: the scenario, both FMU
+    files (read here unless their `descriptions` are given), the name map, the variables
+    the loop and its start values need, the recorded columns, the step against the stop
+    time. UserError in words naming the file, the variable and the value."""
+    if scenario not in SCENARIOS:
+        raise UnknownName(f"scenario = {scenario!r} must be one of {', '.join(SCENARIOS)}"
+                          f"{did_you_mean(scenario, SCENARIOS)}")
+    steps = stop_time / step_size
+    if not math.isclose(steps, round(steps), rel_tol=1e-9, abs_tol=1e-9):
+        raise UserError(f"stop time {stop_time:g} s is not a whole number of communication "
+                        f"steps of {step_size:g} s ({steps:.6g} steps)")
+    mds = descriptions or {role: check_fmu(path, role, interface)[0] for role, path in fmus.items()}
+    nm = name_map or {}
+    causality = {role: {v.name: v.causality for v in md.modelVariables}
+                 for role, md in mds.items()}
+    for role, mapping in nm.items():
+        contract_names = [v.name for v in VARIABLES[role]]
+        for key in mapping:
+            if key not in contract_names:
+                where = f"name map {name_map_source}" if name_map_source else "the name map"
+                raise UnknownName(f"{where}: {role} '{key}' is not a name of the {role}'s "
+                                  f"contract{did_you_mean(key, contract_names)}")
+    check_name_map(nm, {role: set(c) for role, c in causality.items()}, fmus, name_map_source)
+    values = start_values(scenario, law, e_max, extra)
+    starts = {role: [fmu_name(nm, role, k) for k in vals] for role, vals in values.items()}
+    check_roles(loop_needs(loop_connections(nm), starts), causality, fmus)
+    if record is not None:
+        check_record(record, nm, causality, fmus)
 
 
 def run_scenario(
@@ -93,11 +169,15 @@ def run_scenario(
     well stay loaded for the next run. `interface` ("cs" or "me"): what an FMU that offers
     both co-simulation and Model Exchange is run as (the master integrates it for "me").
     """
-    if scenario not in SCENARIOS:
-        raise ValueError(f"scenario = {scenario!r} must be one of {sorted(SCENARIOS)}")
+    source = None if isinstance(name_map, dict) else name_map
     nm = name_map if isinstance(name_map, dict) else load_name_map(name_map)
+    fmus = {PLANT: plant_fmu, CONTROLLER: controller_fmu}
+    if scenario not in SCENARIOS:
+        check_scenario(fmus, scenario, law, step_size, stop_time)  # words, with the nearest
     opener = cache.loaded if cache is not None else loaded
-    with opener({PLANT: plant_fmu, CONTROLLER: controller_fmu}, echo, interface) as slaves:
+    with opener(fmus, echo, interface) as slaves:
+        check_scenario(fmus, scenario, law, step_size, stop_time, nm, e_max, record, interface,
+                       extra_start_values, {role: s.md for role, s in slaves.items()}, source)
         master = Master(slaves, loop_connections(nm), step_size, 0.0, stop_time, scheme)
         columns = list(record) if record is not None else \
             default_record(nm, {role: set(s.vars) for role, s in slaves.items()})
@@ -116,6 +196,8 @@ def run_scenario(
                      if (unit := getattr(slaves[role].vars.get(fname), "unit", None)))
         recorder = Recorder(columns, csv, npy, memory_bytes=memory_bytes, chunk_rows=chunk_rows,
                             observers=observers, warn_bytes=warn_bytes, units=units)
+        if echo is not None and (past_end := past_cubic_end(scenario, stop_time)):
+            echo(past_end)
         result = master.run(chosen, recorder, values, output_interval, progress)
         if cache is not None and result.status == "ok":
             cache.keep(slaves, interface)

@@ -1,0 +1,43 @@
+"""The words of a mistake a user can make: `UserError` carries a sentence that names the
+file, the variable and the value, and `closest` the valid names nearest a misspelt one.
+
+Raised where the file and the variable are known (loading an FMU, reading a name map,
+looking a variable up, checking a run's arguments); the command line prints the sentence
+alone, after `cosim: `, and exits with 2.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+
+class UserError(ValueError):
+    """A mistake in what the user gave (a file, a name, a value), in words."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+class UnknownName(UserError, KeyError):
+    """A variable (or column, or key) that is not there; also a KeyError for the callers
+    that look names up, without KeyError's quotes around the words."""
+
+
+def closest(name: str, candidates: Iterable[str], n: int = 3) -> list[str]:
+    """The valid names nearest `name` (difflib's ratio of at least 0.6), best first; the
+    names that differ only by case come first."""
+    pool = sorted(set(candidates))
+    same_case = [c for c in pool if c.lower() == name.lower() and c != name]
+    near = difflib.get_close_matches(name, pool, n=n, cutoff=0.6)
+    return [*same_case, *(c for c in near if c not in same_case)][:n]
+
+
+def did_you_mean(name: str, candidates: Iterable[str]) -> str:
+    """' (did you mean 'theta1'?)' or '' when no valid name is near."""
+    near = closest(name, candidates)
+    if not near:
+        return ""
+    words = [repr(c) for c in near]
+    listed = words[0] if len(words) == 1 else f"{', '.join(words[:-1])} or {words[-1]}"
+    return f" (did you mean {listed}?)"
