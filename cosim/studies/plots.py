@@ -80,9 +80,11 @@ PANELS = (
 
 def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
              max_points: int = MAX_POINTS, references: Sequence[tuple[str, object]] = (),
-             e_max: float | None = None, dpi: int = 150) -> Path:
+             e_max: float | None = None, dpi: int = 150, subtitle: str = "") -> Path:
     """Four stacked panels over time from rows (a structured array) or a .npy file, in the
     format of path's suffix (png, pdf, svg); columns the run did not record are left out.
+    `subtitle`, a second line under the title: what the run changed from the FMUs' defaults
+    (cosim.studies.params.RunParameters.subtitle).
 
     references: (label, trajectory with time, theta1 and E) drawn over the co-simulation
     (the monolithic runs). The held voltage is drawn as steps; when the voltage limit
@@ -113,15 +115,27 @@ def plot_run(source: np.ndarray | str | Path, title: str, path: str | Path,
         ax.grid(True, alpha=0.3)
     if limited > 0.0:
         title += f"; voltage limited at +-{e_max:g} V for {limited:.2f} s"
-    axes[0].set_title(title, fontsize=10)
+    if subtitle:
+        title += "\n" + _wrapped(subtitle)
+    axes[0].set_title(title, fontsize=10 if not subtitle else 9)
     axes[-1].set_xlabel("time [s]")
     # fixed margins (tight_layout measures every text once more: a third of the drawing)
-    fig.subplots_adjust(left=0.12, right=0.97, top=0.96, bottom=0.055, hspace=0.12)
+    top = 0.96 - 0.014 * title.count("\n")
+    fig.subplots_adjust(left=0.12, right=0.97, top=top, bottom=0.055, hspace=0.12)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def _wrapped(text: str, width: int = 100) -> str:
+    """Text broken into lines of at most about width characters (a 9-point line across
+    the 8-inch figure), at most three of them."""
+    import textwrap
+
+    lines = textwrap.wrap(text, width)
+    return "\n".join(lines[:3]) + (" ..." if len(lines) > 3 else "")
 
 
 def _curves(source: np.ndarray | str | Path, max_points: int
