@@ -96,4 +96,4 @@ def test_cosim_run_ssp_equals_the_direct_run(fmus, ssp, tmp_path, capsys):
     with open(tmp_path / "FingerLoop.csv") as f:
         rows = list(csv.DictReader(f))
     direct = run_scenario(fmus["plant"], fmus["controller"], "cubic", 2, echo=None)
-    assert [float(r["plant.theta1"]) for r in rows] == direct.result.recorder.column("plant.theta1")
+    assert [float(r["plant.theta1 [rad]"]) for r in rows] == direct.result.recorder.column("plant.theta1")

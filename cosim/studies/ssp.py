@@ -33,6 +33,7 @@ from cosim.master.slaves import loaded
 from fmu_src.model import REFERENCE_STEP, ReferenceSettings
 
 from .metrics import Metrics, Tracker
+from .scenarios import default_record
 from .wiring import LOOP
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -169,10 +170,20 @@ def _boolean(text: str) -> bool:
     raise ValueError(f"Boolean value {text!r} must be true, false, 1 or 0")
 
 
+def _columns(slaves: dict) -> list[str]:
+    """What a package's run records: for the loop's two components, `cosim run`'s columns
+    (the contract's outputs and the plant's E); else every output of every component."""
+    if set(slaves) == {PLANT, CONTROLLER}:
+        return default_record({}, {role: set(s.vars) for role, s in slaves.items()})
+    return [f"{n}.{v.name}" for n, s in slaves.items() for v in s.md.modelVariables
+            if v.causality == "output"]
+
+
 def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float | None = None,
             stop_time: float | None = None, echo=print) -> tuple[RunResult, Metrics | None]:
     """Run a system from an SSP package with our master (dependency-ordered), by the
-    package's DefaultExperiment unless step_size or stop_time are given."""
+    package's DefaultExperiment unless step_size or stop_time are given; with out_dir, the
+    rows go to out_dir/<package stem>.csv and .npy, with units, as `cosim run`'s do."""
     from fmpy.ssp.ssd import read_ssd
 
     ssd = read_ssd(str(ssp))
@@ -189,9 +200,8 @@ def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float | None = No
             conns = [Connection(c.startElement, c.startConnector, c.endElement, c.endConnector)
                      for c in system.connections]
             master = Master(slaves, conns, step_size, 0.0, stop)
-            record = {name: [v.name for v in s.md.modelVariables if v.causality == "output"]
-                      for name, s in slaves.items()}
-            columns = [f"{n}.{v}" for n, vs in record.items() for v in vs]
+            columns = _columns(slaves)
+            record = [tuple(c.split(".", 1)) for c in columns]
             tracker = None
             if {"plant.theta1", "controller.theta1_d", "controller.E"} <= set(columns):
                 ctrl = values.get(CONTROLLER, {})
@@ -201,8 +211,13 @@ def run_ssp(ssp: Path, out_dir: Path | None = None, step_size: float | None = No
                     step = (float(ctrl.get("step_time", default.step_time)),
                             float(ctrl.get("step_amplitude", default.step_amplitude)))
                 tracker = Tracker("plant.theta1", "controller.theta1_d", "controller.E", step)
-            csv = Path(out_dir) / f"{Path(ssp).stem}.csv" if out_dir is not None else None
-            recorder = Recorder(columns, csv, observers=[tracker] if tracker else [])
+            stem = Path(out_dir) / Path(ssp).stem if out_dir is not None else None
+            units = {"time": "s"}
+            units.update((c, unit) for c, (name, v) in zip(columns, record)
+                         if (unit := getattr(slaves[name].vars.get(v), "unit", None)))
+            recorder = Recorder(columns, stem and stem.with_suffix(".csv"),
+                                stem and stem.with_suffix(".npy"),
+                                observers=[tracker] if tracker else [], units=units)
             result = master.run(record, recorder, values)
     rec = result.recorder
     metrics = tracker.result(rec.chunks) if tracker is not None and len(rec) else None
