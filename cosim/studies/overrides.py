@@ -22,6 +22,7 @@ import math
 from pathlib import Path
 
 from cosim.master.connections import CONTROLLER, PLANT, fmu_name
+from cosim.master.errors import UserError
 from fmu_src import contract
 
 from .params import KINDS, FmuInfo, read_fmu
@@ -32,7 +33,7 @@ CONTRACT = {role: {v.name: v for v in variables} for role, variables in VARIABLE
 FORM = "expected ROLE.NAME=VALUE or NAME=VALUE, e.g. plant.m1=0.06 or m1=0.06 (both FMUs)"
 
 
-class SettingError(ValueError):
+class SettingError(UserError):
     """A --set that names no variable, has the wrong type or breaks a bound."""
 
 
@@ -165,7 +166,7 @@ def check_sets(items: list[str] | None, fmus: dict[str, str | Path],
     name_map = name_map or {}
     out: dict[str, dict[str, float | int | bool]] = {role: {} for role in fmus}
     parsed = parse_sets(items)
-    infos = {role: read_fmu(path) for role, path in fmus.items()} if parsed else {}
+    infos = {role: read_fmu(path, role) for role, path in fmus.items()} if parsed else {}
     for role, name, text, item in parsed:
         for target in [role] if role is not None else _owners(name, item, infos, name_map):
             out[target][name] = _checked(target, name, text, item, infos[target], name_map)

@@ -20,9 +20,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from fmpy import read_model_description
-
 from cosim.master.connections import CONTROLLER, PLANT, fmu_name
+from cosim.master.fmu_files import read_description
 from fmu_src import contract
 
 # FMI 2.0 and 3.0 type names -> the kind a value is read as
@@ -62,17 +61,11 @@ class FmuInfo:
         return typed_start(v.type, v.start)
 
 
-def read_fmu(path: str | Path) -> FmuInfo:
-    """The modelDescription of the FMU at path, as FmuInfo; ValueError naming the file when
-    it cannot be read as an FMU."""
+def read_fmu(path: str | Path, role: str | None = None) -> FmuInfo:
+    """The modelDescription of the FMU at path, as FmuInfo; UserError naming the file (and
+    the role it was given for) when it is missing or cannot be read as an FMU."""
     path = Path(path)
-    try:
-        md = read_model_description(str(path))
-    except FileNotFoundError:
-        raise FileNotFoundError(f"FMU not found: {path}") from None
-    except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exception, zip and XML errors
-        raise ValueError(f"{path}: not an FMU whose modelDescription.xml can be read "
-                         f"({exc})") from None
+    md = read_description(path, role)
     units = {u.name: {d.name: (float(d.factor), float(d.offset)) for d in u.displayUnits}
              for u in md.unitDefinitions}
     return FmuInfo(path, {v.name: v for v in md.modelVariables}, units,
@@ -121,7 +114,7 @@ class Parameter:
 def fmu_parameters(role: str, path: str | Path) -> list[Parameter]:
     """Every parameter of the FMU at path, in its order, with the contract's rule and
     source when it is one of this project's FMUs (of either role), else source "FMU"."""
-    info = read_fmu(path)
+    info = read_fmu(path, role)
     declared = {v.name: v for v in _VARIABLES.get(info.contract_role, ())}
     out = []
     for name in info.parameters():
@@ -262,7 +255,7 @@ def run_parameters(fmus: dict[str, str | Path], values: dict[str, dict[str, obje
     """The start values a run gives the FMUs ({role: {contract name: value}}, as --set
     gives them) against the FMUs' defaults, and the shared parameters whose values differ."""
     name_map = name_map or {}
-    infos = {role: read_fmu(path) for role, path in fmus.items()}
+    infos = {role: read_fmu(path, role) for role, path in fmus.items()}
     changes = []
     for role, info in infos.items():
         for name, value in values.get(role, {}).items():
