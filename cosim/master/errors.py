@@ -29,7 +29,14 @@ def closest(name: str, candidates: Iterable[str], n: int = 3) -> list[str]:
     names that differ only by case come first."""
     pool = sorted(set(candidates))
     same_case = [c for c in pool if c.lower() == name.lower() and c != name]
-    near = difflib.get_close_matches(name, pool, n=n, cutoff=0.6)
+    matcher = difflib.SequenceMatcher(b=name)
+    scored = []
+    for c in pool:
+        matcher.set_seq1(c)
+        if matcher.real_quick_ratio() >= 0.6 and matcher.quick_ratio() >= 0.6 and \
+                (ratio := matcher.ratio()) >= 0.6:
+            scored.append((-ratio, c))  # best first, ties in alphabetical order
+    near = [c for _, c in sorted(scored)]
     return [*same_case, *(c for c in near if c not in same_case)][:n]
 
 

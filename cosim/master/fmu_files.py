@@ -6,6 +6,7 @@ no binary for this platform.
 
 from __future__ import annotations
 
+import re
 import zipfile
 from pathlib import Path
 
@@ -42,8 +43,9 @@ def read_description(filename: str | Path, role: str | None = None) -> ModelDesc
         md = read_model_description(str(path))
     except etree.XMLSyntaxError as exc:
         line, column = exc.position
+        said = re.sub(r", line \d+, column \d+$", "", exc.msg)  # the position is said once
         raise UserError(f"{what}: its modelDescription.xml is not well-formed XML at line "
-                        f"{line}, column {column} ({exc.msg})") from None
+                        f"{line}, column {column} ({said})") from None
     except ValidationError as exc:
         problems = "; ".join(str(p) for p in exc.problems[:3])
         raise UserError(f"{what}: its modelDescription.xml breaks the FMI schema: "
