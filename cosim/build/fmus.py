@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cosim.master.errors import UserError
 from cosim.master.slaves import read_description
 
 from .description import fmi3_name
@@ -27,7 +28,20 @@ def ensure_fmus(plant: Path | None, controller: Path | None, build_dir: Path,
             continue
         path = build_dir / f"{name}.fmu"
         if not is_current(path, name):
+            _make_build_dir(Path(build_dir))
             print(f"building {path} ...")
             build_fmu(name, build_dir)
         out.append(path)
     return out[0], out[1]
+
+
+def _make_build_dir(build_dir: Path) -> None:
+    """The folder the default FMUs are built into; UserError naming it when it is a file or
+    cannot be made."""
+    if build_dir.exists() and not build_dir.is_dir():
+        raise UserError(f"the build folder {build_dir} (--build-dir) is a file, not a folder")
+    try:
+        build_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"the build folder {build_dir} (--build-dir) cannot be made "
+                        f"({exc.strerror})") from None
