@@ -106,6 +106,31 @@ def check_record(columns: Sequence[str], nm: dict[str, dict[str, str]],
                               f"{did_you_mean(f'{role}.{name}', names)}")
 
 
+def check_arguments(scenario: str, law: int, step_size: float, stop_time: float,
+                    name_map: dict[str, dict[str, str]] | None = None,
+                    e_max: float | None = None, record: Sequence[str] | None = None) -> None:
+    """The checks of a run's arguments that need no FMU: the scenario, the law, the step and
+    stop time, the voltage limit, the name map's roles, a record that names no column."""
+    if scenario not in SCENARIOS:
+        raise UnknownName(f"scenario = {scenario!r} must be one of {', '.join(SCENARIOS)}"
+                          f"{did_you_mean(scenario, SCENARIOS)}")
+    if law not in {int(code) for code in model.Law}:
+        raise UserError(f"law = {law!r} must be one of {model.describe_codes(model.Law)}")
+    for what, value in (("step size", step_size), ("stop time", stop_time), ("E_max", e_max)):
+        if value is not None and not (value > 0 and math.isfinite(value)):
+            raise UserError(f"{what} = {value!r} must be > 0")
+    steps = stop_time / step_size
+    if not math.isclose(steps, round(steps), rel_tol=1e-9, abs_tol=1e-9):
+        raise UserError(f"stop time {stop_time:g} s is not a whole number of communication "
+                        f"steps of {step_size:g} s ({steps:.6g} steps)")
+    for role in name_map or {}:
+        if role not in (PLANT, CONTROLLER):
+            raise UnknownName(f"the name map's key {role!r} must be 'plant' or 'controller'"
+                              f"{did_you_mean(role, (PLANT, CONTROLLER))}")
+    if record is not None and not list(record):
+        raise UserError("record names no column (give None for the default ones)")
+
+
 def check_scenario(fmus: dict[str, str | Path], scenario: str, law: int, step_size: float,
                    stop_time: float, name_map: dict[str, dict[str, str]] | None = None,
                    e_max: float | None = None, record: Sequence[str] | None = None,
@@ -116,13 +141,7 @@ def check_scenario(fmus: dict[str, str | Path], scenario: str, law: int, step_si
     files (read here unless their `descriptions` are given), the name map, the variables
     the loop and its start values need, the recorded columns, the step against the stop
     time. UserError in words naming the file, the variable and the value."""
-    if scenario not in SCENARIOS:
-        raise UnknownName(f"scenario = {scenario!r} must be one of {', '.join(SCENARIOS)}"
-                          f"{did_you_mean(scenario, SCENARIOS)}")
-    steps = stop_time / step_size
-    if not math.isclose(steps, round(steps), rel_tol=1e-9, abs_tol=1e-9):
-        raise UserError(f"stop time {stop_time:g} s is not a whole number of communication "
-                        f"steps of {step_size:g} s ({steps:.6g} steps)")
+    check_arguments(scenario, law, step_size, stop_time, name_map, e_max, record)
     mds = descriptions or {role: check_fmu(path, role, interface)[0] for role, path in fmus.items()}
     nm = name_map or {}
     causality = {role: {v.name: v.causality for v in md.modelVariables}
@@ -172,8 +191,7 @@ def run_scenario(
     source = None if isinstance(name_map, dict) else name_map
     nm = name_map if isinstance(name_map, dict) else load_name_map(name_map)
     fmus = {PLANT: plant_fmu, CONTROLLER: controller_fmu}
-    if scenario not in SCENARIOS:
-        check_scenario(fmus, scenario, law, step_size, stop_time)  # words, with the nearest
+    check_arguments(scenario, law, step_size, stop_time, nm, e_max, record)  # before loading
     opener = cache.loaded if cache is not None else loaded
     with opener(fmus, echo, interface) as slaves:
         check_scenario(fmus, scenario, law, step_size, stop_time, nm, e_max, record, interface,
