@@ -1,4 +1,4 @@
-"""The smaller `cosim` subcommands: `cross-check`, `bench`, `doctor`."""
+"""The smaller `cosim` subcommands: `cross-check`, `bench`, `doctor`, `build`."""
 
 from __future__ import annotations
 
@@ -75,6 +75,24 @@ def add_bench(sub) -> None:
     bench.add_argument("--profile", action="store_true",
                        help="also profile one run of (a) and print where a step goes")
     bench.set_defaults(func=cmd_bench)
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    """`cosim build`: every FMU into --out, as `python build_fmu.py` does."""
+    from cosim.build.everything import build_everything
+
+    build_everything(args.out, args.fmi, not args.no_native)
+    return 0
+
+
+def add_build(sub) -> None:
+    """`cosim build`'s options (those of `python build_fmu.py`)."""
+    from cosim.build.everything import add_arguments
+
+    build = add_command(sub, "build", help="build the eight FMUs (the native ones where a C "
+                        "compiler is on PATH), as python build_fmu.py does")
+    add_arguments(build)
+    build.set_defaults(func=cmd_build)
 
 
 def add_doctor(sub) -> None:
