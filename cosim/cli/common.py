@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from pathlib import Path
 
 from cosim.master.connections import CONTROLLER, fmu_name
+from cosim.master.errors import UserError
 from cosim.studies.scenarios import UNLIMITED_VOLTAGE
 from fmu_src import model
 
@@ -36,6 +38,19 @@ def fmu_sets(args: argparse.Namespace, plant: Path, controller: Path,
     return sets
 
 
+def make_out(path: Path) -> None:
+    """Make the --out folder, once every other check has passed; UserError naming it when
+    it is a file or cannot be made or written to."""
+    if path.exists() and not path.is_dir():
+        raise UserError(f"--out {path} is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {path}: the folder cannot be made ({exc.strerror})") from None
+    if not os.access(path, os.W_OK):
+        raise UserError(f"--out {path}: the folder cannot be written to (permission denied)")
+
+
 def check_e_max(e_max: float | None) -> None:
     if e_max is not None and not (e_max > 0 and math.isfinite(e_max)):
         raise ValueError(f"--e-max = {e_max!r} must be > 0")
@@ -59,9 +74,14 @@ def fmu_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD,
                    help="where default FMUs are built if missing or out of date, and the "
                    "monolithic references are cached")
-    p.add_argument("--set", action="append", metavar="ROLE.NAME=VALUE",
-                   help="a start value, e.g. plant.m1=0.06 or controller.lambda=5 (repeatable; "
-                   "checked against the FMU's modelDescription before anything runs)")
+    p.add_argument("--set", action="append", metavar="[ROLE.]NAME=VALUE",
+                   help="a start value (repeatable, in order): m1=0.06 sets every FMU with that "
+                   "parameter, the plant and the controller's model of it alike; plant.m1=0.06 "
+                   "or controller.lambda=5 one FMU (a model mismatch for a plant parameter). "
+                   "A Real may carry a unit: step_amplitude=30deg, omega1_start=90deg/s (deg, "
+                   "deg/s, deg/s2, deg/s3 for rad, rad/s, ...), or a display unit of the FMU "
+                   "(60g); without one, the FMU's unit (rad for angles). Checked against the "
+                   "FMUs' modelDescriptions before anything runs; `cosim params` lists the names")
     p.add_argument("--fmi", choices=["2", "3"], default="2",
                    help="FMI version of the default FMUs: 2 (FingerPlant.fmu, ...) or 3 "
                         "(FingerPlant3.fmu, ...); given FMUs may be of either version")

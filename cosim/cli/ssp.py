@@ -9,8 +9,18 @@ import sys
 from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
-from cosim.cli.common import LAW_HELP, LAWS, add_command, check_e_max, e_max_for, fmu_arguments, fmu_sets
+from cosim.cli.common import (
+    LAW_HELP,
+    LAWS,
+    add_command,
+    check_e_max,
+    e_max_for,
+    fmu_arguments,
+    fmu_sets,
+    make_out,
+)
 from cosim.cli.table import format_table
+from cosim.master.errors import UserError
 from cosim.master.interrupt import EXIT_INTERRUPTED
 from cosim.studies.scenarios import SCENARIOS
 from fmu_src.contract import DEFAULT_LAW
@@ -33,10 +43,12 @@ def run_ssp_package(args: argparse.Namespace) -> int:
                          f"{', '.join(given)} cannot be given with it (export the package again "
                          "with cosim export-ssp to change them)")
     out = Path(args.out)
+    check_package(args.ssp)
     start, stop, step = package_experiment(args.ssp)
+    make_out(out)
     result, metrics = run_ssp(args.ssp, out)
     name = f"{Path(args.ssp).name}: cosim gauss-seidel {step:g}s to {stop:g}s"
-    print(f"wrote {out / (Path(args.ssp).stem + '.csv')} ({len(result.recorder)} rows)")
+    _write_figure(args, result, name, out)
     print()
     print(format_table([(name, result.status, metrics, result.wall_time)]))
     if result.status == "interrupted":
@@ -47,6 +59,50 @@ def run_ssp_package(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     return 0
+
+
+def _write_figure(args: argparse.Namespace, result, name: str, out: Path) -> None:
+    """The run's figure beside its CSV and `.npy`, as `cosim run` draws it (the package's
+    E_max for the voltage limit), and the line that names the three files."""
+    from cosim.studies.plots import plot_run
+    from cosim.studies.ssp import package_parameters
+
+    stem = out / Path(args.ssp).stem
+    rows = len(result.recorder)
+    if not rows:
+        print(f"wrote {stem.with_suffix('.csv')} and {stem.with_suffix('.npy')} (no rows)")
+        return
+    e_max = package_parameters(args.ssp).get("controller", {}).get("E_max")
+    figure = plot_run(stem.with_suffix(".npy"), f"{name} ({result.status})",
+                      stem.with_suffix(f".{args.format}"), e_max=e_max)
+    print(f"wrote {stem.with_suffix('.csv')}, {stem.with_suffix('.npy')} ({rows} rows) and {figure}")
+
+
+def check_package(path: Path) -> None:
+    """UserError naming the --ssp file when it is missing or not an SSP package."""
+    import zipfile
+    from xml.etree import ElementTree
+
+    what = f"--ssp {path}"
+    if not path.is_file():
+        raise UserError(f"{what} " + ("is a folder, not an SSP package file" if path.is_dir()
+                                      else "does not exist"))
+    if not zipfile.is_zipfile(path):
+        raise UserError(f"{what} is not an SSP package: it is not a zip file (an SSP package is "
+                        "a zip file holding a SystemStructure.ssd)")
+    with zipfile.ZipFile(path) as z:
+        names = z.namelist()
+        if "SystemStructure.ssd" not in names:
+            fmu = " (it is an FMU: give it as --plant or --controller)" \
+                if "modelDescription.xml" in names else ""
+            raise UserError(f"{what} is a zip file but not an SSP package: it holds no "
+                            f"SystemStructure.ssd{fmu}")
+        try:
+            ElementTree.fromstring(z.read("SystemStructure.ssd"))
+        except ElementTree.ParseError as exc:
+            line, column = exc.position
+            raise UserError(f"{what}: its SystemStructure.ssd is not well-formed XML at line "
+                            f"{line}, column {column}") from None
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
@@ -63,6 +119,10 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     sets = fmu_sets(args, plant, controller)
     values = merge(start_values(args.scenario, args.law, e_max_for(args.law, args.e_max)), sets)
+    if Path(args.out).is_dir():
+        raise UserError(f"--out {args.out} is a folder: export-ssp writes one package file "
+                        f"(e.g. --out {Path(args.out) / 'FingerLoop.ssp'})")
+    make_out(Path(args.out).parent)
     path = export_ssp(plant, controller, args.out, values, args.step_size, args.stop_time)
     print(f"wrote {path}")
     return 0
@@ -72,11 +132,14 @@ def add_export_ssp(sub) -> None:
     """`cosim export-ssp`'s options."""
     ssp = add_command(sub, "export-ssp", help="write the loop as an SSP 1.0 package")
     fmu_arguments(ssp)
-    ssp.add_argument("--scenario", choices=list(SCENARIOS), default="cubic")
+    ssp.add_argument("--scenario", choices=list(SCENARIOS), default="cubic",
+                     help="the scenario whose reference and start values the package binds")
     ssp.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
     ssp.add_argument("--e-max", type=float,
-                     help="controller voltage limit E_max [V] (law 1: none unless given)")
+                     help="controller voltage limit E_max [V] (default: the FMU's, 24 V; law 1: "
+                     "none unless given)")
     ssp.add_argument("--step-size", type=float, default=0.01, help="fixed communication step [s]")
     ssp.add_argument("--stop-time", type=float, default=10.0, help="stop time [s]")
-    ssp.add_argument("--out", type=Path, default=Path("results/FingerLoop.ssp"))
+    ssp.add_argument("--out", type=Path, default=Path("results/FingerLoop.ssp"),
+                     help="the SSP package file to write (its folder is made if missing)")
     ssp.set_defaults(func=cmd_export_ssp)
