@@ -8,9 +8,10 @@ import argparse
 import math
 import sys
 
-from cosim.cli import run, ssp, sweep, tools
+from cosim.cli import bigrun, params, run, ssp, sweep, tools
 from cosim.cli.common import Help
 from cosim.cli.table import format_table
+from cosim.master.errors import UserError
 from cosim.master.interrupt import deferred_sigint
 
 __all__ = ["build_parser", "format_table", "main"]
@@ -36,14 +37,28 @@ def build_parser() -> argparse.ArgumentParser:
     tools.add_cross_check(sub)
     tools.add_bench(sub)
     sweep.add(sub)
+    params.add(sub)
     tools.add_doctor(sub)
+    tools.add_build(sub)
     return parser
 
 
+RUN_NOTICE = ("cosim: interrupted (Ctrl-C): stopping at the next step; the table, the rows "
+              "reached and the figure follow (Ctrl-C again quits at once)")
+RUN_AGAIN = ("cosim: interrupted again (Ctrl-C): quit at once; the rows written so far are on "
+             "disk, no table and no further figure")
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the `cosim` console command; returns the exit status."""
+    """Entry point of the `cosim` console command; returns the exit status. `cosim run`:
+    the first Ctrl-C stops at the next step (co-simulation or reference) with one line of
+    words, a second quits at once (exit 130, no traceback); a run that would record more
+    than recording.REFUSE_BYTES asks first (bigrun)."""
     args = build_parser().parse_args(argv)
-    with deferred_sigint():
+    if args.command != "run":
+        with deferred_sigint():
+            return _main(args)
+    with deferred_sigint(RUN_NOTICE, RUN_AGAIN), bigrun.guarded(args):
         return _main(args)
 
 
@@ -61,9 +76,14 @@ def _main(args: argparse.Namespace) -> int:
                 return 2
     try:
         return args.func(args)
-    except (FileNotFoundError, KeyError, ValueError) as exc:
+    except UserError as exc:  # the words of a mistake, raised where file and value are known
         print(f"cosim: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # noqa: BLE001 - fmpy reports a failed load as plain Exception
-        print(f"cosim: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 2
+    except (KeyError, ValueError) as exc:  # the commands' own checks, also in words
+        print(f"cosim: {exc.args[0] if exc.args else exc}", file=sys.stderr)
+    except OSError as exc:  # a file the command reads or writes
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"cosim: {where}{exc.strerror or exc}", file=sys.stderr)
+    except Exception as exc:  # noqa: BLE001 - no check foresaw it: words, not a traceback
+        print(f"cosim: the command stopped on a problem no check foresaw: {exc}",
+              file=sys.stderr)
+    return 2

@@ -9,26 +9,45 @@ import time
 from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
-from cosim.cli.common import LAW_HELP, LAWS, add_command, check_e_max, e_max_for, fmu_arguments, fmu_sets
+from cosim.cli.common import (
+    LAW_HELP,
+    LAWS,
+    add_command,
+    check_e_max,
+    e_max_for,
+    fmu_arguments,
+    fmu_sets,
+    make_out,
+)
 from cosim.cli.ssp import run_ssp_package
 from cosim.cli.table import format_table
+from cosim.master.errors import UserError
 from cosim.master.interrupt import EXIT_INTERRUPTED, INTERRUPTED
 from cosim.master.recording import WARN_BYTES, write_csv
 from cosim.studies import monolithic
 from cosim.studies.metrics import Metrics, compute
+from cosim.studies.params import RunParameters, for_run
 from cosim.studies.plots import plot_run
-from cosim.studies.scenarios import SCENARIOS, run_scenario, step_of
+from cosim.studies.scenarios import (
+    PAST_CUBIC_MARK,
+    SCENARIOS,
+    check_scenario,
+    past_cubic_end,
+    run_scenario,
+    step_of,
+)
 from fmu_src import model
 from fmu_src.contract import DEFAULT_LAW
 
 
 def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: float,
                      out: Path, sets: dict[str, dict] | None = None,
-                     cache_dir: Path | None = None
+                     cache_dir: Path | None = None, continuous_e_max: float | None = None
                      ) -> tuple[list[tuple[str, str, Metrics | None, float]], list[tuple[str, object]]]:
     """The two monolithic references of a scenario (ZOH at h with this run's law and limit;
-    continuous with law 1 and the FMU's default limit), with this run's --set values, from
-    the cache when computed before. Rows for the table, and (label, trajectory) to plot."""
+    continuous with law 1 and continuous_e_max, --e-max, else the FMU's default limit), with
+    this run's --set values, from the cache when computed before. Rows for the table, and
+    (label, trajectory) to plot."""
     from cosim.studies.scenarios import start_values
 
     step = step_of(scenario)
@@ -36,16 +55,21 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
     runs = (
         (f"monolithic ZOH {h:g}s, law {law}", law, e_max, "sampled",
          {"step": h, "stop_time": stop}),
-        ("monolithic continuous, law 1", model.LAW_PAPER, model.ControllerGains().E_max,
+        ("monolithic continuous, law 1", model.LAW_PAPER,
+         continuous_e_max if continuous_e_max is not None else model.ControllerGains().E_max,
          "continuous", {"stop_time": stop, "output_step": h}),
     )
     for name, run_law, limit, kind, kwargs in runs:
         values = start_values(scenario, run_law, limit, sets)
         values["controller"]["Ts"] = h
         setup = monolithic.setup_for(values)
+        print(f"{scenario} reference: {name} ...", flush=True)
         wall = time.perf_counter()
-        tr = monolithic.cached(kind, setup, str(cache_dir) if cache_dir else None, **kwargs)
+        tr = monolithic.cached(kind, setup, str(cache_dir) if cache_dir else None,
+                               progress=_progress(stop), **kwargs)
         wall = time.perf_counter() - wall
+        if tr.status == "interrupted":
+            print(f"interrupted: {scenario}: {name}: {tr.message}")
         m = compute(tr.time, tr.theta1, tr.theta1_d, tr.E, step)
         rows.append((f"{scenario}: {name}", tr.status, m, wall))
         trajectories.append((name, tr))
@@ -54,6 +78,15 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
         if INTERRUPTED.is_set():
             break
     return rows, trajectories
+
+
+def _progress(stop_time: float):
+    """progress(t, wall) for a run to stop_time: a line now and then (every 5 s of wall)."""
+    def progress(t: float, wall: float) -> None:
+        print(f"  t = {t:.6g} s of {stop_time:g} s ({100 * t / stop_time:.0f} %), "
+              f"{wall:.0f} s of wall time", flush=True)
+
+    return progress
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -70,22 +103,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     name_map = load_name_map(args.name_map)
     sets = fmu_sets(args, plant, controller, name_map)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     scenarios = list(SCENARIOS) if args.scenario == "all" else [args.scenario]
+    record = _record_columns(args.record)
     e_max = e_max_for(args.law, args.e_max)
+    for scenario in scenarios:  # every check before anything is written
+        check_scenario({"plant": plant, "controller": controller}, scenario, args.law,
+                       args.step_size, args.stop_time, name_map, e_max, record,
+                       args.interface, sets, name_map_source=args.name_map)
+    out = Path(args.out)
+    make_out(out)
+    changed = for_run(plant, controller, sets, name_map, e_max)
     rows = []
     failed = []
-    record = None
-    if args.record is not None:
-        record = [c.strip() for c in args.record.split(",") if c.strip()]
-        if not record:
-            raise ValueError(f"--record {args.record!r} names no variable")
 
-    def progress(t: float, wall: float) -> None:
-        print(f"  t = {t:.6g} s of {args.stop_time:g} s ({100 * t / args.stop_time:.0f} %), "
-              f"{wall:.0f} s of wall time", flush=True)
-
+    progress = _progress(args.stop_time)
     interrupted = False
     for scenario in scenarios:
         run = run_scenario(
@@ -98,29 +129,52 @@ def cmd_run(args: argparse.Namespace) -> int:
         name = f"{scenario}: cosim {args.scheme} {args.step_size:g}s, law {args.law}"
         if args.interface == "me":
             name += ", ME where offered"
-        rows.append((name, res.status, run.metrics, res.wall_time))
-        rows.extend(_references_and_figure(args, run, name, e_max, sets, out))
+        rows.extend(_marked(scenario, args.stop_time, [
+            (name, res.status, run.metrics, res.wall_time),
+            *_references_and_figure(args, run, name, e_max, sets, out, changed)]))
         if res.status == "interrupted" or INTERRUPTED.is_set():
-            interrupted = True
-            print(f"{scenario}: {res.message or 'interrupted'}", file=sys.stderr)
+            interrupted = True  # Ctrl-C's line on stderr was said when it came
+            if res.status == "interrupted":
+                print(f"interrupted: {name}: {res.message}")
             break
         if res.status != "ok":
             failed.append((name, res.message))
     print()
+    print("\n".join(changed.lines()))
     print(format_table(rows))
     for name, message in failed:
         print(f"\nFAILED {name}:\n{message}\nPartial results were kept on disk.", file=sys.stderr)
-    if interrupted:
-        print("\ninterrupted (Ctrl-C): the rows reached are kept on disk", file=sys.stderr)
+    if interrupted or INTERRUPTED.is_set():
+        print(f"\ninterrupted (Ctrl-C): the table shows what was reached; its rows are kept in "
+              f"{out}")
         return EXIT_INTERRUPTED
     return 1 if failed else 0
 
 
+def _marked(scenario: str, stop_time: float, rows: list) -> list:
+    """The rows of a scenario, each name marked when the run went past the cubic's end
+    (run_scenario said so in a line before the run)."""
+    if past_cubic_end(scenario, stop_time) is None:
+        return rows
+    return [(f"{name} {PAST_CUBIC_MARK}", *rest) for name, *rest in rows]
+
+
+def _record_columns(text: str | None) -> list[str] | None:
+    """The --record columns (None: the default ones)."""
+    if text is None:
+        return None
+    record = [c.strip() for c in text.split(",") if c.strip()]
+    if not record:
+        raise UserError(f"--record {text!r} names no variable")
+    return record
+
+
 def _references_and_figure(args: argparse.Namespace, run, name: str, e_max: float | None,
-                           sets: dict[str, dict], out: Path
+                           sets: dict[str, dict], out: Path, changed: RunParameters
                            ) -> list[tuple[str, str, Metrics | None, float]]:
     """After a scenario's run: its monolithic references (unless --no-reference or
-    interrupted) and its figure; the references' rows for the table."""
+    interrupted) and its figure; the references' rows for the table. `changed`: what
+    the run changed from the defaults, written beside its CSV and under the figure's title."""
     res, scenario = run.result, run.scenario
     rec = res.recorder
     rows: list[tuple[str, str, Metrics | None, float]] = []
@@ -129,14 +183,17 @@ def _references_and_figure(args: argparse.Namespace, run, name: str, e_max: floa
         rows, references = _monolithic_rows(
             scenario, args.law,
             e_max if e_max is not None else model.ControllerGains().E_max,
-            args.step_size, args.stop_time, out, sets, args.build_dir / "reference-cache")
+            args.step_size, args.stop_time, out, sets, args.build_dir / "reference-cache",
+            continuous_e_max=args.e_max)
+    sidecar = run.csv and changed.write_sidecar(run.csv, scenario=scenario, law=args.law,
+                                                step_size=args.step_size, stop_time=args.stop_time)
     if len(rec):
         limit = sets["controller"].get("E_max", e_max if e_max is not None
                                        else model.ControllerGains().E_max)
         figure = plot_run(run.npy, f"{name} ({res.status})",
                           out / f"{scenario}_law{args.law}.{args.format}",
-                          references=references, e_max=limit)
-        print(f"wrote {run.csv}, {run.npy} ({len(rec)} rows) and {figure}")
+                          references=references, e_max=limit, subtitle=changed.subtitle())
+        print(f"wrote {run.csv}, {run.npy} ({len(rec)} rows), {sidecar} and {figure}")
     if run.metrics is None and len(rec):
         print(f"{scenario}: no metrics (they need plant.theta1 and plant.E recorded)")
     return rows
@@ -158,7 +215,8 @@ def add(sub) -> None:
     run.add_argument("--name-map", type=Path, help="JSON name map for FMUs named otherwise")
     run.add_argument("--e-max", type=float,
                      help="controller voltage limit E_max [V] (default: the FMU's, 24 V; law 1: "
-                     "none)")
+                     "none); both monolithic references run with it too (the continuous "
+                     "law-1 one keeps 24 V without it)")
     run.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], default="gauss-seidel",
                      help="coupling: in the order the declared dependencies allow, or all at once")
     run.add_argument("--interface", choices=["cs", "me"], default="cs",
@@ -173,6 +231,10 @@ def add(sub) -> None:
                      "plant.theta1,plant.E,controller.law (default: the contract's outputs)")
     run.add_argument("--output-interval", type=int, default=1, metavar="N",
                      help="record every N-th communication step (and the last)")
+    run.add_argument("--yes", action="store_true",
+                     help="start a run whose CSV and .npy would pass 1 GB without asking "
+                     "(without it such a run asks when standard input is a terminal, and is "
+                     "refused otherwise)")
     run.add_argument("--format", choices=["png", "pdf", "svg"], default="png",
                      help="format of the figures")
     run.set_defaults(func=cmd_run)

@@ -23,6 +23,10 @@ in `memory_bytes` are also kept in memory (`data` is then an ordinary array); lo
 ones are handed back as a read-only memory map of the `.npy` file (a temporary one,
 unlinked once mapped, when no path was given), so memory stays flat however long the
 run.
+
+Within `size_guard(limit, decide)` (the command line's big-run rule), a recorder whose
+files would exceed `limit` bytes calls `decide` with its `SizeEstimate` before it opens
+anything; `decide` refuses by raising `RecordingRefused`, and nothing is written.
 """
 
 from __future__ import annotations
@@ -32,6 +36,9 @@ import shutil
 import tempfile
 import time as _time
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from contextvars import ContextVar
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +47,7 @@ CHUNK_ROWS = 4096  # rows buffered before a write
 FLUSH_SECONDS = 1.0  # a partial buffer is written when older than this
 MEMORY_BYTES = 8 * 2**20  # results up to this size are also kept in memory
 WARN_BYTES = 100 * 2**20  # the command line says where results above this size go
+REFUSE_BYTES = 10**9  # 1 GB: the command line asks before a run records more (size_guard)
 READ_ROWS = 65536  # rows per read when a file is read back in chunks
 
 _DTYPE = {"Real": np.float64, "Integer": np.int32, "Boolean": np.bool_}
@@ -78,6 +86,68 @@ def _fmt_bytes(n: float) -> str:
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
         n /= 1000
     raise AssertionError  # not reached
+
+
+# --- the size check before a run -----------------------------------------------------------
+
+@dataclass(frozen=True)
+class SizeEstimate:
+    """What a recorder is about to write: `rows` rows of `columns` columns (time included),
+    `fixed_bytes` of headers plus `row_bytes` per row (the .npy's exactly, the CSV's at most,
+    of the files it has), and those words ('N rows of M columns will write ... to PATH')."""
+
+    rows: int
+    columns: int
+    fixed_bytes: int
+    row_bytes: int
+    text: str
+
+    @property
+    def total(self) -> int:
+        """Bytes of all files at most."""
+        return self.fixed_bytes + self.rows * self.row_bytes
+
+
+class RecordingRefused(ValueError):
+    """A run stopped before it wrote anything, for the size of what it would record."""
+
+
+_GUARD: ContextVar[tuple[int, Callable[[SizeEstimate], None]] | None] = \
+    ContextVar("recording_size_guard", default=None)
+
+
+@contextmanager
+def size_guard(limit: int, decide: Callable[[SizeEstimate], None]) -> Iterator[None]:
+    """Within the block, a recorder about to write more than `limit` bytes first calls
+    decide(estimate), which raises (RecordingRefused) to refuse before any file is opened."""
+    token = _GUARD.set((limit, decide))
+    try:
+        yield
+    finally:
+        _GUARD.reset(token)
+
+
+def fitting_interval(estimate: SizeEstimate, output_interval: int, limit: int) -> int | None:
+    """The smallest output interval whose rows fit in `limit` bytes, for the run that records
+    `estimate.rows` rows at `output_interval` (None if not even two rows fit). A run of n
+    steps at interval N records ceil(n/N) + 1 rows (every N-th point and the last, as the
+    master counts them); n is at most (rows - 1) * output_interval."""
+    room = (limit - estimate.fixed_bytes) // max(estimate.row_bytes, 1)
+    if room < 2:
+        return None
+    steps = (estimate.rows - 1) * output_interval
+    return max(1, -(-steps // (room - 1)))
+
+
+def rows_at(estimate: SizeEstimate, output_interval: int, new_interval: int) -> int:
+    """Rows the run of `estimate` (at output_interval) records at new_interval, at most."""
+    steps = (estimate.rows - 1) * output_interval
+    return -(-steps // new_interval) + 1
+
+
+def fmt_bytes(n: float) -> str:
+    """Bytes in words: '512 B', '12.8 GB'."""
+    return _fmt_bytes(n)
 
 
 # --- the two file formats -----------------------------------------------------------------
@@ -284,15 +354,18 @@ class Recorder:
 
     def _start(self, expected_rows: int) -> None:
         """Where the rows go: the files (a temporary .npy for a long run without one, which
-        comes back as a map), and memory for a short run; the size warning first."""
-        npy_bytes, csv_bytes = expected_sizes(self.dtype, expected_rows)
+        comes back as a map), and memory for a short run; the size check (size_guard) and
+        the size warning first."""
+        guard = _GUARD.get()
+        if guard is not None and (est := self.estimate(expected_rows)) and est.total > guard[0]:
+            guard[1](est)  # raises to refuse: nothing opened yet
         self.in_memory = expected_rows * self.dtype.itemsize <= self.memory_bytes
         if not self.in_memory and self.npy is None:  # long runs come back as a file map
             fd, name = tempfile.mkstemp(prefix="cosim_rows_", suffix=".npy")
             os.close(fd)
             self.npy, self._temporary = Path(name), True
         if self.warn_bytes is not None:
-            self._warn(expected_rows, npy_bytes, csv_bytes)
+            self._warn(expected_rows)
         for path in (self.csv, self.npy):
             if path is not None:
                 path.parent.mkdir(parents=True, exist_ok=True)
@@ -325,23 +398,34 @@ class Recorder:
             parts.append((block, st, idx, fields, kind))
         return parts
 
-    def _warn(self, rows: int, npy_bytes: int, csv_bytes: int) -> None:
-        targets = []
-        if self.npy is not None:
-            targets.append((f"{_fmt_bytes(npy_bytes)} to {self.npy}", self.npy, npy_bytes))
-        if self.csv is not None:
-            targets.append((f"up to {_fmt_bytes(csv_bytes)} to {self.csv}", self.csv, csv_bytes))
-        total = sum(b for _, _, b in targets)
-        if not targets or total <= self.warn_bytes:
+    def estimate(self, rows: int) -> SizeEstimate | None:
+        """What `rows` rows would write to this recorder's files (None: it has none)."""
+        if self.dtype is None:
+            raise RuntimeError("the recorder was not opened: its columns' types are not known")
+        files = [(f, path) for f, path in (("npy", self.npy), ("csv", self.csv)) if path]
+        if not files:
+            return None
+        fixed, one = expected_sizes(self.dtype, 0), expected_sizes(self.dtype, 1)
+        sizes = {"npy": (fixed[0], one[0] - fixed[0]), "csv": (fixed[1], one[1] - fixed[1])}
+        parts = []
+        for f, path in files:
+            size = sizes[f][0] + rows * sizes[f][1]
+            parts.append(f"{_fmt_bytes(size)} to {path}" if f == "npy"
+                         else f"up to {_fmt_bytes(size)} to {path}")
+        return SizeEstimate(rows, len(self.columns), sum(sizes[f][0] for f, _ in files),
+                            sum(sizes[f][1] for f, _ in files),
+                            f"{rows} rows of {len(self.columns)} columns will write "
+                            + " and ".join(parts))
+
+    def _warn(self, rows: int) -> None:
+        est = self.estimate(rows)
+        if est is None or est.total <= self.warn_bytes:
             return
-        text = f"{rows} rows of {len(self.columns)} columns will write " + \
-            " and ".join(t for t, _, _ in targets)
-        where = targets[0][1].parent
+        where = (self.npy or self.csv).parent
         where.mkdir(parents=True, exist_ok=True)
         free = shutil.disk_usage(where).free
-        text += f" ({_fmt_bytes(free)} free there" + \
-            (", not enough)" if total > free else ")")
-        self._say(text)
+        self._say(est.text + f" ({_fmt_bytes(free)} free there"
+                  + (", not enough)" if est.total > free else ")"))
 
     def close(self) -> None:
         """Write the rows still buffered, close the files, and make `data`."""

@@ -8,21 +8,28 @@ Two settings, so co-simulation results can be compared with both:
   hold) over the step, the plant integrated by scipy's DOP853 at tight tolerance (not by
   the FMU's integrator; the electrical mode only limits its step size), so it is an
   independent check of the co-simulation.
-Both use the same equations as the FMUs (fmu_src.model).
+Both use the same equations as the FMUs (fmu_src.model). Both stop between two integrator
+steps when Ctrl-C has set cosim.master.interrupt.INTERRUPTED, and hand back the rows reached
+with status "interrupted" (which `cached` never stores).
 """
 
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import Radau, solve_ivp
 
 from cosim.master.connections import CONTROLLER, PLANT
+from cosim.master.interrupt import INTERRUPTED
 from fmu_src import model
 
 from .wiring import names, unit
+
+PROGRESS_EVERY = 5.0  # s of wall time between two progress reports (as the master's)
 
 
 @dataclass(frozen=True)
@@ -53,6 +60,29 @@ class Trajectory:
     message: str = ""
 
 
+class _Watch:
+    """Between two integrator steps: whether Ctrl-C asked to stop, and progress(t, wall)
+    every PROGRESS_EVERY s of wall time."""
+
+    def __init__(self, progress: Callable[[float, float], None] | None) -> None:
+        self.progress = progress
+        self.start = self.last = time.perf_counter()
+
+    def stop(self, t: float) -> bool:
+        if INTERRUPTED.is_set():
+            return True
+        if self.progress is not None:
+            now = time.perf_counter()
+            if now - self.last >= PROGRESS_EVERY:
+                self.last = now
+                self.progress(t, now - self.start)
+        return False
+
+
+def _interrupted(t: float, stop_time: float) -> str:
+    return f"interrupted at t = {t:.6g} s of {stop_time:.6g} s: the rows up to there are kept"
+
+
 def _initial_state(setup: Setup, plant: model.ReducedModel) -> tuple[float, float, float]:
     th = setup.theta1_start
     tau = plant.equilibrium_torque(th) if setup.start_at_equilibrium else 0.0
@@ -76,34 +106,44 @@ class _Controller:
 
 
 def sampled(setup: Setup, step: float, stop_time: float, theta1_limit: float = math.pi,
-            rtol: float = 1e-11, atol: float = 1e-13) -> Trajectory:
-    """Controller sampled every `step` with zero-order hold; plant by DOP853."""
+            rtol: float = 1e-11, atol: float = 1e-13,
+            progress: Callable[[float, float], None] | None = None) -> Trajectory:
+    """Controller sampled every `step` with zero-order hold; plant by DOP853, one
+    solve_ivp per step (after Ctrl-C, none more: status "interrupted", the rows so far)."""
     plant = model.ReducedModel(setup.plant)
     ctrl = _Controller(setup)
     n = round(stop_time / step)
     x = np.array(_initial_state(setup, plant))
     rows = []
     status, message = "ok", ""
+    watch = _Watch(progress)
     for k in range(n + 1):
         t = k * step
         E, th_d = ctrl(t, tuple(x))
         rows.append((t, *x, th_d, E))
         if k == n:
             break
+        if watch.stop(t):
+            status, message = "interrupted", _interrupted(t, stop_time)
+            break
         sol = solve_ivp(lambda _t, y, E=E: plant.rhs(y, E), (t, t + step), x, method="DOP853",
                         rtol=rtol, atol=atol)
         x = sol.y[:, -1]
         if not (np.all(np.isfinite(x)) and abs(x[0]) <= theta1_limit):
             status = "failed"
-            message = f"plant diverged in the step to t = {t + step:.6g} s: state {x.tolist()}"
+            message = (f"{'joint limit reached' if np.all(np.isfinite(x)) else 'plant diverged'} in "
+                       f"the step to t = {t + step:.6g} s: state {x.tolist()} (theta1_limit = "
+                       f"{theta1_limit!r} rad)")
             break
     a = np.array(rows)
     return Trajectory(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5], status, message)
 
 
 def continuous(setup: Setup, stop_time: float, output_step: float = 0.01,
-               rtol: float = 1e-9, atol: float = 1e-12) -> Trajectory:
-    """Controller inside the integrator (continuous time)."""
+               rtol: float = 1e-9, atol: float = 1e-12,
+               progress: Callable[[float, float], None] | None = None) -> Trajectory:
+    """Controller inside the integrator (continuous time): Radau, step by step (after
+    Ctrl-C, no step more: status "interrupted", the grid points reached)."""
     plant = model.ReducedModel(setup.plant)
     ctrl = _Controller(setup)
 
@@ -113,15 +153,42 @@ def continuous(setup: Setup, stop_time: float, output_step: float = 0.01,
 
     n = round(stop_time / output_step)
     grid = np.array([k * output_step for k in range(n + 1)])
-    sol = solve_ivp(rhs, (0.0, grid[-1]), _initial_state(setup, plant), method="Radau",
-                    t_eval=grid, rtol=rtol, atol=atol)
-    E = np.empty(len(sol.t))
-    th_d = np.empty(len(sol.t))
-    for i, t in enumerate(sol.t):
-        E[i], th_d[i] = ctrl(t, tuple(sol.y[:, i]))
-    status = "ok" if sol.success else "failed"
-    return Trajectory(sol.t, sol.y[0], sol.y[1], sol.y[2], th_d, E, status, sol.message
-                      if not sol.success else "")
+    times, y, status, message = _radau(rhs, grid, _initial_state(setup, plant), rtol, atol,
+                                       _Watch(progress))
+    E = np.empty(len(times))
+    th_d = np.empty(len(times))
+    for i, t in enumerate(times):
+        E[i], th_d[i] = ctrl(t, tuple(y[:, i]))
+    return Trajectory(times, y[0], y[1], y[2], th_d, E, status, message)
+
+
+def _radau(rhs: Callable, grid: np.ndarray, y0: tuple[float, float, float], rtol: float,
+           atol: float, watch: _Watch) -> tuple[np.ndarray, np.ndarray, str, str]:
+    """(times, states, status, message) of solve_ivp(rhs, (0, grid[-1]), y0, "Radau",
+    t_eval=grid) made as solve_ivp makes it (the same steps, each step's dense output at the
+    grid points it covers: the same numbers), looking at Ctrl-C after every step."""
+    solver = Radau(rhs, 0.0, y0, grid[-1], rtol=rtol, atol=atol)
+    times, states = [], []
+    done = 0  # grid points handed back so far
+    status, message = "ok", ""
+    while True:
+        text = solver.step()
+        if solver.status == "failed":
+            status, message = "failed", text or "Radau failed"
+            break
+        reached = int(np.searchsorted(grid, solver.t, side="right"))
+        if reached > done:
+            times.append(grid[done:reached])
+            states.append(solver.dense_output()(grid[done:reached]))
+            done = reached
+        if solver.status == "finished":
+            break
+        if watch.stop(solver.t):
+            status, message = "interrupted", _interrupted(float(grid[done - 1]), float(grid[-1]))
+            break
+    if not times:
+        return np.empty(0), np.empty((len(y0), 0)), status, message
+    return np.hstack(times), np.hstack(states), status, message
 
 
 def setup_for(values: dict[str, dict[str, float | int | bool]]) -> Setup:
@@ -146,15 +213,17 @@ def setup_for(values: dict[str, dict[str, float | int | bool]]) -> Setup:
                  bool(plant_v.get("start_at_equilibrium", True)))
 
 
-def cached(kind: str, setup: Setup, cache_dir: str | None, **kwargs) -> Trajectory:
+def cached(kind: str, setup: Setup, cache_dir: str | None, *,
+           progress: Callable[[float, float], None] | None = None, **kwargs) -> Trajectory:
     """sampled(setup, **kwargs) or continuous(...), from cache_dir when this exact run (the
-    setup, the arguments and the model's and this module's sources) was computed before."""
+    setup, the arguments and the model's and this module's sources) was computed before.
+    An interrupted run is handed back, never stored. progress(t, wall) as the master's."""
     import hashlib
     from pathlib import Path
 
     fn = {"sampled": sampled, "continuous": continuous}[kind]
     if cache_dir is None:
-        return fn(setup, **kwargs)
+        return fn(setup, progress=progress, **kwargs)
     h = hashlib.sha256()
     for module in (model, __import__(__name__, fromlist=["x"])):
         h.update(Path(module.__file__).read_bytes())
@@ -164,7 +233,9 @@ def cached(kind: str, setup: Setup, cache_dir: str | None, **kwargs) -> Trajecto
         with np.load(path) as z:
             return Trajectory(z["time"], z["theta1"], z["omega1"], z["tau_a"], z["theta1_d"],
                               z["E"], str(z["status"]), str(z["message"]))
-    tr = fn(setup, **kwargs)
+    tr = fn(setup, progress=progress, **kwargs)
+    if tr.status == "interrupted":
+        return tr  # partial: a later run computes it whole
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, time=tr.time, theta1=tr.theta1, omega1=tr.omega1, tau_a=tr.tau_a,
