@@ -161,6 +161,36 @@ def test_size_warning_names_size_and_paths(tmp_path):
     assert quiet == []
 
 
+def test_size_guard_asks_only_above_its_limit_and_a_refusal_writes_nothing(tmp_path):
+    """decide() sees the estimate of both files (the sizes expected_sizes gives, and the
+    same words as the warning) only above the limit; raising refuses before any file or
+    folder is made; a recorder outside the guard is not asked."""
+    asked = []
+
+    def refuse(estimate):
+        asked.append(estimate)
+        raise recording.RecordingRefused("too big")
+
+    probe = Recorder(["a.x", "a.n", "a.b"], None, None)
+    _feed(probe, 1)
+    npy, csv = expected_sizes(probe.dtype, 100)
+    where = tmp_path / "new"
+    with recording.size_guard(npy + csv, refuse):
+        _feed(Recorder(["a.x", "a.n", "a.b"], where / "ok.csv", where / "ok.npy"), 100)
+        assert asked == [] and len(np.load(where / "ok.npy")) == 100  # at the limit: no question
+        big = Recorder(["a.x", "a.n", "a.b"], tmp_path / "far" / "b.csv", tmp_path / "far" / "b.npy")
+        with pytest.raises(recording.RecordingRefused, match="too big"):
+            _feed(big, 101)
+    assert not (tmp_path / "far").exists()
+    (est,) = asked
+    big101 = expected_sizes(probe.dtype, 101)
+    assert est.rows == 101 and est.columns == 4 and est.total == sum(big101)
+    assert est.text.startswith("101 rows of 4 columns will write ")
+    assert recording.fmt_bytes(big101[0]) in est.text and str(tmp_path / "far" / "b.csv") in est.text
+    _feed(Recorder(["a.x", "a.n", "a.b"], tmp_path / "after.csv", tmp_path / "after.npy"), 101)
+    assert len(asked) == 1  # the guard ended with its block
+
+
 # --- metrics on the fly --------------------------------------------------------------------
 
 def _compute_by_definition(time, theta, theta_d, voltage, step, band=0.02):
