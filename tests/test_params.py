@@ -307,3 +307,16 @@ def test_a_role_less_mass_is_a_plant_change_the_controller_knows(fmus):
                      set={"plant.m1": 0.06})
     assert apart.metrics.settling_time is None and apart.metrics.final_error_deg > 1.0
     assert [m.name for m in apart.parameters.mismatches] == ["m1"]
+
+
+def test_help_says_names_without_role_and_units(capsys):
+    """`cosim run --help` says what a name without a role does and which units a value may
+    carry; `cosim params --help` what it lists."""
+    for command, words in (("run", ["[ROLE.]NAME=VALUE", "m1=0.06 sets every FMU with that",
+                                    "step_amplitude=30deg", "(rad for angles)"]),
+                           ("params", ["--format {table,csv,json}", "where the default comes"])):
+        with pytest.raises(SystemExit):
+            cli.main([command, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        for w in words:
+            assert w in text, (command, w)
