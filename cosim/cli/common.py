@@ -38,17 +38,30 @@ def fmu_sets(args: argparse.Namespace, plant: Path, controller: Path,
     return sets
 
 
+def check_out(path: Path) -> None:
+    """UserError naming the --out folder when it is a file, lies under a file or cannot be
+    written to; nothing is made (the run makes it when it writes its first file, so that a
+    run that cannot start leaves no empty folder)."""
+    if path.exists() and not path.is_dir():
+        raise UserError(f"--out {path} is a file, not a folder")
+    above = path
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise UserError(f"--out {path}: the folder cannot be made ({above} is a file)")
+    if not os.access(above, os.W_OK):
+        raise UserError(f"--out {path}: the folder cannot be written to ({above}: permission "
+                        "denied)")
+
+
 def make_out(path: Path) -> None:
     """Make the --out folder, once every other check has passed; UserError naming it when
     it is a file or cannot be made or written to."""
-    if path.exists() and not path.is_dir():
-        raise UserError(f"--out {path} is a file, not a folder")
+    check_out(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"--out {path}: the folder cannot be made ({exc.strerror})") from None
-    if not os.access(path, os.W_OK):
-        raise UserError(f"--out {path}: the folder cannot be written to (permission denied)")
 
 
 def check_e_max(e_max: float | None) -> None:

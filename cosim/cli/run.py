@@ -14,10 +14,10 @@ from cosim.cli.common import (
     LAWS,
     add_command,
     check_e_max,
+    check_out,
     e_max_for,
     fmu_arguments,
     fmu_sets,
-    make_out,
 )
 from cosim.cli.ssp import run_ssp_package
 from cosim.cli.table import format_table
@@ -111,7 +111,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                        args.step_size, args.stop_time, name_map, e_max, record,
                        args.interface, sets, name_map_source=args.name_map)
     out = Path(args.out)
-    make_out(out)
+    check_out(out)  # made by the run's first file: none if it cannot start
     changed = for_run(plant, controller, sets, name_map, e_max)
     rows = []
     failed = []

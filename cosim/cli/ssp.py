@@ -14,6 +14,7 @@ from cosim.cli.common import (
     LAWS,
     add_command,
     check_e_max,
+    check_out,
     e_max_for,
     fmu_arguments,
     fmu_sets,
@@ -45,7 +46,7 @@ def run_ssp_package(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_package(args.ssp)
     start, stop, step = package_experiment(args.ssp)
-    make_out(out)
+    check_out(out)  # made by the run's first file: none if it cannot start
     result, metrics = run_ssp(args.ssp, out)
     name = f"{Path(args.ssp).name}: cosim gauss-seidel {step:g}s to {stop:g}s"
     _write_figure(args, result, name, out)
