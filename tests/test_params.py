@@ -197,11 +197,11 @@ def test_a_foreign_fmus_display_units_are_taken(fmus, foreign):
 @pytest.mark.parametrize(("item", "words"), [
     ("mass1=0.06", ["neither the plant FMU (FingerPlant.fmu) nor the controller FMU "
                     "(BacksteppingController.fmu) has a parameter or input named 'mass1'",
-                    "the closest: m1"]),
+                    "(did you mean 'm1'?)"]),
     ("plant.thetaa_start=1", ["the plant FMU (FingerPlant.fmu) has no variable "
-                              "'thetaa_start' to set to 1", "the closest: theta1_start"]),
-    ("controller.lamda=5", ["(BacksteppingController.fmu)", "'lamda'", "the closest: lambda"]),
-    ("plnt.m1=0.06", ["role 'plnt' must be one of plant, controller", "plant.m1"]),
+                              "'thetaa_start' to set to 1", "did you mean 'theta1_start'"]),
+    ("controller.lamda=5", ["(BacksteppingController.fmu)", "'lamda'", "(did you mean 'lambda'?)"]),
+    ("plnt.m1=0.06", ["role 'plnt' must be one of plant, controller", "'plant.m1'"]),
     ("zzzz=1", ["'zzzz'", "`cosim params` lists every parameter"]),
     ("step_amplitude=60dg", ["'60dg' is not a number (Real); units it takes: rad, deg"]),
     ("m1=60deg", ["'60deg' is not a number (Real); units it takes: kg, g"]),
@@ -229,7 +229,7 @@ def test_bad_set_from_the_command_line_exits_2_before_anything_is_written(fmus, 
     out = tmp_path / "out"
     assert cli.main(["run", "--plant", str(fmus["plant"]), "--controller", str(fmus["controller"]),
                      "--out", str(out), "--set", "mass1=0.06"]) == 2
-    assert "the closest: m1" in capsys.readouterr().err
+    assert "(did you mean 'm1'?)" in capsys.readouterr().err
     assert not out.exists()
 
 

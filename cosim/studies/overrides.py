@@ -22,7 +22,7 @@ import math
 from pathlib import Path
 
 from cosim.master.connections import CONTROLLER, PLANT, fmu_name
-from cosim.master.errors import UserError
+from cosim.master.errors import UserError, closest
 from fmu_src import contract
 
 from .params import KINDS, FmuInfo, read_fmu
@@ -53,10 +53,17 @@ def parse_sets(items: list[str] | None) -> list[tuple[str | None, str, str, str]
 
 
 def _closest(name: str, candidates: list[str]) -> str:
-    """'; the closest: m1, m2' (difflib), or a pointer to `cosim params`."""
-    near = difflib.get_close_matches(name, candidates, n=3, cutoff=0.5)
-    hint = "`cosim params` lists every parameter"
-    return f"; the closest: {', '.join(near)} ({hint})" if near else f" ({hint})"
+    """" (did you mean 'm1'?); `cosim params` lists every parameter": the closest names as
+    errors.closest finds them or, for short names, difflib's at a ratio of 0.5 (mass1 and m1
+    are 0.57 apart), and a pointer to the list."""
+    near = closest(name, candidates) or difflib.get_close_matches(
+        name, sorted(set(candidates)), n=3, cutoff=0.5)
+    hint = "; `cosim params` lists every parameter"
+    if not near:
+        return hint
+    words = [f"'{c}'" for c in near]
+    listed = words[0] if len(words) == 1 else f"{', '.join(words[:-1])} or {words[-1]}"
+    return f" (did you mean {listed}?){hint}"
 
 
 def _units(info: FmuInfo, unit: str | None) -> dict[str, tuple[float, float]]:
