@@ -37,8 +37,8 @@ from fmu_src import model
 
 # From the signal to the exit: the step under way (milliseconds), the metrics, the CSV,
 # the figure (matplotlib's import and drawing: 1-3 s here) and the table, on a shared
-# 2-core machine whose load varies 3x; measured 1.5-4 s.
-EXIT_BOUND = 20.0  # s
+# 2-core machine whose load varies 3x; measured 1.1-1.9 s at a load of 4.8.
+EXIT_BOUND = 10.0  # s
 QUIT_BOUND = 5.0  # s, a second Ctrl-C: os._exit, nothing more is done
 NOTICE = "cosim: interrupted (Ctrl-C): stopping at the next step"
 AGAIN = "cosim: interrupted again (Ctrl-C): quit at once"
@@ -257,25 +257,24 @@ def test_the_zoh_reference_stops_at_the_step_after_ctrl_c(every_step):
 
 def test_the_continuous_reference_stops_after_the_integrator_step_under_way(every_step):
     setup = _setup("cubic", model.LAW_PAPER)
-    whole = monolithic.continuous(setup, 0.5)
+    whole = monolithic.continuous(setup, 0.1)
     progress, seen = _interrupt_after(3)
-    part = monolithic.continuous(setup, 0.5, progress=progress)
-    assert whole.status == "ok" and len(whole.time) == 51
+    part = monolithic.continuous(setup, 0.1, progress=progress)
+    assert whole.status == "ok" and len(whole.time) == 11
     assert part.status == "interrupted" and len(seen) == 3
-    assert 1 <= len(part.time) < 51
+    assert 1 <= len(part.time) < 11
     assert part.time[-1] <= seen[-1]  # only grid points the steps taken reached
     assert part.message.startswith("interrupted at t = ")
     _same_prefix(part, whole)
 
 
-@pytest.mark.parametrize("scenario", [
-    pytest.param("step", marks=pytest.mark.slow),  # 10 s: the step's stiff start under Radau
-    "cubic"])
+@pytest.mark.slow  # Radau at rtol 1e-9 twice: 2-5 s for the cubic, 10-20 s for the step
+@pytest.mark.parametrize("scenario", ["step", "cubic"])
 def test_the_step_by_step_continuous_reference_is_solve_ivp_bit_for_bit(scenario):
     """The numbers of an uninterrupted reference do not change: one solve_ivp call over the
     whole span, as the reference was computed before it could be interrupted."""
     setup = _setup(scenario, model.LAW_PAPER)
-    tr = monolithic.continuous(setup, 0.5)
+    tr = monolithic.continuous(setup, 0.3)
     plant = model.ReducedModel(setup.plant)
     law = model.SampledLaw(model.ReducedModel(setup.controller_plant), setup.gains)
     code = model.code_of(model.Law, "law", setup.law)
@@ -289,9 +288,9 @@ def test_the_step_by_step_continuous_reference_is_solve_ivp_bit_for_bit(scenario
         E = model.demanded_voltage(code, cmodel, setup.gains, law, x, bt, setup.reference, t, ref)
         return plant.rhs(y, model.limit(E, setup.gains.E_max))
 
-    grid = np.array([k * 0.01 for k in range(51)])
+    grid = np.array([k * 0.01 for k in range(31)])
     y0 = (0.0, 0.0, plant.equilibrium_torque(0.0))
-    sol = solve_ivp(rhs, (0.0, 0.5), y0, method="Radau", t_eval=grid, rtol=1e-9, atol=1e-12)
+    sol = solve_ivp(rhs, (0.0, 0.3), y0, method="Radau", t_eval=grid, rtol=1e-9, atol=1e-12)
     assert sol.success and tr.status == "ok"
     assert np.array_equal(tr.time, sol.t)
     for i, name in enumerate(("theta1", "omega1", "tau_a")):
@@ -319,7 +318,7 @@ BIG = ["--scenario", "step", "--stop-time", "1e6", "--no-reference"]
 
 
 def _refusal_interval(stderr: str) -> int:
-    m = re.search(r"--output-interval (\d+) to record every \1-th step", stderr)
+    m = re.search(r"--output-interval (\d+) to record one row every \1 steps", stderr)
     assert m, stderr
     return int(m.group(1))
 

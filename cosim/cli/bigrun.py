@@ -24,7 +24,7 @@ def words(estimate: SizeEstimate, output_interval: int, limit: int) -> str:
     if fit is not None:
         rows = rows_at(estimate, output_interval, fit)
         size = estimate.fixed_bytes + rows * estimate.row_bytes
-        way_out += (f", or --output-interval {fit} to record every {fit}-th step "
+        way_out += (f", or --output-interval {fit} to record one row every {fit} steps "
                     f"({rows} rows, {fmt_bytes(size)})")
     return f"{text}; {way_out}"
 
