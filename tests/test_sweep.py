@@ -37,6 +37,7 @@ from cosim.studies.sweep import (
     run_sweep,
     write_rows,
 )
+from cosim.studies.sweep.collect import GRACE_SECONDS, NOT_RUN_WORDS
 
 
 @pytest.mark.slow  # a local Dask cluster
@@ -465,13 +466,15 @@ def test_ctrl_c_stops_the_sweep_with_every_row_and_exit_130(fmus, hidden_cluster
         finally:
             sweep.kill()
     assert sweep.returncode == 130, stderr
-    assert "cosim: sweep interrupted (Ctrl-C)" in stderr
-    assert elapsed < 10  # the loop looks every 0.5 s; 10 s for a busy machine
+    assert "cosim: sweep interrupted (Ctrl-C): " in stderr and "Traceback" not in stderr
+    # the loop looks every 0.5 s, the running run may take GRACE_SECONDS; 10 s for a busy
+    # machine
+    assert elapsed < GRACE_SECONDS + 10
     with open(out / "sweep_mismatch.csv") as f:
         rows = list(csv.DictReader(f))
     assert [int(r["run"]) for r in rows] == list(range(len(LONG_SPECS)))
-    stopped = [r for r in rows if r["message"] == "interrupted (Ctrl-C)"]
-    assert stopped and all(r["status"] == "error" for r in stopped)
+    stopped = [r for r in rows if r["message"] == NOT_RUN_WORDS]
+    assert stopped and all(r["status"] == "not run" for r in stopped)
     for r in rows:
         if r not in stopped:
             _assert_cli_row(r, local_rows)

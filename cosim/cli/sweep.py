@@ -5,13 +5,17 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
 from cosim.cli.common import LAW_HELP, LAWS, add_command, fmu_arguments, fmu_sets
-from cosim.master.interrupt import EXIT_INTERRUPTED
-from cosim.studies.scenarios import SCENARIOS
+from cosim.master.interrupt import EXIT_INTERRUPTED, INTERRUPTED
+from cosim.studies.scenarios import SCENARIOS, check_scenario
 from fmu_src.contract import DEFAULT_LAW
 
 
@@ -19,8 +23,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """`cosim sweep`: many runs on Dask, one CSV row each, and a plot. Exit status 0 when
     every run is ok, 1 when some run failed, 2 when the sweep could not run (bad
     arguments, scheduler unreachable or lost, no worker, a worker without this project's
-    version), 130 on Ctrl-C (the rows done kept)."""
-    from cosim.studies.sweep import SweepError, SweepInterrupted, plot_rows, run_sweep, write_rows
+    version), 130 on Ctrl-C (the rows done kept, the others marked "not run"; a second
+    Ctrl-C quits at once)."""
+    from cosim.studies.sweep import SweepError, SweepInterrupted, run_sweep
+    from cosim.studies.sweep.run import quiet_dask
 
     if args.scheduler is None and args.workers < 1:
         raise ValueError(f"--workers = {args.workers} must be >= 1")
@@ -28,26 +34,24 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     grids = _study_arguments(args)
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     fixed = fmu_sets(args, plant, controller)
+    check_scenario({"plant": plant, "controller": controller}, args.scenario, args.law, 0.01,
+                   args.stop_time, extra=fixed)  # every run's loop, before any worker starts
     specs = _sweep_specs(args, grids)
     out = Path(args.out)
     csv_path, png_path = out / f"sweep_{args.study}.csv", out / f"sweep_{args.study}.png"
-    try:
-        rows, rate = run_sweep(specs, plant, controller, args.scenario, args.law,
-                               args.stop_time, args.workers, args.scheduler,
-                               connect_timeout=args.connect_timeout,
-                               worker_timeout=args.worker_timeout, start_values=fixed,
-                               runs_per_task=runs_per_task)
-    except SweepError as exc:
-        if exc.rows:
-            write_rows(exc.rows, csv_path)
-            plot_rows(exc.rows, png_path, f"{args.study} sweep, {args.scenario} (stopped)",
-                      args.study)
-            print(f"cosim: wrote {csv_path} ({len(exc.rows)} rows, the runs not done failed) and "
-                  f"{png_path}", file=sys.stderr)
-        print(f"cosim: {exc}", file=sys.stderr)
-        return EXIT_INTERRUPTED if isinstance(exc, SweepInterrupted) else 2
-    write_rows(rows, csv_path)
-    plot_rows(rows, png_path, f"{args.study} sweep, {args.scenario}", args.study)
+    with _second_ctrl_c_quits() as writing, quiet_dask():
+        try:
+            rows, rate = run_sweep(specs, plant, controller, args.scenario, args.law,
+                                   args.stop_time, args.workers, args.scheduler,
+                                   connect_timeout=args.connect_timeout,
+                                   worker_timeout=args.worker_timeout, start_values=fixed,
+                                   runs_per_task=runs_per_task)
+        except SweepError as exc:
+            writing.set()
+            return _stopped(exc, args, csv_path, png_path,
+                            EXIT_INTERRUPTED if isinstance(exc, SweepInterrupted) else 2)
+        writing.set()
+        _report(rows, args, csv_path, png_path)
     failed = [r for r in rows if r["status"] != "ok"]
     where = args.scheduler or f"local cluster, {args.workers} workers"
     print(f"{len(rows)} runs ({len(failed)} not ok) on {where}: {rate:.2f} runs/s; "
@@ -57,6 +61,64 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if len(failed) > 5:
         print(f"... and {len(failed) - 5} more failed runs, see {csv_path}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _report(rows: list[dict], args: argparse.Namespace, csv_path: Path, png_path: Path,
+            stopped: bool = False) -> None:
+    """The CSV and the figure of the rows."""
+    from cosim.studies.sweep import plot_rows, write_rows
+
+    write_rows(rows, csv_path)
+    plot_rows(rows, png_path, f"{args.study} sweep, {args.scenario}"
+              + (" (stopped)" if stopped else ""), args.study)
+
+
+def _stopped(exc, args: argparse.Namespace, csv_path: Path, png_path: Path, status: int) -> int:
+    """A sweep that stopped early: its rows written (if it had started), one line of words
+    on stderr (two when files were written for a fault other than Ctrl-C), `status`."""
+    if not exc.rows:
+        print(f"cosim: {exc}", file=sys.stderr)
+        return status
+    _report(exc.rows, args, csv_path, png_path, stopped=True)
+    if status == EXIT_INTERRUPTED:
+        print(f"cosim: {exc}; wrote {csv_path} and {png_path}", file=sys.stderr)
+        return status
+    print(f"cosim: wrote {csv_path} ({len(exc.rows)} rows, the runs not done failed) and "
+          f"{png_path}", file=sys.stderr)
+    print(f"cosim: {exc}", file=sys.stderr)
+    return status
+
+
+@contextmanager
+def _second_ctrl_c_quits() -> Iterator[threading.Event]:
+    """Within the block (main thread only): the first SIGINT sets INTERRUPTED (the sweep
+    stops, keeping its rows), a second one ends the process at once with exit 130 and one
+    line of words, without waiting for Dask to close the cluster (the local cluster's
+    workers end as their parent does). The event yielded is set when the CSV and the
+    figure start being written, which the words then say."""
+    writing = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield writing
+        return
+
+    def handler(signum, frame) -> None:
+        if not INTERRUPTED.is_set():
+            INTERRUPTED.set()
+            return
+        try:
+            sys.stdout.flush()
+        except (RuntimeError, OSError, ValueError):  # within a print (not re-entrant), or
+            pass  # a closed pipe: what is buffered is lost, the exit must not wait for it
+        files = ("while writing the sweep's CSV and figure (they may be incomplete)"
+                 if writing.is_set() else "the sweep's CSV and figure are not written")
+        os.write(2, f"\ncosim: stopped at once (Ctrl-C twice): {files}\n".encode())
+        os._exit(EXIT_INTERRUPTED)
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield writing
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _runs_per_task(text: str) -> int | None:

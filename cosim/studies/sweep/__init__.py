@@ -20,10 +20,14 @@ within `worker_timeout` seconds, or a worker unfit for the sweep raise `SweepErr
 before any run starts. A worker that dies mid-sweep loses no row: Dask runs its runs again
 elsewhere, and a run on which `distributed.scheduler.allowed-failures` + 1 workers died
 becomes a failed row saying so. When no worker is left for `worker_timeout` seconds, the
-runs not done become failed rows with that reason. A lost scheduler (`SchedulerLost`), a
-worker that joins mid-sweep unfit for it (`UnfitWorker`: it would fail every run given to
-it) and Ctrl-C (`SweepInterrupted`) stop the sweep with a `SweepError` whose rows hold
-every run, those not done failed with the reason.
+runs not done become failed rows with that reason. A lost scheduler (`SchedulerLost`) and
+a worker that joins mid-sweep unfit for it (`UnfitWorker`: it would fail every run given
+to it) stop the sweep with a `SweepError` whose rows hold every run, those not done failed
+with the reason. Ctrl-C (`SweepInterrupted`) stops it too: nothing more starts, the tasks
+running get a few seconds (`collect.GRACE_SECONDS`) to finish, and the runs not done are
+rows with the status "not run" (`NOT_RUN`), not failed. The local cluster's worker
+processes ignore SIGINT (`run.workers_deaf_to_sigint`), so a Ctrl-C at a terminal, which
+reaches the whole process group, stops the sweep rather than its workers.
 
 Task size: a Dask task costs a few milliseconds of scheduling and transport, about as much
 as one run of the native pair (docs/performance.md), so the runs can go to the workers in batches of
@@ -32,7 +36,8 @@ most 32 runs each). A batch on a worker that dies is run again whole; one whose 
 died more than allowed-failures times is split into its runs, one task each, so that only
 a run that itself kills its workers becomes a failed row. A batch is done when all its runs
 are: when the sweep stops early (Ctrl-C, a lost scheduler, no worker), the runs of an
-unfinished batch are failed rows, those it had already finished on its worker included.
+unfinished batch are failed (or, on Ctrl-C, not run) rows, those it had already finished
+on its worker included.
 
 The package: `specs` (the runs, the rows' fields, the errors), `worker` (what runs on a
 worker), `collect` (the rows as the tasks complete), `run` (`run_sweep`: the cluster and
@@ -48,6 +53,7 @@ from .run import MAX_RUNS_PER_TASK, TASKS_PER_WORKER, batch_size, check_workers,
 from .specs import (
     FIELDS,
     MISMATCH,
+    NOT_RUN,
     RunSpec,
     SchedulerLost,
     SweepError,
@@ -59,7 +65,7 @@ from .specs import (
 from .worker import FmuFile, FmuPlugin, describe, project_fingerprint, run_batch, run_one
 
 __all__ = [
-    "FIELDS", "MAX_RUNS_PER_TASK", "MISMATCH", "TASKS_PER_WORKER", "TIMEOUTS", "FmuFile",
+    "FIELDS", "MAX_RUNS_PER_TASK", "MISMATCH", "NOT_RUN", "TASKS_PER_WORKER", "TIMEOUTS", "FmuFile",
     "FmuPlugin", "RunSpec", "SchedulerLost", "SweepError", "SweepInterrupted", "UnfitWorker",
     "batch_size", "check_workers", "describe", "gain_specs", "mismatch_specs", "plot_rows",
     "project_fingerprint", "run_batch", "run_one", "run_sweep", "write_rows",

@@ -1,6 +1,8 @@
 """Collecting a sweep's rows on the client as its Dask tasks complete: a task whose workers
 died, a worker left for too long without a successor, a lost scheduler, an unfit worker and
-Ctrl-C each end as rows or as a `SweepError` holding every row (see `collect`).
+Ctrl-C each end as rows or as a `SweepError` holding every row (see `collect`). On Ctrl-C
+nothing more starts, the running tasks get a few seconds to finish, and the runs not done
+are rows marked "not run".
 """
 
 from __future__ import annotations
@@ -13,11 +15,23 @@ from concurrent.futures import CancelledError
 
 from cosim.master.interrupt import INTERRUPTED
 
-from .specs import RunSpec, SchedulerLost, SweepError, SweepInterrupted, UnfitWorker, failed_rows
+from .specs import (
+    RunSpec,
+    SchedulerLost,
+    SweepError,
+    SweepInterrupted,
+    UnfitWorker,
+    failed_rows,
+    not_run_rows,
+)
 
 # Dask's timeouts: asyncio.TimeoutError, which is TimeoutError only from Python 3.11 on
 TIMEOUTS = (TimeoutError, asyncio.TimeoutError)
 POLL_SECONDS = 0.5  # between two looks at the cluster while no task completes
+# After Ctrl-C, the time the tasks running on workers get to finish (a batch of 32 runs
+# of the native pair takes about 0.3 s, one run of the Python pair 0.1 s)
+GRACE_SECONDS = 3.0
+NOT_RUN_WORDS = "not run: the sweep was interrupted (Ctrl-C) before this run finished"
 
 
 def collect(client, futures: dict, where: str, progress: bool, worker_timeout: float,
@@ -60,9 +74,7 @@ class _Collection:
     def run(self) -> list[dict]:
         while self.pending:
             if INTERRUPTED.is_set():  # Ctrl-C: keep what is done, cancel the rest
-                self.client.cancel(list(self.pending))
-                raise self.lost("interrupted (Ctrl-C)", SweepInterrupted,
-                                "sweep interrupted (Ctrl-C)")
+                raise self.interrupted()
             try:
                 fut = self.finished.get(timeout=POLL_SECONDS)
             except queue.Empty:
@@ -77,6 +89,47 @@ class _Collection:
         """The error that stops the sweep, with every row: the runs not done fail with reason."""
         every = self.rows + [r for f in self.pending for r in failed_rows(self.futures[f], reason)]
         return kind(message or reason, sorted(every, key=lambda r: r["run"]))
+
+    def interrupted(self) -> SweepInterrupted:
+        """Ctrl-C: the tasks not started are cancelled, those running on a worker get
+        GRACE_SECONDS to finish (their rows are kept), then the rest is cancelled; every
+        run not done is a NOT_RUN row."""
+        running = self.running_keys()
+        waiting = {f for f in self.pending if f.key in running}
+        self.cancel(self.pending - waiting)
+        deadline = time.monotonic() + GRACE_SECONDS
+        while waiting and time.monotonic() < deadline:
+            try:
+                fut = self.finished.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                break
+            if fut in waiting and fut.status in ("finished", "error"):
+                waiting.discard(fut)
+                done = self.outcome(fut)
+                if done is not None:  # None: it would run again; it stays not run
+                    self.pending.discard(fut)
+                    self.add(done)
+        self.cancel(self.pending)
+        total = len(self.rows) + sum(len(self.futures[f]) for f in self.pending)
+        left = [r for f in self.pending for r in not_run_rows(self.futures[f], NOT_RUN_WORDS)]
+        return SweepInterrupted(f"sweep interrupted (Ctrl-C): {len(self.rows)} of {total} runs "
+                                f"done, {len(left)} not run",
+                                sorted(self.rows + left, key=lambda r: r["run"]))
+
+    def running_keys(self) -> set:
+        """The keys of the tasks the scheduler has given to workers (none if it cannot say)."""
+        try:
+            return {k for keys in self.client.processing().values() for k in keys}
+        except (OSError, *TIMEOUTS):
+            return set()
+
+    def cancel(self, futures) -> None:
+        """Cancel those futures (quietly, if the scheduler is gone meanwhile)."""
+        if futures and self.client.status == "running":
+            try:
+                self.client.cancel(list(futures))
+            except (OSError, *TIMEOUTS):
+                pass  # the scheduler is gone: nothing runs there any more
 
     def scheduler_lost(self, exc: BaseException) -> SweepError:
         return self.lost(f"lost {self.where} ({type(exc).__name__}: {exc})")

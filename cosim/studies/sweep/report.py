@@ -4,22 +4,40 @@ from __future__ import annotations
 
 import csv
 import math
+import numbers
 from pathlib import Path
 
 from fmu_src.model import FingerParameters
 
-from .specs import FIELDS, MISMATCH
+from .specs import FIELDS, MISMATCH, NOT_RUN
 
 
 def write_rows(rows: list[dict], path: Path) -> None:
-    """CSV with the sweep's varied parameters first, then the figures."""
+    """CSV with the sweep's varied parameters first, then the figures; every number as
+    `cell` writes it."""
     params = sorted({k for r in rows for k in r} - set(FIELDS))
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=["run", *params, *FIELDS[1:]])
         w.writeheader()
         for r in rows:
-            w.writerow({k: r.get(k, "") for k in w.fieldnames})
+            w.writerow({k: cell(r.get(k)) for k in w.fieldnames})
+
+
+def cell(value: object) -> str:
+    """A CSV cell: a float as Python's repr of it, the shortest text that reads back to
+    the same float (a grid value typed 0.83 stays 0.83; a drawn value has up to 17
+    significant digits, all needed to read it back), numpy's floats alike; an integer or
+    a text as it is; nothing (None) as an empty cell."""
+    if value is None:
+        return ""
+    if isinstance(value, (bool, str)):
+        return str(value)
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    return str(value)
 
 
 def plot_rows(rows: list[dict], path: Path, title: str, study: str = "mismatch") -> Path:
@@ -33,7 +51,8 @@ def plot_rows(rows: list[dict], path: Path, title: str, study: str = "mismatch")
     import matplotlib.pyplot as plt
 
     ok = [r for r in rows if r.get("status") == "ok"]
-    bad = [r for r in rows if r.get("status") != "ok"]
+    bad = [r for r in rows if r.get("status") not in ("ok", NOT_RUN)]
+    skipped = len(rows) - len(ok) - len(bad)
     if study == "mismatch":
         nominal = FingerParameters()
         names = [n for n in MISMATCH if any(n in r for r in rows)]
@@ -77,7 +96,8 @@ def plot_rows(rows: list[dict], path: Path, title: str, study: str = "mismatch")
         axes[-1][0].set_xlabel("lambda [1/s] (red: a failed run)")
         for ax in axes.flat:
             ax.grid(True, alpha=0.3)
-    fig.suptitle(f"{title}: {len(ok)} ok, {len(bad)} failed" if rows else f"{title}: no runs")
+    fig.suptitle(f"{title}: {len(ok)} ok, {len(bad)} failed"
+                 + (f", {skipped} not run" if skipped else "") if rows else f"{title}: no runs")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -5,9 +5,15 @@ the check of its workers, the FMUs' plugin, the tasks (one run or a batch each, 
 
 from __future__ import annotations
 
+import logging
 import math
+import os
+import shlex
+import tempfile
 import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 from .collect import TIMEOUTS, collect
@@ -74,18 +80,19 @@ def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str
             raise ValueError(f"{name} = {value!r} must be > 0 (seconds)")
     batch_size(len(specs), 1, runs_per_task)  # a bad runs_per_task before any cluster
     files = (FmuFile.read(plant), FmuFile.read(controller))
-    client, cluster, where = _connect(scheduler, workers, connect_timeout)
-    try:
-        _wait_for_workers(client, where, worker_timeout)
-        threads = (lambda: workers) if cluster is not None else \
-            (lambda: sum(client.nthreads().values()))
-        run_args = (scenario, law, stop_time, start_values)
-        rows, rate = _with_plugin(client, files, specs, where, threads, run_args,
-                                  runs_per_task, progress, worker_timeout)
-    finally:
-        client.close(timeout=connect_timeout)
-        if cluster is not None:
-            cluster.close()
+    with workers_deaf_to_sigint() if scheduler is None else nullcontext():
+        client, cluster, where = _connect(scheduler, workers, connect_timeout)
+        try:
+            _wait_for_workers(client, where, worker_timeout)
+            threads = (lambda: workers) if cluster is not None else \
+                (lambda: sum(client.nthreads().values()))
+            run_args = (scenario, law, stop_time, start_values)
+            rows, rate = _with_plugin(client, files, specs, where, threads, run_args,
+                                      runs_per_task, progress, worker_timeout)
+        finally:
+            client.close(timeout=connect_timeout)
+            if cluster is not None:
+                cluster.close()
     rows.sort(key=lambda r: r["run"])
     return rows, rate
 
@@ -95,8 +102,11 @@ def _connect(scheduler: str | None, workers: int, connect_timeout: float):
     from dask.distributed import Client, LocalCluster
 
     if scheduler is None:
+        # no dashboard, and the scheduler's HTTP server on a free port (its default,
+        # 8787, in use by another cluster, would be warned about)
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+                               dashboard_address=None,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
         return Client(cluster), cluster, f"the local cluster at {cluster.scheduler_address}"
     where = f"the Dask scheduler at {scheduler}"
     try:
@@ -104,6 +114,64 @@ def _connect(scheduler: str | None, workers: int, connect_timeout: float):
     except (OSError, *TIMEOUTS, ValueError) as exc:
         raise SweepError(f"cannot reach {where} within {connect_timeout:g} s "
                          f"({type(exc).__name__}: {exc})") from exc
+
+
+@contextmanager
+def workers_deaf_to_sigint() -> Iterator[None]:
+    """Within the block, the worker processes a local cluster starts ignore SIGINT from
+    their first instruction on, so that a Ctrl-C at a terminal, which goes to the whole
+    process group, reaches only this client, which stops the sweep (instead of killing
+    every worker with a traceback and failing its runs). The processes are started by
+    multiprocessing's spawn (Dask's default), here through a two-line shell script that
+    sets SIGINT to ignored and then executes Python, which keeps it so: an ignored
+    disposition survives exec, where a handler of this process would not; and this
+    process's own handling of SIGINT never changes, so no Ctrl-C is lost meanwhile.
+    POSIX only (elsewhere, and with Dask's fork method, nothing changes)."""
+    import multiprocessing.spawn as spawn
+
+    python = spawn.get_executable()
+    if os.name != "posix" or not python:
+        yield
+        return
+    with tempfile.TemporaryDirectory(prefix="fingerfmu-sweep-") as tmp:
+        wrapper = Path(tmp) / "python-ignoring-sigint"
+        wrapper.write_text(f'#!/bin/sh\ntrap "" INT\nexec {shlex.quote(os.fsdecode(python))} "$@"\n')
+        wrapper.chmod(0o700)
+        spawn.set_executable(str(wrapper))
+        try:
+            yield
+        finally:
+            spawn.set_executable(python)
+
+
+# What quiet_dask puts into the environment of the processes started within it: Dask's
+# log level, and no warning from multiprocessing's resource tracker, which frees the
+# semaphores of a client ended at once (a second Ctrl-C) and would say so.
+QUIET_ENVIRONMENT = {"DASK_LOGGING__DISTRIBUTED": "error",
+                     "PYTHONWARNINGS": "ignore:resource_tracker:UserWarning"}
+
+
+@contextmanager
+def quiet_dask() -> Iterator[None]:
+    """Dask's own log lines (warnings of cancelled tasks and of workers closing, which a
+    Ctrl-C brings) kept off stderr: only its errors, here and in the local cluster's
+    processes started within the block (they read QUIET_ENVIRONMENT as they start)."""
+    before_env = {k: os.environ.get(k) for k in QUIET_ENVIRONMENT}
+    logger = logging.getLogger("distributed")
+    before_level = logger.level
+    os.environ.update(QUIET_ENVIRONMENT)
+    if before_env["PYTHONWARNINGS"]:
+        os.environ["PYTHONWARNINGS"] += "," + before_env["PYTHONWARNINGS"]
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(before_level)
+        for k, v in before_env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _wait_for_workers(client, where: str, worker_timeout: float) -> None:

@@ -13,6 +13,7 @@ from fmu_src.model import FingerParameters
 
 FIELDS = ("run", "status", "settling_time_s", "overshoot_deg", "max_error_deg",
           "peak_voltage_V", "message")
+NOT_RUN = "not run"  # the status of a run an interrupted sweep did not finish
 # Parameters the mismatch study perturbs (g and the radii define the geometry, kept)
 MISMATCH = ("m1", "m2", "l1", "l2", "J", "B", "m_slider", "k_s1", "k_s2", "L", "Ra", "Kt",
             "Kb")
@@ -52,8 +53,9 @@ class SweepError(RuntimeError):
 
 
 class SweepInterrupted(SweepError):
-    """Ctrl-C (SIGINT, see cosim.master.interrupt) during the sweep: the runs not done are
-    cancelled; `rows` holds every run, those not done failed."""
+    """Ctrl-C (SIGINT, see cosim.master.interrupt) during the sweep: nothing more starts,
+    the runs not done are cancelled; `rows` holds every run, those not done with the
+    status NOT_RUN (not failed: they say nothing of the parameters)."""
 
 
 class SchedulerLost(SweepError):
@@ -66,6 +68,14 @@ class UnfitWorker(SweepError):
     with another version of this project, or without the sweep's FMUs): the sweep stops."""
 
 
+def on_time_grid(t: float | None) -> float | None:
+    """A time on the communication grid (a point k·h less the step's time) without the
+    rounding of k·h: 83 · 0.01 is 0.8300000000000001 in floats, and 0.83 here. Rounded to
+    12 significant digits, which keeps every point of a 1 µs grid over 1e5 s apart and
+    lies far above the last-bit noise (1e-16 relative) it removes."""
+    return None if t is None else float(f"{t:.12g}")
+
+
 def failed_row(spec: RunSpec, message: str) -> dict[str, object]:
     """The row of a run that failed or did not run, saying why."""
     return {"run": spec.index, **dict(spec.controller), "status": "error", "message": message}
@@ -74,3 +84,8 @@ def failed_row(spec: RunSpec, message: str) -> dict[str, object]:
 def failed_rows(specs: list[RunSpec], message: str) -> list[dict[str, object]]:
     """failed_row of each spec."""
     return [failed_row(s, message) for s in specs]
+
+
+def not_run_rows(specs: list[RunSpec], message: str) -> list[dict[str, object]]:
+    """The rows of runs that a stopped sweep did not finish: status NOT_RUN, the reason."""
+    return [{**failed_row(s, message), "status": NOT_RUN} for s in specs]
