@@ -143,6 +143,8 @@ CASES = [
     # --set (its words: the variable, the value, the closest names)
     ("set-misspelt", [*RUN, "--set", "plant.mass1=1"],
      ["plant.mass1=1", "'mass1'", "did you mean", "m1"]),
+    ("set-misspelt-both", [*RUN, "--set", "mass1=1"],
+     ["mass1=1", "FingerPlant.fmu", "BacksteppingController.fmu", "did you mean 'm1'"]),
     ("set-not-a-number", [*RUN, "--set", "plant.m1=abc"], ["plant.m1", "'abc'", "not a number"]),
     ("set-zero", [*RUN, "--set", "plant.m1=0"], ["plant.m1", "0.0", "must be > 0"]),
     # SSP
