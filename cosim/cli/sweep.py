@@ -70,7 +70,7 @@ def _report(rows: list[dict], args: argparse.Namespace, csv_path: Path, png_path
 
     write_rows(rows, csv_path)
     plot_rows(rows, png_path, f"{args.study} sweep, {args.scenario}"
-              + (" (stopped)" if stopped else ""), args.study)
+              + (" (stopped)" if stopped else ""), args.study, args.scenario, args.spread)
 
 
 def _stopped(exc, args: argparse.Namespace, csv_path: Path, png_path: Path, status: int) -> int:
@@ -136,7 +136,8 @@ def _runs_per_task(text: str) -> int | None:
 
 def _study_arguments(args: argparse.Namespace) -> dict[str, list[float]]:
     """Check the study's options (and fill in their defaults); the gains study's grids."""
-    other = {"mismatch": ("lambdas", "k1s"), "gains": ("runs", "spread")}[args.study]
+    other = {"mismatch": ("lambdas", "k1s"), "gains": ("runs", "spread"),
+             "oat": ("runs", "lambdas", "k1s")}[args.study]
     given = [f"--{n}" for n in other if getattr(args, n) is not None]
     if given:
         raise ValueError(f"{', '.join(given)} belong to the other study, not to --study "
@@ -146,7 +147,7 @@ def _study_arguments(args: argparse.Namespace) -> dict[str, list[float]]:
     args.lambdas = "2,3.4,5" if args.lambdas is None else args.lambdas
     args.k1s = "14,28,56" if args.k1s is None else args.k1s
     grids = {}
-    if args.study == "mismatch":
+    if args.study in ("mismatch", "oat"):
         if args.runs < 1:
             raise ValueError(f"--runs = {args.runs} must be >= 1")
         if not (0.0 <= args.spread < 1.0):
@@ -168,22 +169,25 @@ def _study_arguments(args: argparse.Namespace) -> dict[str, list[float]]:
 
 def _sweep_specs(args: argparse.Namespace, grids: dict[str, list[float]]) -> list:
     """The runs of the study."""
-    from cosim.studies.sweep import gain_specs, mismatch_specs
+    from cosim.studies.sweep import gain_specs, mismatch_specs, oat_specs
 
     if args.study == "mismatch":
         return mismatch_specs(args.runs, args.spread, args.seed)
+    if args.study == "oat":
+        return oat_specs(args.spread)
     return gain_specs(grids["lambdas"], grids["k1s"])
 
 
 def add(sub) -> None:
     """`cosim sweep`'s options."""
     sweep = add_command(sub, "sweep", help="many runs with varied parameters, on Dask")
-    sweep.add_argument("--study", choices=["mismatch", "gains"], default="mismatch",
+    sweep.add_argument("--study", choices=["mismatch", "gains", "oat"], default="mismatch",
                        help="mismatch: the controller's copy of the plant parameters drawn off "
-                       "the plant's; gains: a grid over lambda and k1")
+                       "the plant's, all at once; oat: one parameter at a time, at -spread and "
+                       "+spread (27 runs, a tornado figure); gains: a grid over lambda and k1")
     sweep.add_argument("--runs", type=int, help="mismatch: number of runs (default: 20)")
     sweep.add_argument("--spread", type=float,
-                       help="mismatch: +- relative spread of the parameters (default: 0.2)")
+                       help="mismatch, oat: +- relative spread of the parameters (default: 0.2)")
     sweep.add_argument("--seed", type=int, default=1, help="mismatch: random seed")
     sweep.add_argument("--lambdas", help="gains: comma-separated lambda values (default: 2,3.4,5)")
     sweep.add_argument("--k1s", help="gains: comma-separated k1 values (default: 14,28,56)")

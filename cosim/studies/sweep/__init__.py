@@ -2,8 +2,9 @@
 with Dask (a local cluster by default, or a scheduler given by address).
 
 Studies: `mismatch` draws the controller's copy of the plant parameters off by up to
-±spread from the plant's (seeded, so a sweep can be repeated); `gains` is a grid over
-lambda and k1. Every run becomes one row (its parameters, settling time, overshoot, max
+±spread from the plant's, all at once (seeded, so a sweep can be repeated); `oat` sets one
+at a time at -spread and +spread (`oat`: the runs, the ranking, the tornado figure);
+`gains` is a grid over lambda and k1. Every run becomes one row (its parameters, settling time, overshoot, max
 error, peak voltage, status, message); a run that fails is a row too, never a lost sweep.
 
 What travels to the workers: the FMUs' bytes, once per worker, inside a Dask worker plugin
@@ -48,6 +49,7 @@ as `cosim sweep` and scripts use them.
 from __future__ import annotations
 
 from .collect import TIMEOUTS
+from .oat import Effect, oat_effects, oat_specs, plot_tornado
 from .report import plot_rows, write_rows
 from .run import MAX_RUNS_PER_TASK, TASKS_PER_WORKER, batch_size, check_workers, run_sweep
 from .specs import (
@@ -65,8 +67,9 @@ from .specs import (
 from .worker import FmuFile, FmuPlugin, describe, project_fingerprint, run_batch, run_one
 
 __all__ = [
-    "FIELDS", "MAX_RUNS_PER_TASK", "MISMATCH", "NOT_RUN", "TASKS_PER_WORKER", "TIMEOUTS", "FmuFile",
-    "FmuPlugin", "RunSpec", "SchedulerLost", "SweepError", "SweepInterrupted", "UnfitWorker",
-    "batch_size", "check_workers", "describe", "gain_specs", "mismatch_specs", "plot_rows",
+    "FIELDS", "MAX_RUNS_PER_TASK", "MISMATCH", "NOT_RUN", "TASKS_PER_WORKER", "TIMEOUTS",
+    "Effect", "FmuFile", "FmuPlugin", "RunSpec", "SchedulerLost", "SweepError",
+    "SweepInterrupted", "UnfitWorker", "batch_size", "check_workers", "describe",
+    "gain_specs", "mismatch_specs", "oat_effects", "oat_specs", "plot_rows", "plot_tornado",
     "project_fingerprint", "run_batch", "run_one", "run_sweep", "write_rows",
 ]

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from fmu_src.model import FingerParameters
 
+from .oat import plot_tornado
 from .specs import FIELDS, MISMATCH, NOT_RUN
 
 
@@ -40,65 +41,89 @@ def cell(value: object) -> str:
     return str(value)
 
 
-def plot_rows(rows: list[dict], path: Path, title: str, study: str = "mismatch") -> Path:
-    """The sweep's figures of merit against what it varied: for `mismatch`, max error
-    against each perturbed parameter's relative error in the controller's model (one panel
-    per parameter); for `gains`, max error (and settling time, when any run settles)
-    against lambda, one line per k1. Failed runs are marked with a red x at the top."""
+def plot_rows(rows: list[dict], path: Path, title: str, study: str = "mismatch",
+              scenario: str | None = None, spread: float = 0.2) -> Path:
+    """The sweep's figures of merit against what it varied. `mismatch`: max error against
+    each perturbed parameter's relative error in the controller's model (one panel per
+    parameter); `gains`: against lambda, one line per k1, settling time and overshoot for
+    the step (its max error is the step itself, 60 deg in every run), max error for the
+    cubic; `oat`: the tornado of `oat.plot_tornado`. Failed runs are marked in red; runs
+    not run (an interrupted sweep) are left out and counted in the title. `scenario`
+    (None: the step if any run settles, else the cubic) chooses the figures."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if scenario is None:
+        scenario = "step" if any(r.get("settling_time_s") not in (None, "") for r in rows) \
+            else "cubic"
+    if study == "oat":
+        return plot_tornado(rows, path, title, scenario, spread)
     ok = [r for r in rows if r.get("status") == "ok"]
     bad = [r for r in rows if r.get("status") not in ("ok", NOT_RUN)]
     skipped = len(rows) - len(ok) - len(bad)
     if study == "mismatch":
-        nominal = FingerParameters()
-        names = [n for n in MISMATCH if any(n in r for r in rows)]
-        cols = 4
-        nrows = max(1, math.ceil(len(names) / cols))
-        fig, axes = plt.subplots(nrows, cols, figsize=(12, 2.6 * nrows), sharey=True,
-                                 squeeze=False)
-        top = max([r["max_error_deg"] for r in ok] or [1.0])
-        for ax, name in zip(axes.flat, names):
-            base = getattr(nominal, name)
-            ax.semilogy([100 * (r[name] / base - 1) for r in ok],
-                        [r["max_error_deg"] for r in ok], "o", ms=3)
-            if bad:
-                ax.plot([100 * (r[name] / base - 1) for r in bad], [top] * len(bad), "rx")
-            ax.set_xlabel(f"{name}: controller's model off by [%]", fontsize=8)
-            ax.grid(True, alpha=0.3)
-        for ax in axes.flat[len(names):]:
-            ax.remove()  # no empty panels
-        for row in axes:
-            row[0].set_ylabel("max |e| [deg]")
+        fig = _mismatch_figure(plt, rows, ok, bad)
     else:
-        settles = any(r.get("settling_time_s") is not None for r in ok)
-        panels = 2 if settles else 1
-        fig, axes = plt.subplots(panels, 1, figsize=(8, 3.2 * panels), sharex=True,
-                                 squeeze=False)
-        k1s = sorted({r["k1"] for r in rows})
-        for k1 in k1s:
-            mine = sorted((r for r in ok if r["k1"] == k1), key=lambda r: r["lambda"])
-            axes[0][0].semilogy([r["lambda"] for r in mine], [r["max_error_deg"] for r in mine],
-                                "o-", label=f"k1 = {k1:g}")
-            if settles:
-                axes[1][0].plot([r["lambda"] for r in mine],
-                                [r["settling_time_s"] if r.get("settling_time_s") is not None
-                                 else math.nan for r in mine], "o-", label=f"k1 = {k1:g}")
-        for r in bad:
-            axes[0][0].axvline(r["lambda"], color="r", alpha=0.4)
-        axes[0][0].set_ylabel("max |e| [deg]")
-        axes[0][0].legend(fontsize=8)
-        if settles:
-            axes[1][0].set_ylabel("settling 2 % [s]")
-        axes[-1][0].set_xlabel("lambda [1/s] (red: a failed run)")
-        for ax in axes.flat:
-            ax.grid(True, alpha=0.3)
+        fig = _gains_figure(plt, rows, ok, bad, scenario)
     fig.suptitle(f"{title}: {len(ok)} ok, {len(bad)} failed"
                  + (f", {skipped} not run" if skipped else "") if rows else f"{title}: no runs")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _mismatch_figure(plt, rows: list[dict], ok: list[dict], bad: list[dict]):
+    """Max error against each parameter's relative error in the controller's model."""
+    nominal = FingerParameters()
+    names = [n for n in MISMATCH if any(n in r for r in rows)]
+    cols = 4
+    nrows = max(1, math.ceil(len(names) / cols))
+    fig, axes = plt.subplots(nrows, cols, figsize=(12, 2.6 * nrows), sharey=True,
+                             squeeze=False)
+    top = max([r["max_error_deg"] for r in ok] or [1.0])
+    for ax, name in zip(axes.flat, names):
+        base = getattr(nominal, name)
+        ax.semilogy([100 * (r[name] / base - 1) for r in ok],
+                    [r["max_error_deg"] for r in ok], "o", ms=3)
+        if bad:
+            ax.plot([100 * (r[name] / base - 1) for r in bad], [top] * len(bad), "rx")
+        ax.set_xlabel(f"{name}: controller's model off by [%]", fontsize=8)
+        ax.grid(True, alpha=0.3)
+    for ax in axes.flat[len(names):]:
+        ax.remove()  # no empty panels
+    for row in axes:
+        row[0].set_ylabel("max |e| [deg]")
+    return fig
+
+
+# The gains figure's panels by scenario: (row field, axis label, log scale)
+GAINS_PANELS = {
+    "step": (("settling_time_s", "settling 2 % [s]", False),
+             ("overshoot_deg", "overshoot [deg]", False)),
+    "cubic": (("max_error_deg", "max |e| [deg]", True),),
+}
+
+
+def _gains_figure(plt, rows: list[dict], ok: list[dict], bad: list[dict], scenario: str):
+    """The scenario's GAINS_PANELS against lambda, one line per k1 (a run that never
+    settles leaves a gap); a failed run is a red vertical line."""
+    panels = GAINS_PANELS.get(scenario, GAINS_PANELS["cubic"])
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 3.2 * len(panels)), sharex=True,
+                             squeeze=False)
+    for k1 in sorted({r["k1"] for r in rows}):
+        mine = sorted((r for r in ok if r["k1"] == k1), key=lambda r: r["lambda"])
+        for (field, _, log), ax in zip(panels, axes[:, 0]):
+            ys = [math.nan if r.get(field) is None else r[field] for r in mine]
+            (ax.semilogy if log else ax.plot)([r["lambda"] for r in mine], ys, "o-",
+                                              label=f"k1 = {k1:g}")
+    for (_, label, _), ax in zip(panels, axes[:, 0]):
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        for r in bad:
+            ax.axvline(r["lambda"], color="r", alpha=0.4)
+    axes[0][0].legend(fontsize=8)
+    axes[-1][0].set_xlabel("lambda [1/s] (red: a failed run)")
+    return fig
