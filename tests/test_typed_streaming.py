@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cosim import cli
+from cosim.cli import run as cli_run
 from cosim.master.connections import CONTROLLER, PLANT, Connection
 from cosim.master.loop import Master
 from cosim.master.plan import VariableTypeError
@@ -114,7 +115,7 @@ def _run(fmus, out, *extra):
 def test_cosim_run_announces_a_large_result_before_the_run(fmus, tmp_path, capsys, monkeypatch):
     assert _run(fmus, tmp_path / "quiet", "--stop-time", "0.5") == 0
     assert "will write" not in capsys.readouterr().out  # 51 rows: under the set size
-    monkeypatch.setattr(cli, "WARN_BYTES", 5000)
+    monkeypatch.setattr(cli_run, "WARN_BYTES", 5000)
     out = tmp_path / "loud"
     assert _run(fmus, out, "--stop-time", "0.5") == 0
     text = capsys.readouterr().out
