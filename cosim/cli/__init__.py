@@ -1,6 +1,6 @@
 """Command line of the co-simulation master: `cosim run`, `export-ssp`, `cross-check`,
-`bench`, `sweep`, `doctor`. One module per command family (run, sweep, tools) and what
-they share (common); here, the parser and the entry point."""
+`bench`, `sweep`, `params`, `doctor`, `build`. One module per command family (run, ssp,
+sweep, params, tools) and what they share (common); here, the parser and the entry point."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from cosim.master.interrupt import deferred_sigint
 __all__ = ["build_parser", "format_table", "main"]
 
 DESCRIPTION = ("Command line of the co-simulation master: `cosim run`, `export-ssp`, "
-               "`cross-check`, `bench`, `sweep`, `doctor`.")
+               "`cross-check`, `bench`, `sweep`, `params`, `doctor`, `build`.")
 
 
 def build_parser() -> argparse.ArgumentParser:
