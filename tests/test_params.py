@@ -320,3 +320,25 @@ def test_help_says_names_without_role_and_units(capsys):
         text = " ".join(capsys.readouterr().out.split())
         for w in words:
             assert w in text, (command, w)
+
+
+@pytest.mark.slow  # a 3 s co-simulation
+def test_the_metrics_of_a_changed_step_are_those_of_the_step_the_run_followed(fmus):
+    """--set step_amplitude=30deg: settling is measured against the 30° step the controller
+    followed (the 2 % band of 30°), the same as the metrics computed afresh from the rows
+    with the step given by hand; the default 60° step would give a wrong figure."""
+    from cosim.api import simulate
+    from cosim.studies.metrics import compute
+
+    r = simulate("step", plant=fmus["plant"], controller=fmus["controller"], stop_time=3.0,
+                 set={"step_amplitude": "30deg"})
+    d = r.data
+    amplitude = math.radians(30.0)
+    assert np.max(np.abs(d["controller.theta1_d"] - amplitude)) == 0.0
+    own = compute(d["time"], d["plant.theta1"], d["controller.theta1_d"], d["plant.E"],
+                  (0.0, amplitude))
+    wrong = compute(d["time"], d["plant.theta1"], d["controller.theta1_d"], d["plant.E"],
+                    (0.0, math.radians(60.0)))
+    assert r.metrics.settling_time == own.settling_time
+    assert r.metrics.overshoot_deg == own.overshoot_deg
+    assert own.settling_time != wrong.settling_time  # the check can tell them apart

@@ -50,7 +50,7 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
     (label, trajectory) to plot."""
     from cosim.studies.scenarios import start_values
 
-    step = step_of(scenario)
+    step = step_of(scenario, (sets or {}).get("controller"))
     rows, trajectories = [], []
     runs = (
         (f"monolithic ZOH {h:g}s, law {law}", law, e_max, "sampled",

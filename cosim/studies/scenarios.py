@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -200,11 +200,10 @@ def run_scenario(
         columns = list(record) if record is not None else \
             default_record(nm, {role: set(s.vars) for role, s in slaves.items()})
         chosen = [(role, fmu_name(nm, role, name)) for role, name in parse_record(columns)]
-        values = {
-            role: {fmu_name(nm, role, k): v for k, v in vals.items()}
-            for role, vals in start_values(scenario, law, e_max, extra_start_values).items()
-        }
-        tracker = _tracker(scenario, columns)
+        given = start_values(scenario, law, e_max, extra_start_values)
+        values = {role: {fmu_name(nm, role, k): v for k, v in vals.items()}
+                  for role, vals in given.items()}
+        tracker = _tracker(scenario, columns, given[CONTROLLER])
         observers = [tracker] if tracker is not None else []
         stem = Path(out_dir) / f"{scenario}_law{law}" if out_dir is not None else None
         csv = stem.with_suffix(".csv") if stem is not None else None
@@ -224,26 +223,41 @@ def run_scenario(
     return ScenarioRun(scenario, law, result, metrics, csv, npy)
 
 
-def _tracker(scenario: str, columns: Sequence[str]) -> Tracker | None:
+def _tracker(scenario: str, columns: Sequence[str],
+             controller: Mapping[str, object]) -> Tracker | None:
     """The metrics on the fly, when plant.theta1 and plant.E are recorded (theta1_d from
-    controller.theta1_d if recorded, else from the scenario's reference)."""
+    controller.theta1_d if recorded, else from the scenario's reference with the
+    controller's start values)."""
     if "plant.theta1" not in columns or "plant.E" not in columns:
         return None
     theta_d = "controller.theta1_d" if "controller.theta1_d" in columns else \
-        (lambda t: reference_column(scenario, t))
-    return Tracker("plant.theta1", theta_d, "plant.E", step_of(scenario))
+        (lambda t: reference_column(scenario, t, controller))
+    return Tracker("plant.theta1", theta_d, "plant.E", step_of(scenario, controller))
 
 
-def step_of(scenario: str) -> tuple[float, float] | None:
-    """(step_time, amplitude) of the scenario's default reference, None if not a step."""
+def reference_settings(scenario: str,
+                       controller: Mapping[str, object] | None = None) -> model.ReferenceSettings:
+    """The scenario's reference with the controller's start values of its shape parameters
+    (step_amplitude, step_time, cubic_a2, cubic_a3) where a run sets them."""
+    given = {f.name: controller[f.name] for f in fields(model.ReferenceSettings)
+             if f.name != "kind" and controller and f.name in controller}
+    return model.ReferenceSettings(kind=SCENARIOS[scenario], **given)
+
+
+def step_of(scenario: str, controller: Mapping[str, object] | None = None
+            ) -> tuple[float, float] | None:
+    """(step_time, amplitude) of the scenario's reference, the run's own where the controller's
+    start values set them; None if not a step."""
     if scenario != "step":
         return None
-    settings = model.ReferenceSettings(kind=model.REFERENCE_STEP)
+    settings = reference_settings(scenario, controller)
     return settings.step_time, settings.step_amplitude
 
 
-def reference_column(scenario: str, time: Iterable[float]) -> np.ndarray:
-    """The scenario's default reference at the given times (controller without theta1_d)."""
-    settings = model.ReferenceSettings(kind=SCENARIOS[scenario])
+def reference_column(scenario: str, time: Iterable[float],
+                     controller: Mapping[str, object] | None = None) -> np.ndarray:
+    """The scenario's reference at the given times (controller without theta1_d), with the
+    run's shape parameters."""
+    settings = reference_settings(scenario, controller)
     none = model.Reference(0.0, 0.0, 0.0, 0.0)
     return np.array([model.reference(settings, float(t), none).theta for t in time])
