@@ -45,11 +45,12 @@ AGAIN = "cosim: interrupted again (Ctrl-C): quit at once"
 
 
 class Child:
-    """`python -m cosim.cli run ARGS` with its stdout and stderr read line by line."""
+    """`python -m cosim.cli COMMAND ARGS` (run by default) with its stdout and stderr read
+    line by line."""
 
-    def __init__(self, args: list[str], cwd: Path) -> None:
+    def __init__(self, args: list[str], cwd: Path, command: str = "run") -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "cosim.cli", "run", *args], cwd=cwd, text=True,
+            [sys.executable, "-m", "cosim.cli", command, *args], cwd=cwd, text=True,
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             env=dict(os.environ, PYTHONUNBUFFERED="1"))
         self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
@@ -207,6 +208,36 @@ def test_a_second_ctrl_c_quits_at_once_without_a_traceback(fmus, tmp_path):
     rows = np.load(tmp_path / "out" / "step_law2.npy")  # what was written stays, whole
     assert len(rows) > 100 and np.all(np.diff(rows["time"]) > 0)
     assert not (tmp_path / "out" / "cubic_law2.csv").exists()
+
+
+def _has_loaded_an_fmu(pid: int, timeout: float = 120) -> None:
+    """Wait until the process has an FMU's binary mapped (binaries/linux64/*.so): it is
+    inside the command, past the argument checks."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        maps = Path(f"/proc/{pid}/maps").read_text()
+        if "binaries/linux64/" in maps:
+            return
+        time.sleep(0.05)
+    pytest.fail(f"no FMU binary loaded by process {pid} in {timeout} s")
+
+
+@pytest.mark.slow  # a child cosim bench, stopped once it has loaded an FMU
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc to see the FMU load")
+def test_ctrl_c_ends_a_command_without_steps_at_once_in_words(fmus, tmp_path):
+    """bench (like cross-check, export-ssp, params, build, doctor) has no steps to stop
+    between: the first Ctrl-C ends it at once with one line of words and exit 130."""
+    child = Child(["--plant", str(fmus["plant"]), "--controller", str(fmus["controller"]),
+                   "--native", str(fmus["plant"]), "--native-controller", str(fmus["controller"]),
+                   "--repeats", "1000"], tmp_path, command="bench")
+    _has_loaded_an_fmu(child.proc.pid)
+    child.interrupt()
+    rc, stdout, stderr, took = child.finish()
+    assert rc == 130, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    assert stderr.strip().splitlines()[-1] == ("cosim bench: interrupted (Ctrl-C): stopped at "
+                                               "once; a file it was writing may be incomplete")
+    assert took < QUIT_BOUND, f"{took:.1f} s from the signal to the exit"
 
 
 # --- the references, in-process ---------------------------------------------------------

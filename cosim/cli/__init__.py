@@ -12,7 +12,7 @@ from cosim.cli import bigrun, params, run, ssp, sweep, tools
 from cosim.cli.common import Help
 from cosim.cli.table import format_table
 from cosim.master.errors import UserError
-from cosim.master.interrupt import deferred_sigint
+from cosim.master.interrupt import deferred_sigint, sigint_quits
 
 __all__ = ["build_parser", "format_table", "main"]
 
@@ -53,10 +53,16 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the `cosim` console command; returns the exit status. `cosim run`:
     the first Ctrl-C stops at the next step (co-simulation or reference) with one line of
     words, a second quits at once (exit 130, no traceback); a run that would record more
-    than recording.REFUSE_BYTES asks first (bigrun)."""
+    than recording.REFUSE_BYTES asks first (bigrun). `cosim sweep`: see cli.sweep. The
+    other commands have no steps to stop between: Ctrl-C ends them at once with words and
+    exit 130, no traceback."""
     args = build_parser().parse_args(argv)
-    if args.command != "run":
+    if args.command == "sweep":  # its own: the first Ctrl-C keeps the rows done
         with deferred_sigint():
+            return _main(args)
+    if args.command != "run":
+        with sigint_quits(f"cosim {args.command}: interrupted (Ctrl-C): stopped at once; "
+                          "a file it was writing may be incomplete"):
             return _main(args)
     with deferred_sigint(RUN_NOTICE, RUN_AGAIN), bigrun.guarded(args):
         return _main(args)

@@ -40,6 +40,20 @@ def quit_at_once(words: str) -> None:
 
 
 @contextmanager
+def sigint_quits(words: str) -> Iterator[None]:
+    """Within the block (main thread only), SIGINT says `words` and ends the process at once
+    with 130 (quit_at_once): for commands with no steps to stop between."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: quit_at_once(words))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextmanager
 def deferred_sigint(notice: str | None = None,
                     again: str | None = None) -> Iterator[threading.Event]:
     """Within the block (main thread only), SIGINT sets INTERRUPTED instead of raising, and
