@@ -4,15 +4,17 @@ Run from the project folder, with the project installed:
 
     python docs/write_performance.py [--build-dir build] [--repeats 5] [--out docs/performance.md]
 
-It builds all eight FMUs (`python build_fmu.py`), runs `cosim bench` on them, and times the
-10 s cubic through the master for every FMU pair; the page records the date, the
-machine (CPU model, cores) and the load average before and after, since the machine's
-other work moves every figure.
+It builds all eight FMUs (`python build_fmu.py`), runs `cosim bench` on them, holds its
+medians to the targets (`TARGETS`: the bench itself states none), and times the 10 s
+cubic through the master for every FMU pair; the page records the date, the machine (CPU
+model, cores) and the load average before and after, since the machine's other work
+moves every figure.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import statistics
@@ -33,6 +35,35 @@ PAIRS = (
      "BacksteppingControllerNative", "me"),
 )
 STEPS = 1000  # communication steps of the 10 s cubic at 0.01 s
+
+# What the bench's medians are held to: (target, its figure from the medians [µs per step]
+# or None when a case did not run, the comparison, the bound). `cosim bench` prints the
+# figures; whether they meet these is said here only.
+TARGETS = (
+    ("(a)/(c): the pythonfmu pair against its FMI call floor",
+     lambda m: m["a"] / m["c"], "<=", 5.0),
+    ("(d)/(a): plain Python with solve_ivp per step against the pythonfmu pair",
+     lambda m: m["d"] / m["a"], ">=", 10.0),
+    ("(a): µs per step, the pythonfmu pair", lambda m: m["a"], "<=", 100.0),
+    ("(b): µs per step, the native plant with the pythonfmu controller",
+     lambda m: m.get("b"), "<=", 30.0),
+    ("(e): µs per step, the native pair", lambda m: m.get("e"), "<=", 10.0),
+    ("(e)/(e0): the native pair against its FMI call floor",
+     lambda m: m["e"] / m["e0"] if "e" in m and "e0" in m else None, "<=", 1.5),
+)
+
+
+def target_rows(medians: dict[str, float]) -> list[str]:
+    """Markdown rows: each target, the figure measured, whether it is met."""
+    rows = []
+    for what, figure, op, bound in TARGETS:
+        value = figure(medians)
+        if value is None:
+            rows.append(f"| {what} | {op} {bound:g} | not measured | - |")
+            continue
+        met = value <= bound if op == "<=" else value >= bound
+        rows.append(f"| {what} | {op} {bound:g} | {value:.2f} | {'yes' if met else 'no'} |")
+    return rows
 
 
 def cpu_model() -> str:
@@ -86,27 +117,26 @@ def time_pairs(build: Path, repeats: int) -> list[str]:
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--build-dir", type=Path, default=Path("build"))
-    parser.add_argument("--repeats", type=int, default=5, help="runs per case (default: 5)")
-    parser.add_argument("--out", type=Path, default=Path("docs/performance.md"))
-    args = parser.parse_args(argv)
-    build = args.build_dir.resolve()
-    subprocess.run([sys.executable, "build_fmu.py", "--out", str(build)], check=True,
-                   stdout=subprocess.DEVNULL)
-    load_before = load()
-    bench = subprocess.run(
-        ["cosim", "bench", "--build-dir", str(build), "--repeats", str(args.repeats),
+def run_bench(build: Path, repeats: int) -> tuple[str, dict[str, float]]:
+    """`cosim bench` on the FMUs in build: its output and each case's median µs per step."""
+    medians_file = build / "bench_medians.json"
+    out = subprocess.run(
+        ["cosim", "bench", "--build-dir", str(build), "--repeats", str(repeats),
          "--native", str(build / "FingerPlantNative.fmu"),
-         "--native-controller", str(build / "BacksteppingControllerNative.fmu")],
+         "--native-controller", str(build / "BacksteppingControllerNative.fmu"),
+         "--json", str(medians_file)],
         capture_output=True, text=True, check=True).stdout
-    bench = "\n".join(line for line in bench.splitlines() if not line.startswith("building "))
-    pairs = time_pairs(build, args.repeats)
-    lines = [
+    text = "\n".join(line for line in out.splitlines() if not line.startswith("building "))
+    return text, json.loads(medians_file.read_text())["medians_us"]
+
+
+def page(repeats: int, bench: str, medians: dict[str, float], pairs: list[str],
+         load_before: str) -> list[str]:
+    """The lines of docs/performance.md."""
+    return [
         "# Performance",
         "",
-        f"Written by `python docs/write_performance.py --repeats {args.repeats}`; "
+        f"Written by `python docs/write_performance.py --repeats {repeats}`; "
         "run it again to measure another machine.",
         "",
         f"- date: {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, commit {commit()}",
@@ -118,15 +148,25 @@ def main(argv: list[str] | None = None) -> int:
         "## `cosim bench`",
         "",
         "The 10 s cubic (1000 steps of 0.01 s); the cases are those of `cosim bench --help` "
-        "and docs/cosimulation.md, \"Bench\".",
+        "and docs/cosimulation.md, \"Bench\": each against its floor, and the native pair "
+        "in the other masters installed here.",
         "",
         "```",
         bench,
         "```",
         "",
+        "## Targets",
+        "",
+        "What the bench's medians above are held to (`TARGETS` in docs/write_performance.py; "
+        "`cosim bench` itself prints the figures and their ratios, not these):",
+        "",
+        "| target | bound | measured | met |",
+        "|---|---|---|---|",
+        *target_rows(medians),
+        "",
         "## Every pair through the master",
         "",
-        f"The 10 s cubic, law 2, recording the default columns in memory, {args.repeats} runs "
+        f"The 10 s cubic, law 2, recording the default columns in memory, {repeats} runs "
         "per pair (`cosim.studies.scenarios.run_scenario`): the stepping loop "
         "(`RunResult.wall_time`: initialization, steps, recording) and the whole call "
         "(loading and freeing the FMUs, metrics too), each divided by the 1000 steps:",
@@ -139,7 +179,21 @@ def main(argv: list[str] | None = None) -> int:
         "`bash docs/sweep_throughput.sh`, measured in docs/sweeps.md, \"Throughput\".",
         "",
     ]
-    args.out.write_text("\n".join(lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--build-dir", type=Path, default=Path("build"))
+    parser.add_argument("--repeats", type=int, default=5, help="runs per case (default: 5)")
+    parser.add_argument("--out", type=Path, default=Path("docs/performance.md"))
+    args = parser.parse_args(argv)
+    build = args.build_dir.resolve()
+    subprocess.run([sys.executable, "build_fmu.py", "--out", str(build)], check=True,
+                   stdout=subprocess.DEVNULL)
+    load_before = load()
+    bench, medians = run_bench(build, args.repeats)
+    pairs = time_pairs(build, args.repeats)
+    args.out.write_text("\n".join(page(args.repeats, bench, medians, pairs, load_before)))
     print(f"wrote {args.out}")
     return 0
 

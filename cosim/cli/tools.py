@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import shutil
 from pathlib import Path
 
@@ -31,6 +33,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     if args.repeats < 1:
         raise ValueError(f"--repeats = {args.repeats!r} must be >= 1")
+    if not (args.stop_time >= 0.01 and math.isfinite(args.stop_time)):
+        raise ValueError(f"--stop-time = {args.stop_time!r} must be at least one step "
+                         "of 0.01 s")
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     sets = fmu_sets(args, plant, controller)
     native, native_controller = args.native, args.native_controller
@@ -41,8 +46,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
             native = build_native(args.build_dir)
         if native_controller is None:
             native_controller = build_native(args.build_dir, name=NATIVE_CONTROLLER_NAME)
-    print(run_bench(plant, controller, native, args.repeats, args.profile, native_controller,
-                    extra_start_values=sets))
+    report = run_bench(plant, controller, native, args.repeats, args.profile,
+                       native_controller, extra_start_values=sets, stop_time=args.stop_time)
+    print(report.text)
+    if args.json is not None:
+        args.json.write_text(json.dumps({"medians_us": report.medians,
+                                         "peers_us": report.peers}, indent=1) + "\n")
     return 0
 
 
@@ -65,13 +74,19 @@ def add_cross_check(sub) -> None:
 
 def add_bench(sub) -> None:
     """`cosim bench`'s options."""
-    bench = add_command(sub, "bench", help="cost per communication step, with ratios")
+    bench = add_command(sub, "bench", help="cost per communication step, with ratios to the "
+                        "floors and to the other masters installed")
     fmu_arguments(bench)
     bench.add_argument("--native", type=Path,
                        help="native plant FMU for cases (b), (e) (default: build it with cc)")
     bench.add_argument("--native-controller", type=Path,
                        help="native controller FMU for case (e) (default: build it with cc)")
     bench.add_argument("--repeats", type=int, default=5, help="runs per case")
+    bench.add_argument("--stop-time", type=float, default=10.0,
+                       help="stop time of the cubic each case runs [s], at 0.01 s per step")
+    bench.add_argument("--json", type=Path,
+                       help="also write each case's median us per step (and each other "
+                            "master's) to this JSON file")
     bench.add_argument("--profile", action="store_true",
                        help="also profile one run of (a) and print where a step goes")
     bench.set_defaults(func=cmd_bench)

@@ -1,5 +1,7 @@
 """`cosim bench`: cost per communication step of the 10 s cubic, with ratios measured in
-one run.
+one run: each case against its floor (the same FMI calls into FMUs that compute nothing),
+and the native pair against the other masters installed (`bench_peers`). It states no
+targets: those, and whether a measurement meets them, are in docs/performance.md.
 
 Cases: (a) the two pythonfmu FMUs through our master; (b) a native plant FMU with the
 Python controller, when one is given or built; (c) the FMI call floor: two trivial
@@ -15,6 +17,7 @@ import statistics
 import tempfile
 import time
 import tracemalloc
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +26,11 @@ from cosim.master.connections import CONTROLLER, PLANT
 from fmu_src import model
 
 from . import monolithic
+from .bench_peers import time_peers
 from .scenarios import run_scenario
 from .wiring import LOOP, names
 
+STEP = 0.01  # s, the communication step
 STEPS = 1000  # 10 s at 0.01 s
 TOLERANCE = 1e-8  # rad, accuracy the timed cases must keep against the reference
 
@@ -91,10 +96,11 @@ def trivial_pair(out_dir: Path) -> tuple[Path, Path]:
     return plant, ctrl
 
 
-def diy_loop(rtol: float = 1e-10, atol: float = 1e-12) -> tuple[np.ndarray, None]:
+def diy_loop(rtol: float = 1e-10, atol: float = 1e-12,
+             stop_time: float = STEPS * STEP) -> tuple[np.ndarray, None]:
     """The sampled cubic loop without FMUs: law 2 in Python, plant by solve_ivp per step."""
     setup = monolithic.Setup(reference=model.ReferenceSettings(kind=model.REFERENCE_CUBIC))
-    tr = monolithic.sampled(setup, 0.01, STEPS * 0.01, rtol=rtol, atol=atol)
+    tr = monolithic.sampled(setup, STEP, stop_time, rtol=rtol, atol=atol)
     return tr.theta1, None
 
 
@@ -119,44 +125,64 @@ def trivial_native_pair(out_dir: Path) -> tuple[Path, Path] | None:
         return None
 
 
+@dataclass(frozen=True)
+class BenchReport:
+    """What `run_bench` measured: the report's text, each case's median µs per step
+    (keys as the cases: a, b, c, b0, e, e0, d) and each other master's (by its label)."""
+
+    text: str
+    medians: dict[str, float]
+    peers: dict[str, float]
+
+
 def run_bench(plant: Path, controller: Path, native: Path | None, repeats: int = 5,
               profile: bool = False, native_controller: Path | None = None,
-              extra_start_values: dict[str, dict] | None = None) -> str:
-    """Run all cases and return the report.
+              extra_start_values: dict[str, dict] | None = None,
+              stop_time: float = STEPS * STEP) -> BenchReport:
+    """Run all cases (the cubic to `stop_time`, 10 s by default) and report them.
 
     The repeats go round the cases (a, b, c, d, a, b, ...), so a change of the machine's
     speed during the bench falls on every case alike and the ratios stay comparable.
     FMU cases count the master's initialize-and-step loop, not unzipping and loading.
+    With the native pair, the same loop also runs in every other master installed
+    (`peers`), timed the same way.
     """
+    steps = round(stop_time / STEP)
     ref = monolithic.sampled(
         monolithic.Setup(reference=model.ReferenceSettings(kind=model.REFERENCE_CUBIC)),
-        0.01, STEPS * 0.01, rtol=1e-12, atol=1e-14).theta1
+        STEP, stop_time, rtol=1e-12, atol=1e-14).theta1
 
     mine = {plant, native}  # the trivial floor FMUs have none of the contract's parameters
 
     def cosim(p: Path, c: Path):
         def go():
-            run = run_scenario(p, c, "cubic", 2, echo=None,
+            run = run_scenario(p, c, "cubic", 2, stop_time=stop_time, echo=None,
                                extra_start_values=extra_start_values if p in mine else None)
             return np.array(run.result.recorder.column("plant.theta1")), run.result.wall_time
         return go
 
     with tempfile.TemporaryDirectory(prefix="bench_") as tmp:
-        cases = _cases(cosim, plant, controller, native, native_controller, Path(tmp))
-        times, errors = _timed(cases, repeats, ref)
+        cases = _cases(cosim, plant, controller, native, native_controller, Path(tmp),
+                       stop_time)
+        times, errors = _timed(cases, repeats, ref, steps)
         peaks = {key: _peak_memory(fn) for key, (_, fn, _) in cases.items()}
-    lines = _table(cases, times, errors, peaks, repeats)
+        peers = (time_peers(native, native_controller, Path(tmp), repeats, stop_time)
+                 if native is not None and native_controller is not None else {})
+    lines = _table(cases, times, errors, peaks, repeats, steps)
     med = {k: statistics.median(v) for k, v in times.items()}
-    lines += _ratios(med)
+    lines += against_floors(med)
+    lines += against_peers(med, peers)
     if "e" in med:
         lines.append(master_costs(native, native_controller))
     if profile:
         lines += ["", profile_report(plant, controller, med["a"])]
-    return "\n".join(lines)
+    return BenchReport("\n".join(lines), med, {k: v for k, (v, _) in peers.items()
+                                                if v is not None})
 
 
 def _cases(cosim, plant: Path, controller: Path, native: Path | None,
-           native_controller: Path | None, tmp: Path) -> dict[str, tuple[str, object, bool]]:
+           native_controller: Path | None, tmp: Path,
+           stop_time: float) -> dict[str, tuple[str, object, bool]]:
     """{key: (label, run, whether its theta1 is checked against the reference)}; a run
     returns (theta1, loop seconds or None)."""
     floor_plant, floor_ctrl = trivial_pair(tmp)
@@ -173,11 +199,12 @@ def _cases(cosim, plant: Path, controller: Path, native: Path | None,
         floor = trivial_native_pair(tmp)
         if floor is not None:
             cases["e0"] = ("floor of (e): two trivial native FMUs", cosim(*floor), False)
-    cases["d"] = ("plain Python + solve_ivp per step", diy_loop, True)
+    cases["d"] = ("plain Python + solve_ivp per step",
+                  lambda: diy_loop(stop_time=stop_time), True)
     return cases
 
 
-def _timed(cases: dict, repeats: int, ref: np.ndarray
+def _timed(cases: dict, repeats: int, ref: np.ndarray, steps: int
            ) -> tuple[dict[str, list[float]], dict[str, float]]:
     """Microseconds per step of each round of each case, and each checked case's largest
     deviation from the reference [rad]."""
@@ -190,7 +217,7 @@ def _timed(cases: dict, repeats: int, ref: np.ndarray
             t = time.perf_counter()
             out, loop = fn()
             elapsed = time.perf_counter() - t if loop is None else loop
-            times[key].append(elapsed / STEPS * 1e6)
+            times[key].append(elapsed / steps * 1e6)
             if check:
                 err = float(np.max(np.abs(np.asarray(out) - ref)))
                 errors[key] = max(errors.get(key, 0.0), err)
@@ -198,9 +225,9 @@ def _timed(cases: dict, repeats: int, ref: np.ndarray
 
 
 def _table(cases: dict, times: dict[str, list[float]], errors: dict[str, float],
-           peaks: dict[str, float], repeats: int) -> list[str]:
+           peaks: dict[str, float], repeats: int, steps: int) -> list[str]:
     lines = [f"{'case':<42} {'median':>9} {'min':>9} {'max':>9} {'peak MiB':>9} "
-             f"{'max|dtheta1| rad':>17}   (us per step, {STEPS} steps, "
+             f"{'max|dtheta1| rad':>17}   (us per step, {steps} steps, "
              f"{repeats} rounds)"]
     for key, (label, _, _) in cases.items():
         err = errors.get(key)
@@ -211,24 +238,47 @@ def _table(cases: dict, times: dict[str, list[float]], errors: dict[str, float],
     return lines
 
 
-def _ratios(med: dict[str, float]) -> list[str]:
-    """The medians' ratios and their targets."""
-    lines = ["", f"a/c = {med['a'] / med['c']:.2f}   (target <= 5)"]
-    if "b" in med:
-        lines.append(f"b/c = {med['b'] / med['c']:.2f}")
-    else:
-        lines.append("b: no native plant FMU given (--native)")
-    lines.append(f"d/a = {med['d'] / med['a']:.2f}   (target >= 10)")
-    lines.append(f"a = {med['a']:.1f} us per step   (target <= 100)")
-    if "b" in med:
-        lines.append(f"b = {med['b']:.1f} us per step   (target <= 30; its FMI floor b0 = "
-                     f"{med['b0']:.1f})")
-    if "e" in med:
-        lines.append(f"e = {med['e']:.1f} us per step   (target <= 10)")
-        if "e0" in med:
-            lines.append(f"e/e0 = {med['e'] / med['e0']:.2f}   (target <= 1.5)")
-            lines.append(f"master with six FMI calls that do no work (e0): {med['e0']:.1f} us per "
-                         f"step, {med['e0'] / 6:.2f} us per call")
+# (case, its floor, what the floor is, what the difference is) of `against_floors`
+FLOORS = (("a", "c", "the same FMI calls into two trivial pythonfmu FMUs",
+           "the two Python models"),
+          ("b", "b0", "the native plant with a trivial pythonfmu controller",
+           "the Python controller's law"),
+          ("e", "e0", "the same FMI calls into two trivial native FMUs",
+           "the two C models"))
+
+
+def against_floors(med: dict[str, float]) -> list[str]:
+    """Each case's cost per step and its ratio to its floor (what the FMI calls alone
+    cost with FMUs that compute nothing): the rest is the models' own work."""
+    lines = ["", "per step, against the floor of the same calls into FMUs that do nothing:"]
+    for case, floor, what, rest in FLOORS:
+        if case not in med or floor not in med:
+            continue
+        lines.append(f"  ({case}) {med[case]:7.1f} us = {med[case] / med[floor]:5.2f} x "
+                     f"({floor}) {med[floor]:.1f} us, {what}; {rest}: "
+                     f"{med[case] - med[floor]:.1f} us")
+    if "b" not in med:
+        lines.append("  (b), (e): no native plant FMU (--native, or a C compiler to build it)")
+    lines.append(f"  (d) {med['d']:7.1f} us = {med['d'] / med['a']:5.2f} x (a): the same loop "
+                 f"in plain Python with solve_ivp per step, at equal accuracy")
+    return lines
+
+
+def against_peers(med: dict[str, float], peers: dict[str, tuple[float | None, str]]
+                  ) -> list[str]:
+    """The native pair's cost per step in each other master, and ours (e) against it."""
+    if "e" not in med:
+        return []
+    lines = ["", "the native pair (e) in other masters (their stepping loop alone, the "
+                 "same FMUs and steps):"]
+    if not peers:
+        lines.append("  none installed (pip install ecospy libcosimpy)")
+    for label, (us, note) in peers.items():
+        if us is None:
+            lines.append(f"  {label}: {note}")
+        else:
+            lines.append(f"  {label:<28} {us:7.1f} us per step; ours (e) "
+                         f"{med['e']:.1f} us = {med['e'] / us:.2f} x it")
     return lines
 
 
