@@ -689,7 +689,10 @@ class PlantLogic(ContractLogic):
                 longest=model.MAX_SUBSTEPS * self._integrator.max_substep, time=self.time),
                 self.status.discard)
             return False
-        x = self._integrator.step(self.x, self.E, step_size)
+        try:
+            x = self._integrator.step(self.x, self.E, step_size)
+        except (ValueError, OverflowError):  # math's cos(inf), exp overflow: C's NaN
+            x = (math.nan, math.nan, math.nan)
         t_end = current_time + step_size
         finite = math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])
         if not finite or abs(x[0]) > self.theta1_limit:

@@ -69,3 +69,30 @@ def test_the_monolithic_reference_says_joint_limit_too():
     assert tr.status == "failed"
     assert tr.message.startswith("joint limit reached in the step to t = 0.95 s"), tr.message
     assert f"theta1_limit = {math.pi!r} rad" in tr.message
+
+
+@pytest.mark.parametrize("pair", QUICK + OTHERS)
+def test_a_state_that_breaks_math_is_a_divergence_with_the_c_plants_words(fmu_named, pair):
+    """theta1_limit = inf and E = 1e4 V held: in the step to 0.03 s the state overflows;
+    C's cos(inf) is NaN where Python's math raises ValueError. Every plant discards the step
+    with the same words (NaN state), none ends in an error or fatal status."""
+    from fmpy import simulate_fmu
+    from fmpy.fmi1 import FMICallException
+
+    plant = str(fmu_named(PAIRS[pair][0]))
+    logs: list[str] = []
+
+    def logger(*args):  # FMI 2.0: (component, instance, status, category, message); 3.0: 4
+        message = args[-1]
+        logs.append(message.decode() if isinstance(message, bytes) else message)
+
+    try:  # fmpy ends an FMI 2.0 run at a discard with its rows, raises on an FMI 3.0 one
+        rows = simulate_fmu(plant, stop_time=1.0, output_interval=0.01,
+                            start_values={"theta1_limit": math.inf, "E": 1e4}, logger=logger)
+        assert rows["time"][-1] == pytest.approx(0.02, abs=1e-12)  # the rows before the step
+    except FMICallException as exc:
+        assert str(exc) == "fmi3DoStep failed with status 2 (discard)."
+    words = [w for w in logs if "diverged" in w]
+    assert words and words[-1].endswith(
+        "plant diverged in the step to t = 0.03 s: theta1 = nan rad, omega1 = nan rad/s, "
+        "tau_a = nan N.m (|theta1| bound theta1_limit = inf rad, E = 10000.0 V)"), logs
