@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from cosim.studies.monolithic import Setup, sampled
@@ -96,3 +97,22 @@ def test_a_state_that_breaks_math_is_a_divergence_with_the_c_plants_words(fmu_na
     assert words and words[-1].endswith(
         "plant diverged in the step to t = 0.03 s: theta1 = nan rad, omega1 = nan rad/s, "
         "tau_a = nan N.m (|theta1| bound theta1_limit = inf rad, E = 10000.0 V)"), logs
+
+
+def test_the_continuous_reference_ends_at_the_first_point_past_the_limit():
+    """The continuous reference of the 60 rad step (Radau, controller inside) keeps the grid
+    points up to the last within |theta1| <= theta1_limit and says "joint limit reached" at
+    the next one: the same points, bit for bit, as the same run with no limit (which
+    test_interrupts checks against one solve_ivp over the span), stopping at its first point
+    past pi."""
+    from cosim.studies.monolithic import continuous
+
+    setup = Setup(reference=model.ReferenceSettings(step_amplitude=60.0))
+    tr = continuous(setup, 2.0, output_step=0.01)
+    assert tr.status == "failed" and tr.message.startswith("joint limit reached at t = ")
+    free = continuous(Setup(reference=setup.reference, theta1_limit=math.inf), 2.0)
+    assert free.status == "ok" and np.max(np.abs(free.theta1)) > math.pi  # it would pass pi
+    first = int(np.flatnonzero(np.abs(free.theta1) > math.pi)[0])
+    assert len(tr.time) == first and f"t = {free.time[first]:.6g} s" in tr.message
+    assert np.array_equal(tr.theta1, free.theta1[:first])
+    assert np.all(np.abs(tr.theta1) <= math.pi)

@@ -70,6 +70,8 @@ def _monolithic_rows(scenario: str, law: int, e_max: float, h: float, stop: floa
         wall = time.perf_counter() - wall
         if tr.status == "interrupted":
             print(f"interrupted: {scenario}: {name}: {tr.message}")
+        elif tr.status != "ok":  # the co-simulation's own failure is said under the table
+            print(f"{scenario}: {name} {tr.status}: {tr.message}")
         m = compute(tr.time, tr.theta1, tr.theta1_d, tr.E, step)
         rows.append((f"{scenario}: {name}", tr.status, m, wall))
         trajectories.append((name, tr))

@@ -44,6 +44,7 @@ class Setup:
     theta1_start: float = 0.0  # rad
     omega1_start: float = 0.0  # rad/s
     start_at_equilibrium: bool = True
+    theta1_limit: float = math.pi  # rad, the plant's: a state beyond it ends the run
 
 
 @dataclass
@@ -105,11 +106,12 @@ class _Controller:
         return model.limit(E, s.gains.E_max), ref.theta
 
 
-def sampled(setup: Setup, step: float, stop_time: float, theta1_limit: float = math.pi,
-            rtol: float = 1e-11, atol: float = 1e-13,
+def sampled(setup: Setup, step: float, stop_time: float, rtol: float = 1e-11, atol: float = 1e-13,
             progress: Callable[[float, float], None] | None = None) -> Trajectory:
     """Controller sampled every `step` with zero-order hold; plant by DOP853, one
-    solve_ivp per step (after Ctrl-C, none more: status "interrupted", the rows so far)."""
+    solve_ivp per step (after Ctrl-C, none more: status "interrupted", the rows so far; a
+    step that leaves |theta1| <= setup.theta1_limit, or a finite state: "failed", the rows
+    before it, as the plant FMU discards that step)."""
     plant = model.ReducedModel(setup.plant)
     ctrl = _Controller(setup)
     n = round(stop_time / step)
@@ -129,21 +131,26 @@ def sampled(setup: Setup, step: float, stop_time: float, theta1_limit: float = m
         sol = solve_ivp(lambda _t, y, E=E: plant.rhs(y, E), (t, t + step), x, method="DOP853",
                         rtol=rtol, atol=atol)
         x = sol.y[:, -1]
-        if not (np.all(np.isfinite(x)) and abs(x[0]) <= theta1_limit):
-            status = "failed"
-            message = (f"{'joint limit reached' if np.all(np.isfinite(x)) else 'plant diverged'} in "
-                       f"the step to t = {t + step:.6g} s: state {x.tolist()} (theta1_limit = "
-                       f"{theta1_limit!r} rad)")
+        if not (np.all(np.isfinite(x)) and abs(x[0]) <= setup.theta1_limit):
+            status, message = "failed", _beyond(x, t + step, setup.theta1_limit, "in the step to")
             break
     a = np.array(rows)
     return Trajectory(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5], status, message)
+
+
+def _beyond(x: np.ndarray, t: float, limit: float, when: str) -> str:
+    """The words for a state x at t outside |theta1| <= limit or not finite."""
+    what = "joint limit reached" if np.all(np.isfinite(x)) else "plant diverged"
+    return f"{what} {when} t = {t:.6g} s: state {x.tolist()} (theta1_limit = {limit!r} rad)"
 
 
 def continuous(setup: Setup, stop_time: float, output_step: float = 0.01,
                rtol: float = 1e-9, atol: float = 1e-12,
                progress: Callable[[float, float], None] | None = None) -> Trajectory:
     """Controller inside the integrator (continuous time): Radau, step by step (after
-    Ctrl-C, no step more: status "interrupted", the grid points reached)."""
+    Ctrl-C, no step more: status "interrupted", the grid points reached; the first grid point
+    beyond |theta1| <= setup.theta1_limit, or not finite, ends it: "failed", the points
+    before it)."""
     plant = model.ReducedModel(setup.plant)
     ctrl = _Controller(setup)
 
@@ -154,7 +161,7 @@ def continuous(setup: Setup, stop_time: float, output_step: float = 0.01,
     n = round(stop_time / output_step)
     grid = np.array([k * output_step for k in range(n + 1)])
     times, y, status, message = _radau(rhs, grid, _initial_state(setup, plant), rtol, atol,
-                                       _Watch(progress))
+                                       _Watch(progress), setup.theta1_limit)
     E = np.empty(len(times))
     th_d = np.empty(len(times))
     for i, t in enumerate(times):
@@ -163,7 +170,8 @@ def continuous(setup: Setup, stop_time: float, output_step: float = 0.01,
 
 
 def _radau(rhs: Callable, grid: np.ndarray, y0: tuple[float, float, float], rtol: float,
-           atol: float, watch: _Watch) -> tuple[np.ndarray, np.ndarray, str, str]:
+           atol: float, watch: _Watch, limit: float = math.inf
+           ) -> tuple[np.ndarray, np.ndarray, str, str]:
     """(times, states, status, message) of solve_ivp(rhs, (0, grid[-1]), y0, "Radau",
     t_eval=grid) made as solve_ivp makes it (the same steps, each step's dense output at the
     grid points it covers: the same numbers), looking at Ctrl-C after every step."""
@@ -178,8 +186,16 @@ def _radau(rhs: Callable, grid: np.ndarray, y0: tuple[float, float, float], rtol
             break
         reached = int(np.searchsorted(grid, solver.t, side="right"))
         if reached > done:
-            times.append(grid[done:reached])
-            states.append(solver.dense_output()(grid[done:reached]))
+            points = solver.dense_output()(grid[done:reached])
+            bad = np.flatnonzero(~(np.all(np.isfinite(points), axis=0)
+                                   & (np.abs(points[0]) <= limit)))
+            keep = bad[0] if len(bad) else reached - done
+            times.append(grid[done:done + keep])
+            states.append(points[:, :keep])
+            if len(bad):
+                status = "failed"
+                message = _beyond(points[:, bad[0]], float(grid[done + bad[0]]), limit, "at")
+                break
             done = reached
         if solver.status == "finished":
             break
@@ -210,7 +226,8 @@ def setup_for(values: dict[str, dict[str, float | int | bool]]) -> Setup:
     return Setup(plant, ctrl_plant, gains, reference,
                  int(ctrl_v.get("law", model.LAW_SAMPLED)),
                  float(plant_v.get("theta1_start", 0.0)), float(plant_v.get("omega1_start", 0.0)),
-                 bool(plant_v.get("start_at_equilibrium", True)))
+                 bool(plant_v.get("start_at_equilibrium", True)),
+                 float(plant_v.get("theta1_limit", math.pi)))
 
 
 def cached(kind: str, setup: Setup, cache_dir: str | None, *,
