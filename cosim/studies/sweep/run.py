@@ -73,7 +73,8 @@ def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str
     connect_timeout s, no worker is there within worker_timeout s, or a worker lacks this
     project's version; and (with the rows so far, the rest failed) when the scheduler is
     lost mid-sweep. Runs left when no worker was there for worker_timeout s become
-    failed rows.
+    failed rows. Ctrl-C (cosim.master.interrupt.INTERRUPTED) raises SweepInterrupted with
+    every row, the runs not done with the status NOT_RUN (see collect).
     """
     for name, value in (("connect_timeout", connect_timeout), ("worker_timeout", worker_timeout)):
         if not (value > 0 and math.isfinite(value)):
