@@ -113,3 +113,17 @@ def test_the_tornado_is_written_for_rows_read_back(tmp_path):
              "overshoot_deg": "1.5"}]
     out = plot_rows(rows, tmp_path / "t.png", "oat", "oat", "step", 0.2)
     assert out.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (["--study", "oat", "--runs", "5"], "--runs: not an option of --study oat"),
+    (["--study", "oat", "--k1s", "14"], "--k1s: not an option of --study oat"),
+    (["--study", "oat", "--spread", "1"], "--spread = 1.0 must be >= 0 and < 1"),
+])
+def test_oat_arguments_are_checked_before_any_run(fmus, tmp_path, capsys, args, words):
+    from cosim import cli
+
+    out = tmp_path / "sweep"
+    assert cli.main(["sweep", *args, "--plant", str(fmus["plant"]), "--controller",
+                     str(fmus["controller"]), "--out", str(out)]) == 2
+    assert words in capsys.readouterr().err and not out.exists()

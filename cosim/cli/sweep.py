@@ -140,8 +140,8 @@ def _study_arguments(args: argparse.Namespace) -> dict[str, list[float]]:
              "oat": ("runs", "lambdas", "k1s")}[args.study]
     given = [f"--{n}" for n in other if getattr(args, n) is not None]
     if given:
-        raise ValueError(f"{', '.join(given)} belong to the other study, not to --study "
-                         f"{args.study}")
+        raise ValueError(f"{', '.join(given)}: not an option of --study {args.study} (it "
+                         f"belongs to another study)")
     args.runs = 20 if args.runs is None else args.runs
     args.spread = 0.2 if args.spread is None else args.spread
     args.lambdas = "2,3.4,5" if args.lambdas is None else args.lambdas
