@@ -13,6 +13,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3Slave
 
 BUILD = Path(__file__).resolve().parents[1] / "build"
+if len(sys.argv) not in (1, 3):
+    sys.exit(f"usage: python {sys.argv[0]} [PLANT.fmu CONTROLLER.fmu]")
 PLANT, CONTROLLER = sys.argv[1:3] or [BUILD / "FingerPlant3.fmu", BUILD / "BacksteppingController3.fmu"]
 STEP, STOP = 0.01, 10.0  # s
 SENSORS = ["theta1", "omega1", "tau_a"]  # plant outputs, controller inputs of the same names

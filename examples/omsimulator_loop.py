@@ -17,6 +17,8 @@ from pathlib import Path
 from OMSimulator import SSP, CRef
 
 BUILD = Path(__file__).resolve().parents[1] / "build"
+if len(sys.argv) not in (1, 3):
+    sys.exit(f"usage: python {sys.argv[0]} [PLANT.fmu CONTROLLER.fmu]")
 PLANT, CONTROLLER = sys.argv[1:3] or [BUILD / "FingerPlantNative.fmu",
                                       BUILD / "BacksteppingControllerNative.fmu"]
 

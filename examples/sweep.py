@@ -16,6 +16,7 @@ BUILD = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().par
 for lam in (2.0, 5.0, 10.0):
     r = simulate("step", set={"controller.lambda": lam}, build_dir=BUILD)
     m = r.metrics
-    print(f"lambda = {lam:g}: {r.status}, t_settle = {m.settling_time:.2f} s, "
+    settle = "never" if m.settling_time is None else f"{m.settling_time:.2f} s"
+    print(f"lambda = {lam:g}: {r.status}, t_settle = {settle}, "
           f"overshoot = {m.overshoot_deg:.3g} deg, max|e| = {m.max_error_deg:.4g} deg, "
           f"peak|E| = {m.peak_voltage:.2f} V")

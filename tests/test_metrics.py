@@ -241,3 +241,13 @@ def test_scenario_metrics_agree_with_step_info(fmus, extra):
     assert m == run.metrics  # the scenario's own figures are these
     if extra == {"controller": {"Kt": 0.0249}}:
         assert m.overshoot_deg > 0.1 and m.settling_time is not None
+
+
+def test_the_settling_time_is_the_grid_time_as_a_person_writes_it():
+    """On the grid t = k·0.01, a response that enters the band for good at k = 83 settles
+    at 0.83 s, not at 83·0.01 = 0.8300000000000001 (the float product)."""
+    t = np.array([k * 0.01 for k in range(200)])
+    theta = np.where(np.arange(200) < 83, 0.0, 1.0)
+    m = metrics.compute(t, theta, np.ones(200), np.zeros(200), (0.0, 1.0))
+    assert t[83] == 0.8300000000000001 and m.settling_time == 0.83
+    assert metrics.on_time_grid(119 * 0.01) == 1.19 and metrics.on_time_grid(1e5 + 1e-6) == 1e5 + 1e-6

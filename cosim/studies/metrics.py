@@ -102,10 +102,19 @@ class Accumulator:
         settling = overshoot = None
         if self.step is not None:
             t_step = self.step[0]
-            settling = self._inside_since - t_step if self._inside_since is not None else None
+            settling = (on_time_grid(self._inside_since - t_step)
+                        if self._inside_since is not None else None)
             overshoot = math.degrees(max(0.0, self._over)) if self._after else 0.0
         return Metrics(settling, overshoot, math.degrees(self._max_err),
                        math.degrees(self._last_err), self._peak, self._end)
+
+
+def on_time_grid(t: float) -> float:
+    """A time on the communication grid (a point k·h less the step's time) without the
+    rounding of k·h: 83 · 0.01 is 0.8300000000000001 in floats, and 0.83 here. Rounded to
+    12 significant digits, which keeps every point of a 1 µs grid over 1e5 s apart and
+    lies far above the last-bit noise (1e-16 relative) it removes."""
+    return float(f"{t:.12g}")
 
 
 def compute(
