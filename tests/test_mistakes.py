@@ -289,3 +289,45 @@ def test_did_you_mean_lists_in_words():
     assert did_you_mean("xyz", ["theta1"]) == ""
     assert did_you_mean("theta", ["theta1", "theta2", "zeta"]) == \
         " (did you mean 'theta1', 'theta2' or 'zeta'?)"
+
+
+
+def _doctor_raising(monkeypatch, error: BaseException) -> None:
+    """`cosim doctor` made to raise `error` (its function in the parser replaced)."""
+    from cosim import cli as package
+
+    parser = package.build_parser
+
+    def build():
+        p = parser()
+        doctor = next(a for a in p._subparsers._group_actions).choices["doctor"]
+        doctor.set_defaults(func=lambda args: (_ for _ in ()).throw(error))
+        return p
+
+    monkeypatch.setattr(package, "build_parser", build)
+
+
+def test_a_problem_no_check_foresaw_is_said_without_the_librarys_text(monkeypatch, capsys):
+    """A ValueError raised outside this project (numpy's, from a reshape) is not printed: its
+    text would not speak of what the user gave. One line says where it was raised and that it
+    is cosim's fault; exit 2. A ValueError of this project's own code is its sentence."""
+    import numpy as np
+
+    from fmu_src import model
+
+    try:
+        np.zeros(3).reshape(2)
+    except ValueError as exc:
+        foreign = exc
+    try:
+        model.code_of(model.Law, "law", 7)
+    except ValueError as exc:
+        own = exc
+    _doctor_raising(monkeypatch, foreign)
+    assert cli.main(["doctor"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cosim: the command stopped on a problem none of its checks foresaw")
+    assert "reshape" not in err and "size 3" not in err and "ValueError" not in err, err
+    _doctor_raising(monkeypatch, own)
+    assert cli.main(["doctor"]) == 2
+    assert capsys.readouterr().err == f"cosim: {own}\n"

@@ -7,7 +7,9 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
+import fmu_src
 from cosim.cli import bigrun, params, run, ssp, sweep, tools
 from cosim.cli.common import Help
 from cosim.cli.table import format_table
@@ -84,12 +86,43 @@ def _main(args: argparse.Namespace) -> int:
         return args.func(args)
     except UserError as exc:  # the words of a mistake, raised where file and value are known
         print(f"cosim: {exc}", file=sys.stderr)
-    except (KeyError, ValueError) as exc:  # the commands' own checks, also in words
-        print(f"cosim: {exc.args[0] if exc.args else exc}", file=sys.stderr)
+    except (KeyError, ValueError) as exc:
+        if raised_by_this_project(exc):  # the commands' and the model's own checks: words
+            print(f"cosim: {exc.args[0] if exc.args else exc}", file=sys.stderr)
+        else:  # a library's own text would not say what went wrong in the user's terms
+            print(f"cosim: {unforeseen(exc)}", file=sys.stderr)
     except OSError as exc:  # a file the command reads or writes
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"cosim: {where}{exc.strerror or exc}", file=sys.stderr)
+        where = f"cannot use {exc.filename}: " if exc.filename else ""
+        print(f"cosim: {where}{exc.strerror or 'the system refused it'}", file=sys.stderr)
     except Exception as exc:  # noqa: BLE001 - no check foresaw it: words, not a traceback
-        print(f"cosim: the command stopped on a problem no check foresaw: {exc}",
-              file=sys.stderr)
+        print(f"cosim: {unforeseen(exc)}", file=sys.stderr)
     return 2
+
+
+# this project's packages: cosim (above cosim/cli) and fmu_src
+PACKAGES = (Path(__file__).resolve().parent.parent, Path(fmu_src.__file__).resolve().parent)
+
+
+def _innermost(exc: BaseException) -> tuple[str, int]:
+    """(file, line) where exc was raised."""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return (tb.tb_frame.f_code.co_filename, tb.tb_lineno) if tb is not None else ("", 0)
+
+
+def raised_by_this_project(exc: BaseException) -> bool:
+    """Whether exc was raised in this project's own code (cosim, fmu_src), whose ValueErrors
+    and KeyErrors carry sentences written for users."""
+    filename, _ = _innermost(exc)
+    where = Path(filename).resolve()
+    return any(where.is_relative_to(package) for package in PACKAGES)
+
+
+def unforeseen(exc: BaseException) -> str:
+    """The words for a problem no check of this project foresaw: where it happened, not the
+    library's text."""
+    filename, line = _innermost(exc)
+    return (f"the command stopped on a problem none of its checks foresaw (raised at "
+            f"{Path(filename).name}:{line}); this is a fault of cosim, not of what was given: "
+            "please report it with the command line")
