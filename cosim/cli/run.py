@@ -19,6 +19,7 @@ from cosim.cli.common import (
     fmu_arguments,
     fmu_sets,
 )
+from cosim.cli.resume import add_options, resumed_options, saved_options
 from cosim.cli.ssp import run_ssp_package
 from cosim.cli.table import format_table
 from cosim.master.errors import UserError
@@ -93,6 +94,7 @@ def _progress(stop_time: float):
 
 def cmd_run(args: argparse.Namespace) -> int:
     """`cosim run`: co-simulate the scenarios, print the table, write CSV and figures."""
+    args = resumed_options(args, _defaults())
     if args.ssp is not None:
         return run_ssp_package(args)
     from cosim.master.connections import load_name_map
@@ -125,9 +127,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             plant, controller, scenario, args.law, args.step_size, args.stop_time, out,
             name_map, e_max, args.scheme, extra_start_values=sets, record=record,
             output_interval=args.output_interval, warn_bytes=WARN_BYTES,
-            interface=args.interface, progress=progress,
+            interface=args.interface, progress=progress, checkpoint_every=args.checkpoint_every,
+            resume=args.resume is not None, options=saved_options(args),
         )
         res = run.result
+        if res.status == "finished":  # resumed, and it had finished: nothing to do
+            print(f"{scenario}: {res.message} (in {out})")
+            continue
         name = f"{scenario}: cosim {args.scheme} {args.step_size:g}s, law {args.law}"
         if args.interface == "me":
             name += ", ME where offered"
@@ -141,6 +147,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             break
         if res.status != "ok":
             failed.append((name, res.message))
+    if not rows:  # every run resumed had finished
+        return 0
     print()
     print("\n".join(changed.lines()))
     print(format_table(rows))
@@ -151,6 +159,13 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"{out}")
         return EXIT_INTERRUPTED
     return 1 if failed else 0
+
+
+def _defaults() -> argparse.Namespace:
+    """The options of a bare `cosim run` (what --resume does not count as given)."""
+    parser = argparse.ArgumentParser()
+    add(parser.add_subparsers())
+    return parser.parse_args(["run"])
 
 
 def _marked(scenario: str, stop_time: float, rows: list) -> list:
@@ -239,4 +254,5 @@ def add(sub) -> None:
                      "refused otherwise)")
     run.add_argument("--format", choices=["png", "pdf", "svg"], default="png",
                      help="format of the figures")
+    add_options(run)
     run.set_defaults(func=cmd_run)

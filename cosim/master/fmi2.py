@@ -301,6 +301,45 @@ class Slave:
             method, convert = setter
             getattr(self.fmu, method)([v.valueReference], [convert(value)])
 
+    # --- FMU state: get, serialize, deserialize, set (the master's checkpoints) ------------
+    # fmpy's names of each version's calls: get, set, free, serialize, deserialize
+    _STATE_CALLS = ("getFMUstate", "setFMUstate", "freeFMUstate", "serializeFMUstate",
+                    "deSerializeFMUstate")
+    _STATE_WORDS = ("canGetAndSetFMUstate", "canSerializeFMUstate")
+
+    def missing_state_capability(self) -> str | None:
+        """None when the master can serialize this slave's state (a co-simulation FMU whose
+        modelDescription declares both capabilities), else the words of what is missing."""
+        if self.interface != "cs":
+            return ("it runs as Model Exchange, whose integrator the master keeps outside "
+                    "the FMU's state")
+        spec = self.md.coSimulation
+        missing = [word for word, have in zip(self._STATE_WORDS, (
+            spec.canGetAndSetFMUstate, spec.canSerializeFMUstate)) if not have]
+        if missing:
+            return f"its modelDescription does not declare {' and '.join(missing)}"
+        return None
+
+    def serialized_state(self) -> bytes:
+        """The instance's FMU state, serialized (get, serialize, free)."""
+        get, _, free, serialize, _ = (getattr(self.fmu, n) for n in self._STATE_CALLS)
+        with self.calling():
+            state = get()
+            try:
+                return serialize(state)
+            finally:
+                free(state)
+
+    def restore_state(self, data: bytes) -> None:
+        """Set the instance to a serialized FMU state (deserialize, set, free)."""
+        _, put, free, _, deserialize = (getattr(self.fmu, n) for n in self._STATE_CALLS)
+        with self.calling():
+            state = deserialize(data)
+            try:
+                put(state)
+            finally:
+                free(state)
+
     def messages(self, min_status: int = 1) -> str:
         """The FMU's log messages of at least the given status, one per line."""
         return "\n".join(

@@ -49,6 +49,10 @@ class Slave3(Slave):
     _SETTERS = {"Float64": ("setFloat64", float), "Int32": ("setInt32", int),
                 "Enumeration": ("setInt32", int), "Boolean": ("setBoolean", bool)}
 
+    _STATE_CALLS = ("getFMUState", "setFMUState", "freeFMUState", "serializeFMUState",
+                    "deserializeFMUState")
+    _STATE_WORDS = ("canGetAndSetFMUState", "canSerializeFMUState")
+
     def __init__(self, filename: str, instance_name: str,
                  echo: Callable[[str], None] | None = print, prefer: str = "cs"):
         super().__init__(filename, instance_name, echo, prefer)

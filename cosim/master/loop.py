@@ -25,11 +25,20 @@ from fmpy.fmi2 import (
     fmi2Real,
 )
 
+from .checkpoint import (
+    Checkpoint,
+    Checkpointing,
+    check_capable,
+    check_identity,
+    read_checkpoint,
+    run_identity,
+    write_checkpoint,
+)
 from .connections import Connection, evaluation_order
 from .fmi2 import Slave, claim_fmi2_logger
 from .interrupt import INTERRUPTED
 from .plan import CallPlan, Get, Set, plan_calls
-from .recording import Recorder
+from .recording import Recorder, RecorderPosition
 
 PROGRESS_STEPS = 2000  # communication steps between two looks at the clock
 PROGRESS_EVERY = 5.0  # s of wall time between two progress reports
@@ -40,7 +49,7 @@ class RunResult:
     """What a co-simulation run produced."""
 
     recorder: Recorder
-    status: str  # "ok" or "failed"
+    status: str  # "ok", "failed", "interrupted"; "finished": resumed, nothing left to run
     message: str = ""
     wall_time: float = 0.0  # s
     steps: int = 0
@@ -143,30 +152,58 @@ class Master:
             recorder: Recorder,
             start_values: dict[str, dict[str, float | int | bool]] | None = None,
             output_interval: int = 1,
-            progress: Callable[[float, float], None] | None = None) -> RunResult:
+            progress: Callable[[float, float], None] | None = None,
+            checkpoint: Checkpointing | None = None) -> RunResult:
         """Initialize, step to stop_time and record every output_interval-th
         communication point (and the last); stop at the first non-OK status, or at the
         next point after an interrupt (cosim.master.interrupt: status "interrupted", rows kept).
 
         `record` is {slave: [variable, ...]} or [(slave, variable), ...], in the order of
         the recorder's columns. Names and types are checked before any FMI call.
-        `progress(t, wall)` is called every PROGRESS_EVERY seconds of wall time."""
+        `progress(t, wall)` is called every PROGRESS_EVERY seconds of wall time.
+        `checkpoint`: write a checkpoint every `checkpoint.every` steps and one when the run
+        has finished, or resume from the one in `checkpoint.path` (cosim.master.checkpoint;
+        status "finished" and nothing done if that run had finished)."""
         if not (isinstance(output_interval, int) and output_interval >= 1):
             raise ValueError(f"output_interval = {output_interval!r} must be an integer >= 1")
-        exchange, observe, steppers = self._recording(record, recorder, output_interval)
+        pairs = self._pairs(record)
+        saving = self._saving(checkpoint, pairs, start_values or {}, output_interval)
+        resumed = saving.resumed if saving is not None else None
+        if resumed is not None and resumed.finished:
+            return RunResult(recorder, "finished", order=self.order, steps=resumed.step,
+                             message=f"the run had finished at t = {self.tf:.6g} s "
+                             f"({resumed.position.rows} rows): nothing to resume")
+        calls = self._recording(pairs, recorder, output_interval,
+                                resumed.position if resumed else None)
+        result = self._stepping(calls, recorder, start_values or {}, output_interval,
+                                progress, saving)
+        if saving is not None and result.status == "ok":
+            saving.finish(recorder, self.n_steps)
+        return result
+
+    def _stepping(self, calls: tuple[Callable[[], None], Callable[[float], None], list[Callable]],
+                  recorder: Recorder, start_values: dict[str, dict[str, float | int | bool]],
+                  output_interval: int, progress: Callable[[float, float], None] | None,
+                  saving: _Saving | None) -> RunResult:
+        """The run itself (see run): initialization (and the checkpoint's states), the loop."""
+        exchange, observe, steppers = calls
+        resumed = saving.resumed if saving is not None else None
         result = RunResult(recorder, "ok", order=self.order)
         wall = _time.perf_counter()
-        k = 0
-        t = self.t0
+        k = start = resumed.step if resumed is not None else 0
+        t = self.t0 + k * self.h
         n = self.n_steps
         phase = "initialization"
         interrupted = INTERRUPTED.is_set
-        next_look = PROGRESS_STEPS
-        last_report = wall
+        look = _Looks(wall, progress, saving, start, recorder)
+        next_look = look.next
         try:
-            self.initialize(start_values or {})
+            self.initialize(start_values)
+            if resumed is not None:
+                phase = "restoring the checkpoint's FMU states"
+                self._restore(resumed)
             phase = "stepping"
-            for k in range(n + 1):
+            for k in range(start, n + 1):
                 t = self.t0 + k * self.h
                 exchange()
                 if k % output_interval == 0 or k == n:
@@ -178,14 +215,10 @@ class Master:
                     result.message = (f"interrupted at t = {t:.6g} s of {self.tf:.6g} s: the rows "
                                       "up to there are kept")
                     break
-                if k == next_look:  # a look at the clock now and then, not every step
-                    next_look += PROGRESS_STEPS
-                    now = _time.perf_counter()
-                    if progress is not None and now - last_report >= PROGRESS_EVERY:
-                        last_report = now
-                        progress(t, now - wall)
                 for step in steppers:
                     step(t, self.h)
+                if k == next_look:  # now and then, not every step: the clock, a checkpoint
+                    next_look = look(k, t)
             result.steps = k
         except FMICallException as exc:
             logs = "\n".join(m for m in (s.messages() for s in self.slaves.values()) if m)
@@ -197,14 +230,46 @@ class Master:
             result.wall_time = _time.perf_counter() - wall
         return result
 
-    def _recording(self, record: Mapping[str, Sequence[str]] | Sequence[tuple[str, str]],
-                   recorder: Recorder, output_interval: int
+    @staticmethod
+    def _pairs(record: Mapping[str, Sequence[str]] | Sequence[tuple[str, str]]
+               ) -> list[tuple[str, str]]:
+        """The recorded (slave, variable) pairs, in the recorder's column order."""
+        return [(s, v) for s, vs in record.items() for v in vs] if isinstance(record, Mapping) \
+            else [tuple(p) for p in record]
+
+    def _saving(self, checkpoint: Checkpointing | None, pairs: list[tuple[str, str]],
+                start_values: Mapping[str, Mapping[str, object]], output_interval: int
+                ) -> _Saving | None:
+        """The run's checkpoints (None: none): the FMUs checked for serializable states, the
+        run's identity, and, to resume, the checkpoint read and checked against it."""
+        if checkpoint is None:
+            return None
+        if not (isinstance(checkpoint.every, int) and checkpoint.every >= 1):
+            raise ValueError(f"checkpoint every = {checkpoint.every!r} must be an integer >= 1")
+        check_capable(self.slaves)
+        identity = run_identity(self.slaves, step_size=self.h, start_time=self.t0,
+                                stop_time=self.tf, scheme=self.scheme, record=pairs,
+                                start_values=start_values, output_interval=output_interval,
+                                about=checkpoint.about)
+        resumed = None
+        if checkpoint.resume:
+            resumed = read_checkpoint(checkpoint.path)
+            check_identity(checkpoint.path, resumed, identity)
+        return _Saving(self, checkpoint, identity, resumed)
+
+    def _restore(self, cp: Checkpoint) -> None:
+        """Each slave set to the checkpoint's serialized FMU state."""
+        for name, s in self.slaves.items():
+            if name not in cp.states:
+                raise ValueError(f"the checkpoint holds no FMU state of the {name} FMU")
+            s.restore_state(cp.states[name])
+
+    def _recording(self, pairs: list[tuple[str, str]], recorder: Recorder, output_interval: int,
+                   resume: RecorderPosition | None = None
                    ) -> tuple[Callable[[], None], Callable[[float], None], list[Callable]]:
         """The exchange of a communication point; observe(t), which records one row (after
         the extra gets the plan makes at recorded points); the slaves' steppers. The
-        recorder is opened last, once every call is made."""
-        pairs = [(s, v) for s, vs in record.items() for v in vs] if isinstance(record, Mapping) \
-            else [tuple(p) for p in record]
+        recorder is opened last, once every call is made (at `resume`'s position if given)."""
         grouped: dict[str, list[str]] = {}
         for s, v in pairs:
             if s not in self.slaves:
@@ -221,7 +286,7 @@ class Master:
         record_row = recorder.open(
             [src.kind for src in sources],
             {kind: np.ctypeslib.as_array(buf) for kind, buf in staging.items()},
-            [src.index for src in sources], self.recorded_rows(output_interval))
+            [src.index for src in sources], self.recorded_rows(output_interval), resume)
         if not plan.recording:
             return exchange, record_row, steppers
 
@@ -235,3 +300,65 @@ class Master:
         """Close every slave."""
         for s in self.slaves.values():
             s.close()
+
+
+class _Saving:
+    """A run's checkpoints: `save(k)` after the steps of point k, `finish` at the end."""
+
+    def __init__(self, master: Master, options: Checkpointing, identity: dict[str, object],
+                 resumed: Checkpoint | None) -> None:
+        self.master, self.options, self.identity, self.resumed = \
+            master, options, identity, resumed
+
+    def save(self, recorder: Recorder, k: int) -> None:
+        """A checkpoint after the steps of point k: the run continues at k + 1."""
+        position = recorder.position()
+        states = {name: s.serialized_state() for name, s in self.master.slaves.items()}
+        write_checkpoint(self.options.path, Checkpoint(
+            self.identity, k + 1, False, position, states, self.options.every,
+            self.options.options))
+
+    def finish(self, recorder: Recorder, n: int) -> None:
+        """The checkpoint of a finished run: its rows, no states."""
+        rows = len(recorder)
+        npy = recorder.npy
+        size = npy.stat().st_size if npy is not None else 0
+        csv = recorder.csv.stat().st_size if recorder.csv is not None else None
+        last = recorder.data[rows - 1:rows].tobytes().hex() if rows else ""
+        write_checkpoint(self.options.path, Checkpoint(
+            self.identity, n, True, RecorderPosition(rows, size, csv, last), {},
+            self.options.every, self.options.options))
+
+
+class _Looks:
+    """What the loop does now and then (at the step it is told, `next`): a progress report
+    every PROGRESS_EVERY s of wall time (the clock read every PROGRESS_STEPS steps), a
+    checkpoint every `every` steps."""
+
+    def __init__(self, wall: float, progress: Callable[[float, float], None] | None,
+                 saving: _Saving | None, start: int, recorder: Recorder) -> None:
+        self.wall = self.last_report = wall
+        self.progress = progress
+        self.saving = saving
+        self.clock = start + PROGRESS_STEPS
+        self.every = saving.options.every if saving is not None else 0
+        self.save_at = (start // self.every + 1) * self.every - 1 if saving is not None else -1
+        self.recorder = recorder
+        self.next = self._next()
+
+    def _next(self) -> int:
+        return min(self.clock, self.save_at) if self.save_at >= 0 else self.clock
+
+    def __call__(self, k: int, t: float) -> int:
+        """At point k (its steps done): report, checkpoint; the next point to look at."""
+        if k == self.save_at:
+            self.saving.save(self.recorder, k)
+            self.save_at += self.every
+        if k == self.clock:
+            self.clock += PROGRESS_STEPS
+            now = _time.perf_counter()
+            if self.progress is not None and now - self.last_report >= PROGRESS_EVERY:
+                self.last_report = now
+                self.progress(t, now - self.wall)
+        self.next = self._next()
+        return self.next

@@ -43,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import UserError
+
 CHUNK_ROWS = 4096  # rows buffered before a write
 FLUSH_SECONDS = 1.0  # a partial buffer is written when older than this
 MEMORY_BYTES = 8 * 2**20  # results up to this size are also kept in memory
@@ -184,42 +186,134 @@ def _csv_text(chunk: np.ndarray) -> str:
     return "".join([",".join(map(repr, row)) + "\n" for row in chunk.tolist()])
 
 
-class _NpyFile:
-    """A .npy file of one structured dtype, appended chunk by chunk."""
+@dataclass(frozen=True)
+class RecorderPosition:
+    """Where a recorder's files stand (a checkpoint's part): `rows` rows written, the .npy's
+    and the CSV's sizes in bytes (None: no CSV), the last row's bytes in hex."""
 
-    def __init__(self, path: Path, dtype: np.dtype) -> None:
+    rows: int
+    npy_bytes: int
+    csv_bytes: int | None
+    last_row: str
+
+
+def _cannot_resume(path: Path, why: str) -> UserError:
+    return UserError(f"cannot resume: {path} {why} (the file was changed, shortened or "
+                     "written again by another run since the checkpoint)")
+
+
+class _NpyFile:
+    """A .npy file of one structured dtype, appended chunk by chunk (or, at a checkpoint's
+    position, cut back to its rows and appended from there)."""
+
+    def __init__(self, path: Path, dtype: np.dtype,
+                 resume: RecorderPosition | None = None) -> None:
         self.path = path
         self.dtype = dtype
         self.rows = 0
+        self.header = len(_npy_header(dtype, 0))
+        self.last = b""
+        if resume is not None:
+            self._reopen(resume)
+            return
         self._f = path.open("wb")
         self._f.write(_npy_header(dtype, 0))
         self._f.flush()
 
-    def append(self, chunk: np.ndarray) -> None:
-        self._f.write(chunk.tobytes())
-        self.rows += len(chunk)
+    def _reopen(self, at: RecorderPosition) -> None:
+        """Check the file against the checkpoint's position, cut it there, append from there."""
+        try:
+            dtype, rows, offset = npy_layout(self.path)
+        except (OSError, ValueError) as exc:
+            raise _cannot_resume(self.path, f"cannot be read as the run's rows ({exc})") from None
+        if dtype != self.dtype or offset != self.header:
+            raise _cannot_resume(self.path, "holds rows of other columns")
+        if offset + rows * dtype.itemsize < at.npy_bytes or self.path.stat().st_size < at.npy_bytes:
+            raise _cannot_resume(self.path, f"has {rows} rows, the checkpoint {at.rows}")
+        self._f = self.path.open("r+b")
+        if at.rows:
+            self._f.seek(at.npy_bytes - dtype.itemsize)
+            if self._f.read(dtype.itemsize).hex() != at.last_row:
+                self._f.close()
+                raise _cannot_resume(self.path, f"differs from the checkpoint in row {at.rows}")
+        self._f.truncate(at.npy_bytes)
+        self.rows, self.last = at.rows, bytes.fromhex(at.last_row)
         self._f.seek(0)
         self._f.write(_npy_header(self.dtype, self.rows))
         self._f.seek(0, os.SEEK_END)
         self._f.flush()
+
+    def append(self, chunk: np.ndarray) -> None:
+        data = chunk.tobytes()
+        self._f.write(data)
+        self.rows += len(chunk)
+        self.last = data[-self.dtype.itemsize:]
+        self._f.seek(0)
+        self._f.write(_npy_header(self.dtype, self.rows))
+        self._f.seek(0, os.SEEK_END)
+        self._f.flush()
+
+    @property
+    def size(self) -> int:
+        """Bytes of the file: the header and the rows."""
+        return self.header + self.rows * self.dtype.itemsize
+
+    def sync(self) -> None:
+        """Everything written on the disk (os.fsync)."""
+        self._f.flush()
+        os.fsync(self._f.fileno())
 
     def close(self) -> None:
         self._f.close()
 
 
 class _CsvFile:
-    """A CSV file written as fmpy's write_csv writes it, chunk by chunk."""
+    """A CSV file written as fmpy's write_csv writes it, chunk by chunk (or, at a
+    checkpoint's position, cut back to its rows and appended from there: `last` is then
+    the checkpoint's last row, checked against the file's last line)."""
 
     def __init__(self, path: Path, names: Sequence[str],
-                 units: Mapping[str, str] | None = None) -> None:
+                 units: Mapping[str, str] | None = None,
+                 resume: tuple[RecorderPosition, np.ndarray] | None = None) -> None:
         self.path = path
+        if resume is not None:
+            self._reopen(*resume)
+            return
         self._f = path.open("w", newline="")
         self._f.write(_csv_header(names, units))
         self._f.flush()
 
+    def _reopen(self, at: RecorderPosition, last: np.ndarray) -> None:
+        """Check the file's last line at the checkpoint's position, cut it there."""
+        size = at.csv_bytes or 0
+        try:
+            have = self.path.stat().st_size
+        except OSError as exc:
+            raise _cannot_resume(self.path, f"cannot be read ({exc.strerror})") from None
+        if have < size:
+            raise _cannot_resume(self.path, f"has {have} bytes, the checkpoint's rows {size}")
+        line = _csv_text(last).encode()
+        with self.path.open("rb") as f:
+            f.seek(max(0, size - len(line)))
+            if len(last) and f.read(len(line)) != line:
+                raise _cannot_resume(self.path, f"differs from the checkpoint in row {at.rows}")
+        os.truncate(self.path, size)
+        self._f = self.path.open("a", newline="")
+
     def append(self, chunk: np.ndarray) -> None:
         self._f.write(_csv_text(chunk))
         self._f.flush()
+
+    @property
+    def size(self) -> int:
+        """Bytes of the file, as flushed."""
+        self._f.flush()
+        return os.fstat(self._f.fileno()).st_size
+
+    def sync(self) -> None:
+        """Everything written on the disk (os.fsync)."""
+        self._f.flush()
+        os.fsync(self._f.fileno())
 
     def close(self) -> None:
         self._f.close()
@@ -303,13 +397,19 @@ class Recorder:
         self._finish: Callable[[], None] | None = None
 
     def open(self, kinds: Sequence[str], staging: Mapping[str, np.ndarray],
-             indices: Sequence[int], expected_rows: int) -> Callable[[float], None]:
+             indices: Sequence[int], expected_rows: int,
+             resume: RecorderPosition | None = None) -> Callable[[float], None]:
         """Start a run: column j is staging[kinds[j]][indices[j]] at each recorded point
-        (entry 0 of the Real staging array is the time). Returns record(t)."""
+        (entry 0 of the Real staging array is the time). Returns record(t).
+
+        `resume`: continue a run from a checkpoint's position: the files are checked and
+        cut back to its rows (UserError in words if they do not hold them), the rows kept
+        are handed to the observers (read back from the .npy) and to memory, and the next
+        rows follow them."""
         if self._finish is not None or self.dtype is not None:
             raise RuntimeError("a recorder records one run")
         self.dtype = row_dtype(self.columns[1:], kinds)
-        self._start(expected_rows)
+        self._start(expected_rows, resume)
         cap = max(1, min(self.chunk_rows, expected_rows))
         parts = self._blocks(kinds, staging, indices, cap)
         (real_block, real_st, real_idx, _, _), others = parts[0], parts[1:]
@@ -352,7 +452,20 @@ class Recorder:
         self._finish = finish
         return record
 
-    def _start(self, expected_rows: int) -> None:
+    def position(self) -> RecorderPosition:
+        """Write the rows still buffered, fsync the files and say where they stand (for a
+        checkpoint; the run goes on). Needs the .npy file."""
+        if self._finish is None or self._npy_file is None or self._temporary:
+            raise RuntimeError("a checkpoint needs an open recorder with a .npy file")
+        self._finish()
+        for f in self._files:
+            f.sync()
+        csv = next((f for f in self._files if isinstance(f, _CsvFile)), None)
+        return RecorderPosition(self._rows, self._npy_file.size,
+                                csv.size if csv is not None else None,
+                                self._npy_file.last.hex())
+
+    def _start(self, expected_rows: int, resume: RecorderPosition | None = None) -> None:
         """Where the rows go: the files (a temporary .npy for a long run without one, which
         comes back as a map), and memory for a short run; the size check (size_guard) and
         the size warning first."""
@@ -369,13 +482,31 @@ class Recorder:
         for path in (self.csv, self.npy):
             if path is not None:
                 path.parent.mkdir(parents=True, exist_ok=True)
+        if resume is not None and (self.npy is None or self._temporary):
+            raise RuntimeError("a run resumes from its .npy file: the recorder has none")
         if self.npy is not None:
-            self._npy_file = _NpyFile(self.npy, self.dtype)
+            self._npy_file = _NpyFile(self.npy, self.dtype, resume)
             self._files.append(self._npy_file)
         if self.csv is not None:
-            self._files.append(_CsvFile(self.csv, self.columns, self.units))
+            last = np.frombuffer(bytes.fromhex(resume.last_row), self.dtype) \
+                if resume is not None else None
+            self._files.append(_CsvFile(self.csv, self.columns, self.units,
+                                        (resume, last) if resume is not None else None))
         if self.in_memory:
             self._full = np.empty(expected_rows, self.dtype)
+        if resume is not None:
+            self._replay(resume.rows)
+
+    def _replay(self, rows: int) -> None:
+        """The rows a resumed run keeps, read back from the .npy, into memory and through
+        the observers, as if they had just been recorded."""
+        for chunk in read_chunks(self.npy):
+            chunk = chunk[:rows - self._rows]
+            if self._full is not None:
+                self._full[self._rows:self._rows + len(chunk)] = chunk
+            self._rows += len(chunk)
+            for observer in self.observers:
+                observer(chunk)
 
     def _blocks(self, kinds: Sequence[str], staging: Mapping[str, np.ndarray],
                 indices: Sequence[int], cap: int) -> list[tuple]:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.master.checkpoint import SUFFIX, Checkpointing, read_checkpoint
 from cosim.master.connections import (
     CONTROLLER,
     PLANT,
@@ -176,6 +177,9 @@ def run_scenario(
     chunk_rows: int = CHUNK_ROWS,
     interface: str = "cs",
     progress: Callable[[float, float], None] | None = None,
+    checkpoint_every: int | None = None,
+    resume: bool = False,
+    options: Mapping[str, object] | None = None,
 ) -> ScenarioRun:
     """One closed-loop co-simulation; rows in out_dir/<scenario>_law<law>.csv and .npy if
     given.
@@ -187,6 +191,7 @@ def run_scenario(
     else from the scenario's reference). With a cache, the FMUs of a run that ended
     well stay loaded for the next run. `interface` ("cs" or "me"): what an FMU that offers
     both co-simulation and Model Exchange is run as (the master integrates it for "me").
+    `checkpoint_every`, `resume`, `options`: checkpoints and resuming (_checkpointing).
     """
     source = None if isinstance(name_map, dict) else name_map
     nm = name_map if isinstance(name_map, dict) else load_name_map(name_map)
@@ -205,22 +210,79 @@ def run_scenario(
                   for role, vals in given.items()}
         tracker = _tracker(scenario, columns, given[CONTROLLER])
         observers = [tracker] if tracker is not None else []
-        stem = Path(out_dir) / f"{scenario}_law{law}" if out_dir is not None else None
-        csv = stem.with_suffix(".csv") if stem is not None else None
-        npy = stem.with_suffix(".npy") if stem is not None else None
-        units = {"time": "s"}
-        units.update((column, unit) for column, (role, fname) in zip(columns, chosen)
-                     if (unit := getattr(slaves[role].vars.get(fname), "unit", None)))
-        recorder = Recorder(columns, csv, npy, memory_bytes=memory_bytes, chunk_rows=chunk_rows,
-                            observers=observers, warn_bytes=warn_bytes, units=units)
+        recorder = _recorder(slaves, columns, chosen, out_dir, f"{scenario}_law{law}",
+                             memory_bytes=memory_bytes, chunk_rows=chunk_rows,
+                             observers=observers, warn_bytes=warn_bytes)
         if echo is not None and (past_end := past_cubic_end(scenario, stop_time)):
             echo(past_end)
-        result = master.run(chosen, recorder, values, output_interval, progress)
+        saving = _checkpointing(out_dir, scenario, law, checkpoint_every, resume, options,
+                                {"project version": project_version(), "scenario": scenario,
+                                 "law": law, "name map": nm}, echo)
+        result = master.run(chosen, recorder, values, output_interval, progress, saving)
         if cache is not None and result.status == "ok":
             cache.keep(slaves, interface)
     rec = result.recorder
     metrics = tracker.result(rec.chunks) if tracker is not None and len(rec) else None
-    return ScenarioRun(scenario, law, result, metrics, csv, npy)
+    return ScenarioRun(scenario, law, result, metrics, rec.csv, rec.npy)
+
+
+def _recorder(slaves: Mapping[str, object], columns: Sequence[str],
+              chosen: Sequence[tuple[str, str]], out_dir: str | Path | None, stem: str,
+              **options) -> Recorder:
+    """The run's recorder: out_dir/stem.csv and .npy if out_dir, the columns' units."""
+    base = Path(out_dir) / stem if out_dir is not None else None
+    units = {"time": "s"}
+    units.update((column, unit) for column, (role, fname) in zip(columns, chosen)
+                 if (unit := getattr(slaves[role].vars.get(fname), "unit", None)))
+    return Recorder(columns, base.with_suffix(".csv") if base else None,
+                    base.with_suffix(".npy") if base else None, units=units, **options)
+
+
+def project_version() -> str:
+    """This project's version, as installed ('unknown' from a source tree not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("fingerfmu")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def checkpoint_path(out_dir: str | Path, scenario: str, law: int) -> Path:
+    """Where a scenario's run into out_dir keeps its checkpoint."""
+    return Path(out_dir) / f"{scenario}_law{law}{SUFFIX}"
+
+
+def _checkpointing(out_dir: str | Path | None, scenario: str, law: int, every: int | None,
+                   resume: bool, options: Mapping[str, object] | None,
+                   about: Mapping[str, object],
+                   echo: Callable[[str], None] | None) -> Checkpointing | None:
+    """The run's checkpoints (None: none): `every` N steps into
+    out_dir/<scenario>_law<law>.checkpoint (cosim.master.checkpoint); `resume`: continue from
+    that checkpoint (at its interval unless `every` is given; from the beginning if there is
+    none; status "finished" if it had finished); `options`: how the run was started (JSON
+    data), kept in the checkpoint. A run into out_dir that does not resume removes the checkpoint of an
+    earlier one, whose rows it writes over."""
+    if out_dir is None:
+        if every is not None or resume:
+            raise UserError("checkpoints are kept beside the rows: the run needs an output "
+                            "folder (--out, out_dir)")
+        return None
+    path = checkpoint_path(out_dir, scenario, law)
+    if every is not None and not (isinstance(every, int) and every >= 1):
+        raise UserError(f"--checkpoint-every = {every!r} must be a whole number of "
+                        "communication steps >= 1")
+    if resume and not path.exists():
+        if echo is not None:
+            echo(f"{scenario}: no checkpoint {path}: the run starts from the beginning")
+        resume = False
+    if not resume:
+        path.unlink(missing_ok=True)
+        if every is None:
+            return None
+    elif every is None:
+        every = read_checkpoint(path).every
+    return Checkpointing(path, every, about, dict(options or {}), resume)
 
 
 def _tracker(scenario: str, columns: Sequence[str],
