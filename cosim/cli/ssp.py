@@ -23,13 +23,14 @@ from cosim.cli.common import (
 from cosim.cli.table import format_table
 from cosim.master.errors import UserError
 from cosim.master.interrupt import EXIT_INTERRUPTED
+from cosim.studies.params import RunParameters
 from cosim.studies.scenarios import SCENARIOS
 from fmu_src.contract import DEFAULT_LAW
 
 
 def run_ssp_package(args: argparse.Namespace) -> int:
     """`cosim run --ssp PACKAGE`: run the package's own system, parameters and experiment."""
-    from cosim.studies.ssp import package_experiment, run_ssp
+    from cosim.studies.ssp import package_experiment, package_run_parameters, run_ssp
 
     given = [f"--{n.replace('_', '-')}" for n in ("scenario", "law", "plant", "controller",
                                                     "name_map", "e_max", "step_size", "stop_time",
@@ -47,10 +48,13 @@ def run_ssp_package(args: argparse.Namespace) -> int:
     check_package(args.ssp)
     start, stop, step = package_experiment(args.ssp)
     check_out(out)  # made by the run's first file: none if it cannot start
+    changed = package_run_parameters(args.ssp)
     result, metrics = run_ssp(args.ssp, out)
     name = f"{Path(args.ssp).name}: cosim gauss-seidel {step:g}s to {stop:g}s"
-    _write_figure(args, result, name, out)
+    _write_figure(args, result, name, out, changed, step_size=step, stop_time=stop)
     print()
+    if changed is not None:
+        print("\n".join(changed.lines()))
     print(format_table([(name, result.status, metrics, result.wall_time)]))
     if result.status == "interrupted":
         print(f"\n{result.message}", file=sys.stderr)
@@ -62,9 +66,11 @@ def run_ssp_package(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_figure(args: argparse.Namespace, result, name: str, out: Path) -> None:
+def _write_figure(args: argparse.Namespace, result, name: str, out: Path,
+                  changed: RunParameters | None, **experiment: float) -> None:
     """The run's figure beside its CSV and `.npy`, as `cosim run` draws it (the package's
-    E_max for the voltage limit), and the line that names the three files."""
+    E_max for the voltage limit, what it changes from the FMUs' defaults under the title),
+    the sidecar `.json` that says those changes, and the line that names the files."""
     from cosim.studies.plots import plot_run
     from cosim.studies.ssp import package_parameters
 
@@ -75,8 +81,12 @@ def _write_figure(args: argparse.Namespace, result, name: str, out: Path) -> Non
         return
     e_max = package_parameters(args.ssp).get("controller", {}).get("E_max")
     figure = plot_run(stem.with_suffix(".npy"), f"{name} ({result.status})",
-                      stem.with_suffix(f".{args.format}"), e_max=e_max)
-    print(f"wrote {stem.with_suffix('.csv')}, {stem.with_suffix('.npy')} ({rows} rows) and {figure}")
+                      stem.with_suffix(f".{args.format}"), e_max=e_max,
+                      subtitle=changed.subtitle() if changed is not None else "")
+    sidecar = "" if changed is None else \
+        f", {changed.write_sidecar(stem.with_suffix('.csv'), package=Path(args.ssp).name, **experiment)}"
+    print(f"wrote {stem.with_suffix('.csv')}, {stem.with_suffix('.npy')} ({rows} rows){sidecar} "
+          f"and {figure}")
 
 
 def check_package(path: Path) -> None:

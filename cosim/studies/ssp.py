@@ -33,6 +33,7 @@ from cosim.master.slaves import loaded
 from fmu_src.model import REFERENCE_STEP, ReferenceSettings
 
 from .metrics import Metrics, Tracker
+from .params import RunParameters, run_parameters
 from .scenarios import default_record
 from .wiring import LOOP
 
@@ -160,6 +161,23 @@ def package_parameters(ssp: Path) -> dict[str, dict[str, float | int | bool]]:
                     values[p.get("name")] = convert(e.get("value"))
                     break
     return out
+
+
+def package_run_parameters(ssp: Path) -> RunParameters | None:
+    """What a package's run changes from its FMUs' defaults, and any model mismatch, as
+    `cosim run` says it (cosim.studies.params); None when the system is not the loop's plant
+    and controller."""
+    from fmpy.ssp.ssd import read_ssd
+
+    system = read_ssd(str(ssp)).system
+    sources = {comp.name: comp.source for comp in system.elements}
+    if set(sources) != {PLANT, CONTROLLER}:
+        return None
+    with tempfile.TemporaryDirectory(prefix="cosim_ssp_") as tmp:
+        with zipfile.ZipFile(ssp) as z:
+            z.extractall(tmp)
+        return run_parameters({role: Path(tmp) / source for role, source in sources.items()},
+                              package_parameters(ssp))
 
 
 def _boolean(text: str) -> bool:
