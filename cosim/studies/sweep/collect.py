@@ -94,6 +94,7 @@ class _Collection:
         """Ctrl-C: the tasks not started are cancelled, those running on a worker get
         GRACE_SECONDS to finish (their rows are kept), then the rest is cancelled; every
         run not done is a NOT_RUN row."""
+        self.take_finished()
         running = self.running_keys()
         waiting = {f for f in self.pending if f.key in running}
         self.cancel(self.pending - waiting)
@@ -109,12 +110,21 @@ class _Collection:
                 if done is not None:  # None: it would run again; it stays not run
                     self.pending.discard(fut)
                     self.add(done)
+        self.take_finished()
         self.cancel(self.pending)
         total = len(self.rows) + sum(len(self.futures[f]) for f in self.pending)
         left = [r for f in self.pending for r in not_run_rows(self.futures[f], NOT_RUN_WORDS)]
         return SweepInterrupted(f"sweep interrupted (Ctrl-C): {len(self.rows)} of {total} runs "
                                 f"done, {len(left)} not run",
                                 sorted(self.rows + left, key=lambda r: r["run"]))
+
+    def take_finished(self) -> None:
+        """The rows of the pending futures that have finished (and not been taken yet)."""
+        for fut in [f for f in self.pending if f.status == "finished"]:
+            done = self.outcome(fut)
+            if done is not None:
+                self.pending.discard(fut)
+                self.add(done)
 
     def running_keys(self) -> set:
         """The keys of the tasks the scheduler has given to workers (none if it cannot say)."""
