@@ -458,3 +458,38 @@ def test_fitting_interval_is_the_smallest_that_fits():
             assert fits(n, steps) and fits(n, longest), (steps, interval, limit, n)
             assert n == 1 or not fits(n - 1, longest), (steps, interval, limit, n)
             assert recording.rows_at(est, interval, n) == rows(longest, n)
+
+
+@pytest.mark.slow  # three small runs in-process with their references (3-6 s)
+def test_the_references_csvs_count_too_and_no_reference_is_the_way_out(fmus, tmp_path,
+                                                                       monkeypatch, capsys):
+    """Limit 20 kB: the 1 s step's co-simulation at --output-interval 10 (11 rows, about
+    3 kB) fits, its two references' CSVs (101 rows of 6 columns each: --output-interval does
+    not thin them; bound by the estimate, about 2 x 15 kB) do not: refused with words naming
+    --no-reference, nothing written; --no-reference runs; --yes runs and writes both
+    references, each within the estimate and with the estimate's columns."""
+    from cosim.cli import bigrun
+    from cosim.master.recording import expected_sizes
+
+    limit = 20_000
+    monkeypatch.setattr(recording, "REFUSE_BYTES", limit)
+    monkeypatch.setattr(sys, "stdin", io.StringIO(""))
+    with_refs = ["run", "--scenario", "step", "--stop-time", "1", "--plant", str(fmus["plant"]),
+                 "--controller", str(fmus["controller"]), "--build-dir", str(tmp_path / "b"),
+                 "--output-interval", "10"]
+    assert cli.main([*with_refs, "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert "the monolithic references would write 101 rows each to 2 CSV files" in err, err
+    assert "pass --no-reference" in err and not (tmp_path / "a").exists()
+    assert _small_run(fmus, tmp_path, "--output-interval", "10") == 0  # --no-reference
+    assert cli.main([*with_refs, "--out", str(tmp_path / "c"), "--yes"]) == 0
+    refs = sorted((tmp_path / "c").glob("step_monolithic_*.csv"))
+    assert len(refs) == 2
+    dtype = np.dtype([(name, "f8") for name in bigrun.REFERENCE_COLUMNS])
+    bound = expected_sizes(dtype, 101)[1]
+    for path in refs:
+        header = path.read_text().splitlines()[0]
+        assert [c.split(" [")[0].strip('"') for c in header.split(",")] == \
+            list(bigrun.REFERENCE_COLUMNS)
+        assert path.stat().st_size <= bound
+    assert 2 * bound > limit > bound  # the two references together tip it

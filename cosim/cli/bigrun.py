@@ -11,8 +11,21 @@ import sys
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 
+import numpy as np
+
 from cosim.master import recording
-from cosim.master.recording import RecordingRefused, SizeEstimate, fitting_interval, fmt_bytes, rows_at
+from cosim.master.recording import (
+    RecordingRefused,
+    SizeEstimate,
+    expected_sizes,
+    fitting_interval,
+    fmt_bytes,
+    rows_at,
+)
+
+# the columns of a monolithic reference's CSV (cosim.studies.monolithic.as_rows)
+REFERENCE_COLUMNS = ("time", "plant.theta1", "plant.omega1", "plant.tau_a",
+                     "controller.theta1_d", "controller.E")
 
 
 def words(estimate: SizeEstimate, output_interval: int, limit: int) -> str:
@@ -67,6 +80,31 @@ def decider(args: argparse.Namespace) -> Callable[[SizeEstimate], None]:
                                f"terminal to ask): {text}")
 
     return decide
+
+
+def check_references(args: argparse.Namespace, scenarios: int) -> None:
+    """The same rule for the monolithic references' CSVs (two per scenario, every
+    communication point: --output-interval does not thin them): past the limit, go on with
+    --yes or a terminal's yes, else RecordingRefused naming --no-reference."""
+    if not args.reference or getattr(args, "yes", False):
+        return
+    rows = round(args.stop_time / args.step_size) + 1
+    columns = np.dtype([(name, "f8") for name in REFERENCE_COLUMNS])
+    size = 2 * scenarios * expected_sizes(columns, rows)[1]
+    limit = recording.REFUSE_BYTES
+    if size <= limit:
+        return
+    text = (f"the monolithic references would write {rows} rows each to {2 * scenarios} CSV "
+            f"files in {args.out}, up to {fmt_bytes(size)} in all, more than the "
+            f"{fmt_bytes(limit)} a run writes without asking; pass --no-reference to run "
+            "without them, or --yes to write them anyway")
+    if sys.stdin is not None and sys.stdin.isatty():
+        if _ask(text):
+            args.yes = True  # asked once per command
+            return
+        raise RecordingRefused(f"not started, nothing written: {text}")
+    raise RecordingRefused(f"not started, nothing written (standard input is not a "
+                           f"terminal to ask): {text}")
 
 
 def guarded(args: argparse.Namespace) -> AbstractContextManager[None]:

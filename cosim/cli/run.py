@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
+from cosim.cli import bigrun
 from cosim.cli.common import (
     LAW_HELP,
     LAWS,
@@ -116,6 +117,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                        args.interface, sets, name_map_source=args.name_map)
     out = Path(args.out)
     check_out(out)  # made by the run's first file: none if it cannot start
+    bigrun.check_references(args, len(scenarios))
     changed = for_run(plant, controller, sets, name_map, e_max)
     rows = []
     failed = []
