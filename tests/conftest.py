@@ -12,15 +12,24 @@
 - `native`, `native_controller`, `native3`, `native_controller3`: the native plants and
   controllers of FMI 2.0 and 3.0.
 
+`--hang-dump SECONDS`: a test still running after SECONDS has every thread's stack of the
+test process, and of every Python process it started (Dask schedulers and workers, `cosim`
+commands), written into `--hang-dump-dir` (see `hang_dump`).
+
 A test that is slow says so itself, with @pytest.mark.slow (or a module's pytestmark);
 `pytest -m "not slow"` is the quick suite.
 """
 
 from __future__ import annotations
 
+import faulthandler
+import os
 import shutil
+import signal
+import subprocess
 import tempfile
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -104,6 +113,82 @@ def pytest_collection_finish(session: pytest.Session) -> None:
 def pytest_sessionfinish(session: pytest.Session) -> None:
     if _NATIVES:
         _NATIVES.pop().close()
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--hang-dump", type=float, default=None, metavar="SECONDS",
+                     help="a test still running after SECONDS: the stacks of every thread of "
+                          "this process and of each Python process it started, into "
+                          "--hang-dump-dir")
+    parser.addoption("--hang-dump-dir", default="hang-dumps", metavar="DIR",
+                     help="where --hang-dump writes (default: hang-dumps)")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if config.getoption("--hang-dump"):
+        # the processes the tests start dump their threads' stacks on SIGABRT, if they
+        # must be asked so (without py-spy)
+        os.environ["PYTHONFAULTHANDLER"] = "1"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):
+    seconds = item.config.getoption("--hang-dump")
+    if not seconds:
+        yield
+        return
+    folder = Path(item.config.getoption("--hang-dump-dir"))
+    timer = threading.Timer(seconds, hang_dump, (item.nodeid, seconds, folder))
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every living process whose chain of parents reaches pid (from /proc)."""
+    parent = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parent[int(stat.parent.name)] = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue  # ended meanwhile
+    found, frontier = [], [pid]
+    while frontier:
+        children = [c for c, p in parent.items() if p in frontier]
+        found += children
+        frontier = children
+    return found
+
+
+def hang_dump(nodeid: str, seconds: float, folder: Path) -> None:
+    """The stacks of a test that runs too long: this process's threads (faulthandler),
+    then each descendant's: with py-spy when it is installed (the process goes on), else
+    by SIGABRT to the Python ones (which then dump through PYTHONFAULTHANDLER into their
+    stderr and end)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"hang-{os.getpid()}-{time.strftime('%H%M%S')}.txt"
+    spy = shutil.which("py-spy")
+    with open(path, "w") as f:
+        f.write(f"{nodeid}: still running after {seconds:g} s\n\n== test process {os.getpid()}\n")
+        f.flush()
+        faulthandler.dump_traceback(file=f, all_threads=True)
+        for pid in _descendants(os.getpid()):
+            try:
+                cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            f.write(f"\n== process {pid}: {cmdline}\n")
+            f.flush()
+            if spy:
+                dump = subprocess.run([spy, "dump", "--pid", str(pid)], capture_output=True,
+                                      text=True, timeout=60)
+                f.write(dump.stdout + dump.stderr)
+            elif "python" in cmdline:
+                os.kill(pid, signal.SIGABRT)
+                f.write("sent SIGABRT: its stack is in its stderr\n")
 
 
 @pytest.fixture(scope="session")
