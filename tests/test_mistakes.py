@@ -168,6 +168,12 @@ CASES = [
                    "--out", "{out}"], ["controller FMU", "notzip.fmu", "not a zip file"]),
     ("sweep-roles", ["sweep", "--plant", "{controller}", "--controller", "{plant}",
                      "--out", "{out}"], ["wrong way round"]),
+    ("sweep-lambda", ["sweep", "--study", "gains", "--lambdas", "3.4,-1", "--plant", "{plant}",
+                      "--controller", "{controller}", "--out", "{out}"],
+     ["--lambdas", "controller.lambda = -1.0", "below its min 0.0", "BacksteppingController"]),
+    ("sweep-k1", ["sweep", "--study", "gains", "--k1s", "0", "--plant", "{plant}",
+                  "--controller", "{controller}", "--out", "{out}"],
+     ["--k1s", "controller.k1 = 0.0"]),
     ("cross-check-fmu", ["cross-check", "--plant", "{d}/broken.fmu", "--controller",
                          "{controller}", "--out", "{out}"], ["broken.fmu", "not well-formed"]),
 ]

@@ -432,13 +432,15 @@ def test_sweep_exit_status(fmus, hidden_cluster, tmp_path):
     assert f"cannot reach the Dask scheduler at {address} within 3 s" in p.stderr
     assert elapsed < 3 + START_MARGIN
     assert not (tmp_path / "out").exists()  # nothing written
-    # one run of two fails (lambda < 0 is refused by the controller FMU): 1
-    p, _ = _cosim("sweep", "--study", "gains", "--lambdas=-1,3.4", "--k1s", "28", "--scheduler",
-                  hidden_cluster.address, *fmu_args, cwd=tmp_path)
+    # one run of two fails (lambda = 1e8 at E_max = 1e9 V throws the state to infinity in
+    # the second step; lambda = 3.4 follows the cubic with a few volts): 1
+    p, _ = _cosim("sweep", "--study", "gains", "--lambdas=1e8,3.4", "--k1s", "28",
+                  "--set", "controller.E_max=1e9", "--scheduler", hidden_cluster.address,
+                  *fmu_args, cwd=tmp_path)
     assert p.returncode == 1, p.stderr
     with open(tmp_path / "out" / "sweep_gains.csv") as f:
         rows = list(csv.DictReader(f))
-    assert [(r["lambda"], r["status"]) for r in rows] == [("-1.0", "failed"), ("3.4", "ok")]
+    assert [(r["lambda"], r["status"]) for r in rows] == [("100000000.0", "failed"), ("3.4", "ok")]
     assert "2 runs (1 not ok)" in p.stdout and "run 0 failed" in p.stderr
     # every run ok: 0 (and --set reaches every run: a 1 V limit caps each peak voltage)
     p, _ = _cosim("sweep", "--study", "gains", "--lambdas", "3.4", "--k1s", "14,28",

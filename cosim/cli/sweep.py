@@ -14,6 +14,7 @@ from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
 from cosim.cli.common import LAW_HELP, LAWS, add_command, fmu_arguments, fmu_sets
+from cosim.master.errors import UserError
 from cosim.master.interrupt import EXIT_INTERRUPTED, INTERRUPTED
 from cosim.studies.scenarios import SCENARIOS, check_scenario
 from fmu_src.contract import DEFAULT_LAW
@@ -34,6 +35,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     grids = _study_arguments(args)
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     fixed = fmu_sets(args, plant, controller)
+    _check_grids(grids, plant, controller)
     check_scenario({"plant": plant, "controller": controller}, args.scenario, args.law, 0.01,
                    args.stop_time, extra=fixed)  # every run's loop, before any worker starts
     specs = _sweep_specs(args, grids)
@@ -161,10 +163,27 @@ def _study_arguments(args: argparse.Namespace) -> dict[str, list[float]]:
         except ValueError:
             raise ValueError(f"--{name} {text!r}: expected comma-separated numbers") from None
         if not values or not all(math.isfinite(v) for v in values):
-            raise ValueError(f"--{name} {text!r}: every value must be a finite number "
-                             "(one outside the gain's bound makes a failed run of its own)")
+            raise ValueError(f"--{name} {text!r}: every value must be a finite number")
         grids[name] = values
     return grids
+
+
+GRID_VARIABLES = {"lambdas": "lambda", "k1s": "k1"}  # option -> the controller's variable
+
+
+def _check_grids(grids: dict[str, list[float]], plant: Path, controller: Path) -> None:
+    """Each grid value checked as `--set controller.NAME=VALUE` would be (the FMU's declared
+    bounds, the contract's), before any worker starts: UserError naming the option."""
+    from cosim.studies.overrides import SettingError, check_sets
+
+    fmus = {"plant": plant, "controller": controller}
+    for option, values in grids.items():
+        for value in values:
+            try:
+                check_sets([f"controller.{GRID_VARIABLES[option]}={value!r}"], fmus)
+            except SettingError as exc:  # its words less their "--set ITEM: " opening
+                words = str(exc).split(": ", 1)[-1]
+                raise UserError(f"--{option}: {words}") from None
 
 
 def _sweep_specs(args: argparse.Namespace, grids: dict[str, list[float]]) -> list:
