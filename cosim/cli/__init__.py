@@ -59,8 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     other commands have no steps to stop between: Ctrl-C ends them at once with words and
     exit 130, no traceback."""
     args = build_parser().parse_args(argv)
-    if args.command == "sweep":  # its own: the first Ctrl-C keeps the rows done
-        with deferred_sigint():
+    if args.command == "sweep":  # the first Ctrl-C keeps the rows done
+        with deferred_sigint(again=sweep.again_words):
             return _main(args)
     if args.command != "run":
         with sigint_quits(f"cosim {args.command}: interrupted (Ctrl-C): stopped at once; "

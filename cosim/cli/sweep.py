@@ -5,17 +5,14 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import signal
 import sys
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
 from cosim.cli.common import LAW_HELP, LAWS, add_command, fmu_arguments, fmu_sets
 from cosim.master.errors import UserError
-from cosim.master.interrupt import EXIT_INTERRUPTED, INTERRUPTED
+from cosim.master.interrupt import EXIT_INTERRUPTED
 from cosim.studies.scenarios import SCENARIOS, check_scenario
 from fmu_src.contract import DEFAULT_LAW
 
@@ -41,7 +38,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     specs = _sweep_specs(args, grids)
     out = Path(args.out)
     csv_path, png_path = out / f"sweep_{args.study}.csv", out / f"sweep_{args.study}.png"
-    with _second_ctrl_c_quits() as writing, quiet_dask():
+    WRITING.clear()
+    with quiet_dask():
         try:
             rows, rate = run_sweep(specs, plant, controller, args.scenario, args.law,
                                    args.stop_time, args.workers, args.scheduler,
@@ -49,10 +47,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                                    worker_timeout=args.worker_timeout, start_values=fixed,
                                    runs_per_task=runs_per_task)
         except SweepError as exc:
-            writing.set()
+            WRITING.set()
             return _stopped(exc, args, csv_path, png_path,
                             EXIT_INTERRUPTED if isinstance(exc, SweepInterrupted) else 2)
-        writing.set()
+        WRITING.set()
         _report(rows, args, csv_path, png_path)
     failed = [r for r in rows if r["status"] != "ok"]
     where = args.scheduler or f"local cluster, {args.workers} workers"
@@ -91,36 +89,16 @@ def _stopped(exc, args: argparse.Namespace, csv_path: Path, png_path: Path, stat
     return status
 
 
-@contextmanager
-def _second_ctrl_c_quits() -> Iterator[threading.Event]:
-    """Within the block (main thread only): the first SIGINT sets INTERRUPTED (the sweep
-    stops, keeping its rows), a second one ends the process at once with exit 130 and one
-    line of words, without waiting for Dask to close the cluster (the local cluster's
-    workers end as their parent does). The event yielded is set when the CSV and the
-    figure start being written, which the words then say."""
-    writing = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield writing
-        return
+# set when the sweep's CSV and figure start being written, which a second Ctrl-C's words say
+WRITING = threading.Event()
 
-    def handler(signum, frame) -> None:
-        if not INTERRUPTED.is_set():
-            INTERRUPTED.set()
-            return
-        try:
-            sys.stdout.flush()
-        except (RuntimeError, OSError, ValueError):  # within a print (not re-entrant), or
-            pass  # a closed pipe: what is buffered is lost, the exit must not wait for it
-        files = ("while writing the sweep's CSV and figure (they may be incomplete)"
-                 if writing.is_set() else "the sweep's CSV and figure are not written")
-        os.write(2, f"\ncosim: stopped at once (Ctrl-C twice): {files}\n".encode())
-        os._exit(EXIT_INTERRUPTED)
 
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        yield writing
-    finally:
-        signal.signal(signal.SIGINT, previous)
+def again_words() -> str:
+    """What a second Ctrl-C says as it ends the process at once (interrupt.deferred_sigint):
+    the local cluster's workers end as their parent does."""
+    files = ("while writing the sweep's CSV and figure (they may be incomplete)"
+             if WRITING.is_set() else "the sweep's CSV and figure are not written")
+    return f"\ncosim: stopped at once (Ctrl-C twice): {files}"
 
 
 def _runs_per_task(text: str) -> int | None:

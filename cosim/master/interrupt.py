@@ -16,7 +16,7 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 INTERRUPTED = threading.Event()
@@ -55,10 +55,11 @@ def sigint_quits(words: str) -> Iterator[None]:
 
 @contextmanager
 def deferred_sigint(notice: str | None = None,
-                    again: str | None = None) -> Iterator[threading.Event]:
+                    again: str | Callable[[], str] | None = None) -> Iterator[threading.Event]:
     """Within the block (main thread only), SIGINT sets INTERRUPTED instead of raising, and
-    writes `notice` (if given) to standard error. A second SIGINT: with `again`, those words
-    and the process ends at once with 130 (quit_at_once); without, KeyboardInterrupt."""
+    writes `notice` (if given) to standard error. A second SIGINT: with `again` (words, or a
+    function that gives them then), those words and the process ends at once with 130
+    (quit_at_once); without, KeyboardInterrupt."""
     INTERRUPTED.clear()
     if threading.current_thread() is not threading.main_thread():
         try:
@@ -71,7 +72,7 @@ def deferred_sigint(notice: str | None = None,
     def handler(signum, frame) -> None:
         if INTERRUPTED.is_set():
             if again is not None:
-                quit_at_once(again)
+                quit_at_once(again() if callable(again) else again)
             raise KeyboardInterrupt
         INTERRUPTED.set()
         if notice is not None:
