@@ -24,8 +24,8 @@ class UnknownName(UserError, KeyError):
     that look names up, without KeyError's quotes around the words."""
 
 
-def closest(name: str, candidates: Iterable[str], n: int = 3) -> list[str]:
-    """The valid names nearest `name` (difflib's ratio of at least 0.6), best first; the
+def closest(name: str, candidates: Iterable[str], n: int = 3, cutoff: float = 0.6) -> list[str]:
+    """The valid names nearest `name` (difflib's ratio of at least `cutoff`), best first; the
     names that differ only by case come first."""
     pool = sorted(set(candidates))
     same_case = [c for c in pool if c.lower() == name.lower() and c != name]
@@ -33,16 +33,16 @@ def closest(name: str, candidates: Iterable[str], n: int = 3) -> list[str]:
     scored = []
     for c in pool:
         matcher.set_seq1(c)
-        if matcher.real_quick_ratio() >= 0.6 and matcher.quick_ratio() >= 0.6 and \
-                (ratio := matcher.ratio()) >= 0.6:
+        if matcher.real_quick_ratio() >= cutoff and matcher.quick_ratio() >= cutoff and \
+                (ratio := matcher.ratio()) >= cutoff:
             scored.append((-ratio, c))  # best first, ties in alphabetical order
     near = [c for _, c in sorted(scored)]
     return [*same_case, *(c for c in near if c not in same_case)][:n]
 
 
-def did_you_mean(name: str, candidates: Iterable[str]) -> str:
-    """' (did you mean 'theta1'?)' or '' when no valid name is near."""
-    near = closest(name, candidates)
+def did_you_mean(name: str, candidates: Iterable[str], cutoff: float = 0.6) -> str:
+    """' (did you mean 'theta1'?)' or '' when no valid name is near (closest's cutoff)."""
+    near = closest(name, candidates, cutoff=cutoff)
     if not near:
         return ""
     words = [repr(c) for c in near]

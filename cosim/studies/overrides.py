@@ -17,12 +17,11 @@ modelDescription cannot state). A misspelt name is answered with the closest val
 
 from __future__ import annotations
 
-import difflib
 import math
 from pathlib import Path
 
 from cosim.master.connections import CONTROLLER, PLANT, fmu_name
-from cosim.master.errors import UserError, closest
+from cosim.master.errors import UserError, did_you_mean
 from fmu_src import contract
 
 from .params import KINDS, FmuInfo, read_fmu
@@ -52,18 +51,16 @@ def parse_sets(items: list[str] | None) -> list[tuple[str | None, str, str, str]
     return out
 
 
+# parameter names are short (m1, Ra, k1): a misspelt one is further from them in difflib's
+# ratio than a misspelt long name (mass1 and m1 are 0.57 apart), so when nothing is within
+# errors.closest's 0.6, the names within this are offered
+PARAMETER_CUTOFF = 0.5
+
+
 def _closest(name: str, candidates: list[str]) -> str:
-    """" (did you mean 'm1'?); `cosim params` lists every parameter": the closest names as
-    errors.closest finds them or, for short names, difflib's at a ratio of 0.5 (mass1 and m1
-    are 0.57 apart), and a pointer to the list."""
-    near = closest(name, candidates) or difflib.get_close_matches(
-        name, sorted(set(candidates)), n=3, cutoff=0.5)
-    hint = "; `cosim params` lists every parameter"
-    if not near:
-        return hint
-    words = [f"'{c}'" for c in near]
-    listed = words[0] if len(words) == 1 else f"{', '.join(words[:-1])} or {words[-1]}"
-    return f" (did you mean {listed}?){hint}"
+    """" (did you mean 'm1'?); `cosim params` lists every parameter"."""
+    near = did_you_mean(name, candidates) or did_you_mean(name, candidates, PARAMETER_CUTOFF)
+    return near + "; `cosim params` lists every parameter"
 
 
 def _units(info: FmuInfo, unit: str | None) -> dict[str, tuple[float, float]]:
