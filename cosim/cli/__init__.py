@@ -5,7 +5,6 @@ sweep, params, tools) and what they share (common); here, the parser and the ent
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -13,7 +12,7 @@ import fmu_src
 from cosim.cli import bigrun, params, run, ssp, sweep, tools
 from cosim.cli.common import Help
 from cosim.cli.table import format_table
-from cosim.master.errors import UserError
+from cosim.master.errors import UserError, check_positive
 from cosim.master.interrupt import deferred_sigint, sigint_quits
 
 __all__ = ["build_parser", "format_table", "main"]
@@ -71,18 +70,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
-    if args.command == "run" and args.output_interval < 1:
-        print(f"cosim: --output-interval = {args.output_interval!r} must be >= 1", file=sys.stderr)
-        return 2
-    if args.command in ("run", "sweep"):
-        for name in (("step_size", "stop_time") if args.command == "run"
-                     else ("stop_time", "connect_timeout", "worker_timeout")):
-            value = getattr(args, name)
-            if value is not None and not (value > 0 and math.isfinite(value)):
-                print(f"cosim: --{name.replace('_', '-')} = {value!r} must be > 0",
-                      file=sys.stderr)
-                return 2
     try:
+        if args.command == "run" and args.output_interval < 1:
+            raise UserError(f"--output-interval = {args.output_interval!r} must be >= 1")
+        if args.command in ("run", "sweep"):
+            for name in (("step_size", "stop_time") if args.command == "run"
+                         else ("stop_time", "connect_timeout", "worker_timeout")):
+                check_positive(f"--{name.replace('_', '-')}", getattr(args, name))
         return args.func(args)
     except UserError as exc:  # the words of a mistake, raised where file and value are known
         print(f"cosim: {exc}", file=sys.stderr)

@@ -4,12 +4,11 @@
 from __future__ import annotations
 
 import argparse
-import math
 import os
 from pathlib import Path
 
 from cosim.master.connections import CONTROLLER, fmu_name
-from cosim.master.errors import UserError
+from cosim.master.errors import UserError, check_positive
 from cosim.studies.scenarios import UNLIMITED_VOLTAGE
 from fmu_src import model
 
@@ -65,8 +64,7 @@ def make_out(path: Path) -> None:
 
 
 def check_e_max(e_max: float | None) -> None:
-    if e_max is not None and not (e_max > 0 and math.isfinite(e_max)):
-        raise ValueError(f"--e-max = {e_max!r} must be > 0")
+    check_positive("--e-max", e_max)
 
 
 def e_max_for(law: int, e_max: float | None, say=print) -> float | None:

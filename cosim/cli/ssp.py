@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from cosim.cli.common import (
     make_out,
 )
 from cosim.cli.table import format_table
-from cosim.master.errors import UserError
+from cosim.master.errors import UserError, check_positive
 from cosim.master.interrupt import EXIT_INTERRUPTED
 from cosim.studies.params import RunParameters
 from cosim.studies.scenarios import SCENARIOS
@@ -124,9 +123,7 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
 
     check_e_max(args.e_max)
     for name in ("step_size", "stop_time"):
-        value = getattr(args, name)
-        if not (value > 0 and math.isfinite(value)):
-            raise ValueError(f"--{name.replace('_', '-')} = {value!r} must be > 0")
+        check_positive(f"--{name.replace('_', '-')}", getattr(args, name))
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     sets = fmu_sets(args, plant, controller)
     values = merge(start_values(args.scenario, args.law, e_max_for(args.law, args.e_max)), sets)

@@ -9,6 +9,7 @@ alone, after `cosim: `, and exits with 2.
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Iterable
 
 
@@ -22,6 +23,13 @@ class UserError(ValueError):
 class UnknownName(UserError, KeyError):
     """A variable (or column, or key) that is not there; also a KeyError for the callers
     that look names up, without KeyError's quotes around the words."""
+
+
+def check_positive(what: str, value: float | None) -> None:
+    """UserError 'WHAT = VALUE must be > 0' unless value is None or a finite number > 0 (a
+    step size, a stop time, a voltage limit, a timeout)."""
+    if value is not None and not (value > 0 and math.isfinite(value)):
+        raise UserError(f"{what} = {value!r} must be > 0")
 
 
 def closest(name: str, candidates: Iterable[str], n: int = 3, cutoff: float = 0.6) -> list[str]:

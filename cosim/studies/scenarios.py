@@ -19,7 +19,7 @@ from cosim.master.connections import (
     load_name_map,
     loop_needs,
 )
-from cosim.master.errors import UnknownName, UserError, did_you_mean
+from cosim.master.errors import UnknownName, UserError, check_positive, did_you_mean
 from cosim.master.loop import Master, RunResult
 from cosim.master.recording import CHUNK_ROWS, MEMORY_BYTES, Recorder
 from cosim.master.slaves import SlaveCache, check_fmu, loaded
@@ -118,8 +118,7 @@ def check_arguments(scenario: str, law: int, step_size: float, stop_time: float,
     if law not in {int(code) for code in model.Law}:
         raise UserError(f"law = {law!r} must be one of {model.describe_codes(model.Law)}")
     for what, value in (("step size", step_size), ("stop time", stop_time), ("E_max", e_max)):
-        if value is not None and not (value > 0 and math.isfinite(value)):
-            raise UserError(f"{what} = {value!r} must be > 0")
+        check_positive(what, value)
     steps = stop_time / step_size
     if not math.isclose(steps, round(steps), rel_tol=1e-9, abs_tol=1e-9):
         raise UserError(f"stop time {stop_time:g} s is not a whole number of communication "
