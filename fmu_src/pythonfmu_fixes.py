@@ -168,3 +168,27 @@ def raise_in_fmu(slave: object, exc: Exception) -> NoReturn:
     for obj in (slave, type(slave), slave.log_queue):
         ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
     raise exc
+
+
+def drop_repeated_resources_path(resources: object) -> None:
+    """Take the resources folder out of the front of sys.path when an instance's wrapper has
+    put it there again.
+
+    pythonfmu 0.7.0's and pythonfmu3 0.3.4's wrappers (the PySlaveInstance constructor)
+    insert the FMU's resources folder at the front of sys.path for every instance, with
+    `PyList_Insert(sys_path, 0, PyUnicode_FromString(...))`, and never release the string
+    they made: sys.path grows by one entry per instance, and each entry keeps a string the
+    list does not own. Called from the slave's constructor, where that entry is sys.path[0]:
+    when the same folder is further down sys.path already (an earlier instance's), the entry
+    is taken out, and the wrapper's own reference is released when it is the only other one
+    (the count then reads 3: the wrapper's, `entry`'s and getrefcount's argument). Anywhere
+    else (the first instance, a slave made outside an FMU, a wrapper that inserts nothing or
+    releases its string) it changes nothing."""
+    path = sys.path
+    if not isinstance(resources, str) or not path or path[0] != resources:
+        return
+    if resources not in path[1:]:
+        return  # the first instance: the import of the slave's package found it here
+    entry = path.pop(0)
+    if sys.getrefcount(entry) == 3:
+        ctypes.pythonapi.Py_DecRef(ctypes.py_object(entry))

@@ -45,7 +45,7 @@ from .contract import (
     allowed_set_states,
     validity,
 )
-from .pythonfmu_fixes import ALWAYS_SENT, raise_in_fmu
+from .pythonfmu_fixes import ALWAYS_SENT, drop_repeated_resources_path, raise_in_fmu
 
 _NO_REFERENCE = model.Reference(0.0, 0.0, 0.0, 0.0)  # stands in when the reference is internal
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
@@ -224,6 +224,7 @@ class ContractLogic:
         self._start_given = False  # setup_experiment gave a start time (pythonfmu3 never calls it)
         self._awaiting_start = False  # initialized without a start time, no step made yet
         _LIVE.add(self)  # for the class methods the wrappers call (FMU state bytes)
+        drop_repeated_resources_path(kwargs.get("resources"))  # sys.path stays as long
         self._dirty = True  # an input, parameter or the time changed since outputs were made
         self._outputs: dict[str, float] = {}  # all outputs, made when first read after a change
         self._real_out: dict[int, str] = {}  # value reference -> name, Real outputs

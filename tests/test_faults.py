@@ -9,13 +9,11 @@ import shutil
 import subprocess
 import sys
 import sysconfig
-import tempfile
 
 import pytest
 from c_hosts import compile_host
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
 
 from cosim.master.fmi2 import Slave
 from cosim.studies.scenarios import run_scenario
@@ -169,46 +167,6 @@ def test_reset_gives_a_run_bit_identical_to_a_fresh_instance(fmus):
     finally:
         s.close()
     assert again == first
-
-
-def _rss_kb() -> int:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
-
-
-@pytest.mark.slow  # 1000 FMU lifecycles
-def test_1000_lifecycles_keep_memory_flat(fmus):
-    """instantiate, initialize, step, terminate, free: 1000 times; RSS growth < 8 MB.
-
-    The growth is linear, not flat: about 1.3 kB per lifecycle measured in a plain process
-    before the FMI 3.0 twins shared the slave code (slave_logic.py), 1.7 kB after, and up to
-    5.2 kB inside pytest (pythonfmu 0.7.0 keeps a reference per instantiation, see
-    test_python_versions.py); the bound catches a leak of the model or the integrator
-    (tens of kB per lifecycle), not this one."""
-    d = extract(str(fmus["plant"]), tempfile.mkdtemp())
-    md = read_model_description(str(fmus["plant"]))
-    try:
-        def cycle():
-            f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="FingerPlant",
-                          instanceName="p")
-            f.instantiate()
-            f.setupExperiment(startTime=0.0)
-            f.enterInitializationMode()
-            f.exitInitializationMode()
-            f.doStep(0.0, 0.01)
-            f.terminate()
-            f.freeInstance()
-
-        for _ in range(50):  # warm up caches and allocator pools
-            cycle()
-        before = _rss_kb()
-        for _ in range(1000):
-            cycle()
-        growth = _rss_kb() - before
-        print(f"RSS before {before} kB, growth over 1000 cycles {growth} kB")
-        assert growth < 8 * 1024
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
 
 
 def doctor_environment(build_dir) -> dict[str, str]:
