@@ -48,7 +48,7 @@ def test_bench_prints_costs_and_ratios_and_no_target(fmus, native, native_contro
                      "--json", str(out)]) == 0
     text = capsys.readouterr().out
     assert "target" not in text and "FAIL" not in text
-    assert "(us per step, 5 steps, 1 rounds)" in text
+    assert "(us per step, 5 steps, 1 run each; ref: a tight-tolerance solution)" in text
     med = json.loads(out.read_text())["medians_us"]
     assert set(med) == {"a", "b", "c", "b0", "e", "e0", "d"}
     for case, floor in (("a", "c"), ("b", "b0"), ("e", "e0")):

@@ -227,8 +227,9 @@ def _timed(cases: dict, repeats: int, ref: np.ndarray, steps: int
 def _table(cases: dict, times: dict[str, list[float]], errors: dict[str, float],
            peaks: dict[str, float], repeats: int, steps: int) -> list[str]:
     lines = [f"{'case':<42} {'median':>9} {'min':>9} {'max':>9} {'peak MiB':>9} "
-             f"{'max|dtheta1| rad':>17}   (us per step, {steps} steps, "
-             f"{repeats} rounds)"]
+             f"{'|theta1-ref| rad':>17}   (us per step, {steps} steps, "
+             f"{repeats} {'run' if repeats == 1 else 'runs'} each; ref: a tight-tolerance "
+             "solution)"]
     for key, (label, _, _) in cases.items():
         err = errors.get(key)
         errs = "-" if err is None else f"{err:.2e}" + ("" if err <= TOLERANCE else " FAIL")
@@ -302,7 +303,7 @@ def master_costs(plant: Path, controller: Path, rounds: int = 20000) -> str:
         for _ in range(rounds):
             pass
         empty = (time.perf_counter() - t) / rounds * 1e6
-    return (f"master: one fmi2GetReal of 3 values through its call closure {per_call:.2f} us "
+    return (f"master: one fmi2GetReal of 3 values costs {per_call:.2f} us from Python "
             f"(an empty Python loop turn {empty:.3f} us)")
 
 
