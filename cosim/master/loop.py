@@ -223,7 +223,8 @@ class Master:
         except FMICallException as exc:
             logs = "\n".join(m for m in (s.messages() for s in self.slaves.values()) if m)
             result.status = "failed"
-            result.message = f"{phase} failed at t = {t:.6g} s: {exc}" + (f"\n{logs}" if logs else "")
+            # the FMUs' own words first, then the call that reported it
+            result.message = (f"{logs}\n" if logs else "") + f"({phase} stopped at t = {t:.6g} s: {exc})"
             result.steps = k
         finally:
             recorder.close()
