@@ -42,16 +42,26 @@ def exports(env: dict[str, str]) -> str:
 
 
 def check_fmus(paths: list[Path]) -> list[tuple[Path, str]]:
-    """Load, initialize and step each FMU once with fmpy: (path, 'ok' or the error)."""
+    """Check each FMU's file (cosim.master.fmu_files: zip, modelDescription, a binary for this
+    platform), then load, initialize and step it once with fmpy: (path, 'ok' or what
+    failed, in words)."""
     from fmpy import simulate_fmu
+
+    from cosim.master.errors import UserError
+    from cosim.master.fmu_files import check_fmu
 
     out = []
     for path in paths:
         try:
+            check_fmu(path)
+        except UserError as exc:
+            out.append((path, str(exc)))
+            continue
+        try:
             simulate_fmu(str(path), stop_time=0.02, output_interval=0.01)
             out.append((path, "ok"))
         except Exception as exc:  # noqa: BLE001 - a report of what failed, for each FMU
-            out.append((path, f"{type(exc).__name__}: {exc}"))
+            out.append((path, f"does not run in fmpy's simulate_fmu (0.02 s): {exc}"))
     return out
 
 

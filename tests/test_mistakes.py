@@ -337,3 +337,12 @@ def test_a_problem_no_check_foresaw_is_said_without_the_librarys_text(monkeypatc
     _doctor_raising(monkeypatch, own)
     assert cli.main(["doctor"]) == 2
     assert capsys.readouterr().err == f"cosim: {own}\n"
+
+
+def test_doctor_says_in_words_why_an_fmu_does_not_load(tmp_path, capsys):
+    """`cosim doctor` over a folder holding a file that is not an FMU: that file's line says so
+    in the FMU-file check's words (no exception class), and the exit status is 1."""
+    (tmp_path / "Broken.fmu").write_text("not a zip")
+    assert cli.main(["doctor", "--build-dir", str(tmp_path)]) == 1
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if "Broken.fmu" in ln)
+    assert "not a zip file" in line and not any(word in line for word in INTERNALS), line
