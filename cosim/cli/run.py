@@ -233,9 +233,10 @@ def add(sub) -> None:
     run.add_argument("--out", type=Path, default=Path("results"), help="output directory")
     run.add_argument("--name-map", type=Path, help="JSON name map for FMUs named otherwise")
     run.add_argument("--e-max", type=float,
-                     help="controller voltage limit E_max [V] (default: the FMU's, 24 V; law 1: "
-                     "none); both monolithic references run with it too (the continuous "
-                     "law-1 one keeps 24 V without it)")
+                     help="controller voltage limit E_max [V], for the co-simulation and both "
+                     "monolithic references. Without it: the FMU's 24 V, except that --law 1 "
+                     "runs the paper's law unlimited in the co-simulation and its ZOH "
+                     "reference; the continuous reference keeps 24 V")
     run.add_argument("--scheme", choices=["gauss-seidel", "jacobi"], default="gauss-seidel",
                      help="coupling: in the order the declared dependencies allow, or all at once")
     run.add_argument("--interface", choices=["cs", "me"], default="cs",
