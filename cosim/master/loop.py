@@ -7,6 +7,10 @@ connections are evaluated in the order their declared dependencies allow
 set at that same point), then every slave steps to t_k + h. The Jacobi option reads all
 outputs before setting any input, as a master that steps all FMUs at once does; it adds
 one step of delay through a direct-feedthrough FMU.
+
+With checkpoints (cosim.master.checkpoint) the run writes one every N steps, at the look
+it takes now and then anyway (one integer comparison per step, with or without them), and
+a resumed run starts at the checkpoint's step with the FMUs set to its states.
 """
 
 from __future__ import annotations
@@ -167,6 +171,9 @@ class Master:
         if not (isinstance(output_interval, int) and output_interval >= 1):
             raise ValueError(f"output_interval = {output_interval!r} must be an integer >= 1")
         pairs = self._pairs(record)
+        if checkpoint is not None and recorder.npy is None:
+            raise ValueError("checkpoints need the run's rows in a .npy file: the recorder "
+                             "has none")
         saving = self._saving(checkpoint, pairs, start_values or {}, output_interval)
         resumed = saving.resumed if saving is not None else None
         if resumed is not None and resumed.finished:

@@ -24,6 +24,10 @@ ones are handed back as a read-only memory map of the `.npy` file (a temporary o
 unlinked once mapped, when no path was given), so memory stays flat however long the
 run.
 
+A run resumed from a checkpoint (cosim.master.checkpoint) opens its recorder at the
+checkpoint's position: both files are checked against it (sizes, the last row), cut back to
+its rows and appended from there, and the rows kept go to memory and the observers again.
+
 Within `size_guard(limit, decide)` (the command line's big-run rule), a recorder whose
 files would exceed `limit` bytes calls `decide` with its `SizeEstimate` before it opens
 anything; `decide` refuses by raising `RecordingRefused`, and nothing is written.
@@ -285,7 +289,9 @@ class _CsvFile:
 
     def _reopen(self, at: RecorderPosition, last: np.ndarray) -> None:
         """Check the file's last line at the checkpoint's position, cut it there."""
-        size = at.csv_bytes or 0
+        if at.csv_bytes is None:
+            raise _cannot_resume(self.path, "was not written by the run of the checkpoint")
+        size = at.csv_bytes
         try:
             have = self.path.stat().st_size
         except OSError as exc:
