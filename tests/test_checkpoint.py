@@ -83,12 +83,14 @@ def test_a_resumed_run_is_the_uninterrupted_run_bit_for_bit(pair, fmu_named, tmp
     assert np.array_equal(resumed.result.recorder.data, whole.result.recorder.data)
 
 
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
 def test_checkpoints_off_the_recording_grid_and_a_long_run_out_of_memory(
-        native, native_controller, tmp_path, monkeypatch):
+        native, native_controller, tmp_path, monkeypatch, scheme):
     """Every 7th point recorded, a checkpoint every 30 steps (not a multiple of 7), the rows
-    handed back as a map of the .npy (memory_bytes 0) and buffered 5 at a time."""
+    handed back as a map of the .npy (memory_bytes 0) and buffered 5 at a time; both
+    coupling schemes (Jacobi's delay is in the FMUs' inputs, so in their states)."""
     kw = dict(scenario="cubic", law=2, stop_time=4.0, output_interval=7, memory_bytes=0,
-              chunk_rows=5)
+              chunk_rows=5, scheme=scheme)
     whole = run_scenario(native, native_controller, out_dir=tmp_path / "whole", echo=None, **kw)
     _, resumed = interrupted_then_resumed(monkeypatch, native, native_controller,
                                           tmp_path / "resumed", 250, checkpoint_every=30, **kw)
