@@ -35,19 +35,22 @@ NOT_RUN_WORDS = "not run: the sweep was interrupted (Ctrl-C) before this run fin
 
 
 def collect(client, futures: dict, where: str, progress: bool, worker_timeout: float,
-            resubmit: Callable[[RunSpec], object] | None = None) -> list[dict]:
+            resubmit: Callable[[RunSpec], object] | None = None,
+            on_rows: Callable[[list[dict]], None] | None = None) -> list[dict]:
     """The rows of the futures (each of the specs it maps to: a run, or a batch of runs) as
     they complete. A run whose workers died (KilledWorker) is a failed row; when no worker
     is left for worker_timeout s, the runs not done are; a lost scheduler raises SweepError
     with every row (the runs not done failed). resubmit(spec): a future of one run, for the
-    runs of a batch whose workers died (None: the batch's rows fail)."""
+    runs of a batch whose workers died (None: the batch's rows fail). on_rows(rows): told
+    of the rows as they come (resume.RowJournal writes them)."""
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=sum(len(b) for b in futures.values()), desc="sweep", unit="run")
     try:
-        return _Collection(client, futures, where, worker_timeout, resubmit, bar).run()
+        return _Collection(client, futures, where, worker_timeout, resubmit, bar,
+                           on_rows).run()
     finally:
         if bar is not None:
             bar.close()
@@ -57,13 +60,15 @@ class _Collection:
     """The state of one `collect`: the rows so far and the futures still pending."""
 
     def __init__(self, client, futures: dict, where: str, worker_timeout: float,
-                 resubmit: Callable[[RunSpec], object] | None, bar) -> None:
+                 resubmit: Callable[[RunSpec], object] | None, bar,
+                 on_rows: Callable[[list[dict]], None] | None = None) -> None:
         self.client = client
         self.futures = futures
         self.where = where
         self.worker_timeout = worker_timeout
         self.resubmit = resubmit
         self.bar = bar
+        self.on_rows = on_rows
         self.finished: queue.Queue = queue.Queue()
         for fut in futures:  # called in a thread of Dask's when the run ends, errs or is cancelled
             fut.add_done_callback(self.finished.put)
@@ -146,6 +151,8 @@ class _Collection:
 
     def add(self, rows: list[dict]) -> None:
         self.rows += rows
+        if self.on_rows is not None:
+            self.on_rows(rows)
         if self.bar is not None:
             self.bar.update(len(rows))
 

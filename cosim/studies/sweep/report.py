@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 import numbers
 from pathlib import Path
 
+from cosim.master.checkpoint import write_atomically
 from fmu_src.model import FingerParameters
 
 from .oat import plot_tornado
@@ -15,14 +17,16 @@ from .specs import FIELDS, MISMATCH, NOT_RUN
 
 def write_rows(rows: list[dict], path: Path) -> None:
     """CSV with the sweep's varied parameters first, then the figures; every number as
-    `cell` writes it."""
+    `cell` writes it. Written atomically (a temporary file renamed over the CSV): a process
+    killed meanwhile leaves the CSV that was there, whole."""
     params = sorted({k for r in rows for k in r} - set(FIELDS))
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["run", *params, *FIELDS[1:]])
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: cell(r.get(k)) for k in w.fieldnames})
+    text = io.StringIO(newline="")
+    w = csv.DictWriter(text, fieldnames=["run", *params, *FIELDS[1:]])
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: cell(r.get(k)) for k in w.fieldnames})
+    write_atomically(path, text.getvalue().encode("utf-8"))
 
 
 def cell(value: object) -> str:

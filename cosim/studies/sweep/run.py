@@ -12,11 +12,12 @@ import shlex
 import tempfile
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 from .collect import TIMEOUTS, collect
+from .security import tls_refusal
 from .specs import RunSpec, SchedulerLost, SweepError, failed_rows
 from .worker import (
     FmuFile,
@@ -63,11 +64,13 @@ def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str
               connect_timeout: float = 10.0, worker_timeout: float = 60.0,
               start_values: dict[str, dict[str, float | int | bool]] | None = None,
               runs_per_task: int | None = 1,
+              on_rows: Callable[[list[dict]], None] | None = None,
               ) -> tuple[list[dict], float]:
     """All runs on Dask; returns one row per spec (in run order) and the runs per second.
     `start_values` ({role: {contract name: value}}) go to every run, under the spec's.
     `runs_per_task`: runs per Dask task (None: chosen from the runs and the workers there
-    at the start, see `batch_size`).
+    at the start, see `batch_size`). `on_rows(rows)` is told of the rows as they arrive
+    (in the order they come; `resume.RowJournal` writes them).
 
     Raises SweepError (nothing run) when the scheduler cannot be reached within
     connect_timeout s, no worker is there within worker_timeout s, or a worker lacks this
@@ -89,7 +92,7 @@ def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str
                 (lambda: sum(client.nthreads().values()))
             run_args = (scenario, law, stop_time, start_values)
             rows, rate = _with_plugin(client, files, specs, where, threads, run_args,
-                                      runs_per_task, progress, worker_timeout)
+                                      runs_per_task, progress, worker_timeout, on_rows)
         finally:
             client.close(timeout=connect_timeout)
             if cluster is not None:
@@ -113,7 +116,8 @@ def _connect(scheduler: str | None, workers: int, connect_timeout: float):
     try:
         return Client(scheduler, timeout=connect_timeout), None, where
     except (OSError, *TIMEOUTS, ValueError) as exc:
-        raise SweepError(f"cannot reach {where} within {connect_timeout:g} s "
+        raise SweepError(tls_refusal(scheduler, exc) or
+                         f"cannot reach {where} within {connect_timeout:g} s "
                          f"({type(exc).__name__}: {exc})") from exc
 
 
@@ -186,7 +190,7 @@ def _wait_for_workers(client, where: str, worker_timeout: float) -> None:
 
 def _with_plugin(client, files: tuple[FmuFile, FmuFile], specs: list[RunSpec], where: str,
                  threads, run_args: tuple, runs_per_task: int | None, progress: bool,
-                 worker_timeout: float) -> tuple[list[dict], float]:
+                 worker_timeout: float, on_rows=None) -> tuple[list[dict], float]:
     """The rows and the runs per second, the FMUs carried by a plugin registered for the
     sweep and unregistered after it (unless the scheduler is gone)."""
     plugin = FmuPlugin(files, project_fingerprint(), uuid.uuid4().hex[:12])
@@ -206,7 +210,8 @@ def _with_plugin(client, files: tuple[FmuFile, FmuFile], specs: list[RunSpec], w
             batches = [specs[i:i + k] for i in range(0, len(specs), k)]
             futures = {client.submit(run_batch, b, *args, pure=False): b for b in batches}
         rows = collect(client, futures, where, progress, worker_timeout,
-                       resubmit=lambda s: client.submit(run_one, s, *args, pure=False))
+                       resubmit=lambda s: client.submit(run_one, s, *args, pure=False),
+                       on_rows=on_rows)
         return rows, len(rows) / (time.perf_counter() - t0)
     except SchedulerLost:
         gone = True  # nothing more to ask it; the workers free their folders as they exit
