@@ -220,6 +220,18 @@ def test_rows_changed_after_the_checkpoint_are_refused(stopped_cli_run, capsys):
     assert f"cannot resume: {csv} has 1000 bytes" in err
 
 
+def test_a_new_run_into_the_folder_removes_the_checkpoint_a_refused_one_keeps_it(
+        stopped_cli_run, native, native_controller, capsys):
+    path = stopped_cli_run / "step_law2.checkpoint"
+    run = ("--scenario", "step", "--stop-time", 1, "--no-reference", "--plant", native,
+           "--controller", native_controller, "--out", stopped_cli_run)
+    refused(capsys, *run, "--record", "plant.theta9")
+    assert path.exists()
+    assert main(cli(*run)) == 0  # its rows replace the checkpoint's
+    assert not path.exists()
+    assert "holds no checkpoint" in refused(capsys, "--resume", stopped_cli_run)
+
+
 def test_a_folder_without_a_checkpoint_is_refused(tmp_path, capsys):
     err = refused(capsys, "--resume", tmp_path)
     assert f"--resume {tmp_path}: the folder holds no checkpoint (*.checkpoint)" in err

@@ -379,8 +379,11 @@ class Recorder:
                  chunk_rows: int = CHUNK_ROWS,
                  observers: Sequence[Callable[[np.ndarray], None]] = (),
                  warn_bytes: int | None = None, say: Callable[[str], None] = print,
-                 units: Mapping[str, str] | None = None) -> None:
-        """units: column -> unit for the CSV header ('plant.theta1 [rad]')."""
+                 units: Mapping[str, str] | None = None,
+                 stale: Sequence[str | Path] = ()) -> None:
+        """units: column -> unit for the CSV header ('plant.theta1 [rad]'); stale: files
+        that describe rows these files replace (an earlier run's checkpoint), removed when
+        the files are opened (not before: a run refused earlier leaves them)."""
         if chunk_rows < 1:
             raise ValueError(f"chunk_rows = {chunk_rows!r} must be >= 1")
         self.columns = ["time", *columns]
@@ -401,6 +404,7 @@ class Recorder:
         self._npy_file: _NpyFile | None = None
         self._temporary = False
         self._finish: Callable[[], None] | None = None
+        self._stale = [Path(p) for p in stale]
 
     def open(self, kinds: Sequence[str], staging: Mapping[str, np.ndarray],
              indices: Sequence[int], expected_rows: int,
@@ -488,6 +492,9 @@ class Recorder:
         for path in (self.csv, self.npy):
             if path is not None:
                 path.parent.mkdir(parents=True, exist_ok=True)
+        if resume is None:
+            for path in self._stale:
+                path.unlink(missing_ok=True)
         if resume is not None and (self.npy is None or self._temporary):
             raise RuntimeError("a run resumes from its .npy file: the recorder has none")
         if self.npy is not None:

@@ -211,7 +211,8 @@ def run_scenario(
         observers = [tracker] if tracker is not None else []
         recorder = _recorder(slaves, columns, chosen, out_dir, f"{scenario}_law{law}",
                              memory_bytes=memory_bytes, chunk_rows=chunk_rows,
-                             observers=observers, warn_bytes=warn_bytes)
+                             observers=observers, warn_bytes=warn_bytes,
+                             stale=[checkpoint_path(out_dir, scenario, law)] if out_dir else [])
         if echo is not None and (past_end := past_cubic_end(scenario, stop_time)):
             echo(past_end)
         saving = _checkpointing(out_dir, scenario, law, checkpoint_every, resume, options,
@@ -261,7 +262,8 @@ def _checkpointing(out_dir: str | Path | None, scenario: str, law: int, every: i
     that checkpoint (at its interval unless `every` is given; from the beginning if there is
     none; status "finished" if it had finished); `options`: how the run was started (JSON
     data), kept in the checkpoint. A run into out_dir that does not resume removes the checkpoint of an
-    earlier one, whose rows it writes over."""
+    earlier one, whose rows it writes over, when it opens its files (the recorder's
+    `stale`)."""
     if out_dir is None:
         if every is not None or resume:
             raise UserError("checkpoints are kept beside the rows: the run needs an output "
@@ -275,11 +277,9 @@ def _checkpointing(out_dir: str | Path | None, scenario: str, law: int, every: i
         if echo is not None:
             echo(f"{scenario}: no checkpoint {path}: the run starts from the beginning")
         resume = False
-    if not resume:
-        path.unlink(missing_ok=True)
-        if every is None:
-            return None
-    elif every is None:
+    if not resume and every is None:
+        return None
+    if resume and every is None:
         every = read_checkpoint(path).every
     return Checkpointing(path, every, about, dict(options or {}), resume)
 
