@@ -237,6 +237,20 @@ def test_a_folder_without_a_checkpoint_is_refused(tmp_path, capsys):
     assert f"--resume {tmp_path}: the folder holds no checkpoint (*.checkpoint)" in err
 
 
+@pytest.mark.parametrize("args, words", [
+    (("--checkpoint-every", 0), "--checkpoint-every = 0 must be a whole number of "
+                                "communication steps >= 1"),
+    (("--ssp", "{tmp}/loop.ssp", "--checkpoint-every", 5),
+     "--ssp {tmp}/loop.ssp: an SSP package's run has no checkpoints"),
+    (("--resume", "{tmp}/none"), "--resume {tmp}/none: there is no such folder"),
+    (("--resume", "{tmp}", "--out", "{tmp}/other"),
+     "--resume {tmp} writes into {tmp}: --out {tmp}/other names another folder"),
+])
+def test_checkpoint_options_given_wrong_are_refused(tmp_path, capsys, args, words):
+    err = refused(capsys, *(str(a).format(tmp=tmp_path) for a in args))
+    assert words.format(tmp=tmp_path) in err
+
+
 def without_serialization(fmu: Path, out: Path) -> Path:
     """A copy of an FMU whose modelDescription no longer declares canSerializeFMUstate."""
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w") as dst:
