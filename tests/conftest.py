@@ -17,7 +17,9 @@ test process, and of every Python process it started (Dask schedulers and worker
 commands), written into `--hang-dump-dir` (see `hang_dump`).
 
 A test that is slow says so itself, with @pytest.mark.slow (or a module's pytestmark);
-`pytest -m "not slow"` is the quick suite.
+`pytest -m "not slow"` is the quick suite. The sweep's fault tests are marked
+`sweep_faults` (those of test_sweep_interrupt.py here, `SWEEP_FAULT_MODULES`), which the CI
+adds to the quick suite: `pytest -m "not slow or sweep_faults"`.
 """
 
 from __future__ import annotations
@@ -113,6 +115,17 @@ def pytest_collection_finish(session: pytest.Session) -> None:
 def pytest_sessionfinish(session: pytest.Session) -> None:
     if _NATIVES:
         _NATIVES.pop().close()
+
+
+# Modules whose every test is a sweep fault test (test_sweep.py marks its own one by one)
+SWEEP_FAULT_MODULES = ("test_sweep_interrupt.py",)
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m selects by marks
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.name in SWEEP_FAULT_MODULES:
+            item.add_marker(pytest.mark.sweep_faults)
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:

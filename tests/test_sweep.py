@@ -506,6 +506,7 @@ def _watch_until(address: str, worker: str, done: int, alive, timeout: float = 1
 
 
 @pytest.mark.slow
+@pytest.mark.sweep_faults
 @pytest.mark.parametrize("runs_per_task", [1, 4], ids=["runs", "batches"])
 @pytest.mark.parametrize("allowed_failures", [None, 0], ids=["retried", "failed-row"])
 def test_a_worker_killed_mid_sweep_loses_no_row(fmus, local_rows, tmp_path, allowed_failures,
@@ -544,6 +545,7 @@ def test_a_worker_killed_mid_sweep_loses_no_row(fmus, local_rows, tmp_path, allo
 
 
 @pytest.mark.slow
+@pytest.mark.sweep_faults
 def test_a_worker_started_again_gets_the_fmus_and_finishes_the_sweep(fmus, local_rows, tmp_path):
     """The only worker, under a nanny, killed mid-sweep: the nanny starts a new worker
     process, which gets the FMUs from the scheduler as it joins and runs the rest."""
@@ -567,6 +569,7 @@ def test_a_worker_started_again_gets_the_fmus_and_finishes_the_sweep(fmus, local
 
 
 @pytest.mark.slow
+@pytest.mark.sweep_faults
 def test_a_lost_scheduler_ends_the_sweep_with_every_row_and_exit_2(fmus, local_rows, tmp_path):
     """`cosim sweep` whose scheduler is killed mid-sweep: exit 2 soon after, naming it; the
     CSV has a row for every run, those done as the local sweep's, the others failed."""
@@ -603,6 +606,7 @@ def test_a_lost_scheduler_ends_the_sweep_with_every_row_and_exit_2(fmus, local_r
 
 
 @pytest.mark.slow
+@pytest.mark.sweep_faults
 @needs_root
 def test_a_worker_without_the_project_or_with_other_sources_stops_the_sweep(fmus, tmp_path):
     from distributed import Client
@@ -646,6 +650,7 @@ def test_a_worker_without_the_project_or_with_other_sources_stops_the_sweep(fmus
 
 
 @pytest.mark.slow
+@pytest.mark.sweep_faults
 def test_no_worker_left_fails_the_runs_not_done_and_no_worker_stops_a_sweep(fmus, local_rows,
                                                                              tmp_path):
     with process_cluster(tmp_path) as cluster:
@@ -679,6 +684,7 @@ def test_no_worker_left_fails_the_runs_not_done_and_no_worker_stops_a_sweep(fmus
 
 
 @pytest.mark.slow
+@pytest.mark.sweep_faults
 @needs_root
 @pytest.mark.parametrize("kind", ["other-sources", "no-project"])
 def test_a_worker_joining_mid_sweep_unfit_for_it(fmus, local_rows, tmp_path, kind):
