@@ -11,6 +11,15 @@ from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
 from cosim.cli.common import LAW_HELP, LAWS, add_command, fmu_arguments, fmu_sets
+from cosim.cli.sweep_resume import (
+    Start,
+    add_options,
+    fill_defaults,
+    restore_options,
+    saved_options,
+    start,
+    sweep_identity,
+)
 from cosim.master.errors import UserError
 from cosim.master.interrupt import EXIT_INTERRUPTED
 from cosim.studies.scenarios import SCENARIOS, check_scenario
@@ -25,10 +34,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     Ctrl-C quits at once)."""
     from cosim.studies.sweep import SweepError, SweepInterrupted, run_sweep
     from cosim.studies.sweep.run import quiet_dask
+    from cosim.studies.sweep.security import tls_configured
 
+    resumed = restore_options(args)  # --resume OUT: the sweep's own options
+    fill_defaults(args)
     if args.scheduler is None and args.workers < 1:
         raise ValueError(f"--workers = {args.workers} must be >= 1")
     runs_per_task = _runs_per_task(args.runs_per_task)
+    tls = _security(args)
     grids = _study_arguments(args)
     plant, controller = ensure_fmus(args.plant, args.controller, args.build_dir, args.fmi)
     fixed = fmu_sets(args, plant, controller)
@@ -38,24 +51,45 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     specs = _sweep_specs(args, grids)
     out = Path(args.out)
     csv_path, png_path = out / f"sweep_{args.study}.csv", out / f"sweep_{args.study}.png"
+    begun = start(args, resumed, specs, sweep_identity(args, grids, fixed, plant, controller),
+                  saved_options(args, plant, controller))
+    if not begun.todo:  # a resumed sweep that had every row
+        return _summary(begun, begun.kept, None, args, csv_path, png_path)
     WRITING.clear()
-    with quiet_dask():
+    with quiet_dask(), tls_configured(tls):
         try:
-            rows, rate = run_sweep(specs, plant, controller, args.scenario, args.law,
+            rows, rate = run_sweep(begun.todo, plant, controller, args.scenario, args.law,
                                    args.stop_time, args.workers, args.scheduler,
                                    connect_timeout=args.connect_timeout,
                                    worker_timeout=args.worker_timeout, start_values=fixed,
-                                   runs_per_task=runs_per_task)
+                                   runs_per_task=runs_per_task, on_rows=begun.journal.add)
         except SweepError as exc:
             WRITING.set()
+            exc.rows = begun.every(exc.rows) if exc.rows else []
             return _stopped(exc, args, csv_path, png_path,
-                            EXIT_INTERRUPTED if isinstance(exc, SweepInterrupted) else 2)
+                            EXIT_INTERRUPTED if isinstance(exc, SweepInterrupted) else 2,
+                            begun.journal)
         WRITING.set()
-        _report(rows, args, csv_path, png_path)
+    return _summary(begun, begun.every(rows), rate, args, csv_path, png_path)
+
+
+def _summary(begun: Start, rows: list[dict], rate: float | None, args: argparse.Namespace,
+             csv_path: Path, png_path: Path) -> int:
+    """The CSV and the figure of every row (`rows`), the line that says what was done, the
+    first failures; the exit status (0: every run ok, 1: not). `rate`: of the runs done
+    now (None: none was); `begun.kept`: the rows kept from before (a resumed sweep)."""
+    _report(rows, args, csv_path, png_path, journal=begun.journal)
+    kept = len(begun.kept)
     failed = [r for r in rows if r["status"] != "ok"]
     where = args.scheduler or f"local cluster, {args.workers} workers"
-    print(f"{len(rows)} runs ({len(failed)} not ok) on {where}: {rate:.2f} runs/s; "
-          f"wrote {csv_path} and {png_path}")
+    if rate is None:
+        done = ": all done before, none to run"
+    elif kept:
+        done = (f", {len(rows) - kept} run now on {where} at {rate:.2f} runs/s, {kept} kept "
+                "from before")
+    else:
+        done = f" on {where}: {rate:.2f} runs/s"
+    print(f"{len(rows)} runs ({len(failed)} not ok){done}; wrote {csv_path} and {png_path}")
     for r in failed[:5]:
         print(f"run {r['run']} {r['status']}: {r.get('message', '')}", file=sys.stderr)
     if len(failed) > 5:
@@ -64,22 +98,26 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _report(rows: list[dict], args: argparse.Namespace, csv_path: Path, png_path: Path,
-            stopped: bool = False) -> None:
-    """The CSV and the figure of the rows."""
+            stopped: bool = False, journal=None) -> None:
+    """The CSV (through the sweep's resume.RowJournal, if given) and the figure of the rows."""
     from cosim.studies.sweep import plot_rows, write_rows
 
-    write_rows(rows, csv_path)
+    if journal is not None:
+        journal.replace(rows)
+    else:
+        write_rows(rows, csv_path)
     plot_rows(rows, png_path, f"{args.study} sweep, {args.scenario}"
               + (" (stopped)" if stopped else ""), args.study, args.scenario, args.spread)
 
 
-def _stopped(exc, args: argparse.Namespace, csv_path: Path, png_path: Path, status: int) -> int:
+def _stopped(exc, args: argparse.Namespace, csv_path: Path, png_path: Path, status: int,
+             journal=None) -> int:
     """A sweep that stopped early: its rows written (if it had started), one line of words
     on stderr (two when files were written for a fault other than Ctrl-C), `status`."""
     if not exc.rows:
         print(f"cosim: {exc}", file=sys.stderr)
         return status
-    _report(exc.rows, args, csv_path, png_path, stopped=True)
+    _report(exc.rows, args, csv_path, png_path, stopped=True, journal=journal)
     if status == EXIT_INTERRUPTED:
         print(f"cosim: {exc}; wrote {csv_path} and {png_path}", file=sys.stderr)
         return status
@@ -99,6 +137,20 @@ def again_words() -> str:
     files = ("while writing the sweep's CSV and figure (they may be incomplete)"
              if WRITING.is_set() else "the sweep's CSV and figure are not written")
     return f"\ncosim: stopped at once (Ctrl-C twice): {files}"
+
+
+def _security(args: argparse.Namespace) -> dict[str, str]:
+    """The Dask configuration of the --tls-* options (checked: UserError in words); a
+    plain scheduler address off this machine gets its one-line warning on stderr."""
+    from cosim.studies.sweep.security import plain_address_warning, tls_settings
+
+    settings = tls_settings(args.scheduler, {"--tls-ca-file": args.tls_ca_file,
+                                             "--tls-cert": args.tls_cert,
+                                             "--tls-key": args.tls_key})
+    warning = plain_address_warning(args.scheduler)
+    if warning is not None:
+        print(warning, file=sys.stderr)
+    return settings
 
 
 def _runs_per_task(text: str) -> int | None:
@@ -178,23 +230,35 @@ def _sweep_specs(args: argparse.Namespace, grids: dict[str, list[float]]) -> lis
 def add(sub) -> None:
     """`cosim sweep`'s options."""
     sweep = add_command(sub, "sweep", help="many runs with varied parameters, on Dask")
-    sweep.add_argument("--study", choices=["mismatch", "gains", "oat"], default="mismatch",
+    sweep.add_argument("--study", choices=["mismatch", "gains", "oat"],
                        help="mismatch: the controller's copy of the plant parameters drawn off "
                        "the plant's, all at once; oat: one parameter at a time, at -spread and "
-                       "+spread (27 runs, a tornado figure); gains: a grid over lambda and k1")
+                       "+spread (27 runs, a tornado figure); gains: a grid over lambda and k1 "
+                       "(default: mismatch)")
     sweep.add_argument("--runs", type=int, help="mismatch: number of runs (default: 20)")
     sweep.add_argument("--spread", type=float,
                        help="mismatch, oat: +- relative spread of the parameters (default: 0.2)")
-    sweep.add_argument("--seed", type=int, default=1, help="mismatch: random seed")
+    sweep.add_argument("--seed", type=int, help="mismatch: random seed (default: 1)")
     sweep.add_argument("--lambdas", help="gains: comma-separated lambda values (default: 2,3.4,5)")
     sweep.add_argument("--k1s", help="gains: comma-separated k1 values (default: 14,28,56)")
-    sweep.add_argument("--scenario", choices=list(SCENARIOS), default="cubic",
-                       help="the scenario every run follows")
-    sweep.add_argument("--law", type=int, choices=LAWS, default=int(DEFAULT_LAW), help=LAW_HELP)
-    sweep.add_argument("--stop-time", type=float, default=10.0, help="stop time of each run [s]")
+    sweep.add_argument("--scenario", choices=list(SCENARIOS),
+                       help="the scenario every run follows (default: cubic)")
+    sweep.add_argument("--law", type=int, choices=LAWS,
+                       help=f"{LAW_HELP} (default: {int(DEFAULT_LAW)})")
+    sweep.add_argument("--stop-time", type=float, help="stop time of each run [s] (default: 10)")
     sweep.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                        help="local Dask workers (one per core)")
-    sweep.add_argument("--scheduler", help="address of a Dask scheduler (default: local cluster)")
+    sweep.add_argument("--scheduler", help="address of a Dask scheduler (default: local "
+                       "cluster); tls://HOST:PORT with certificates (--tls-*), see docs/sweeps.md")
+    sweep.add_argument("--tls-ca-file", type=Path, metavar="PEM",
+                       help="tls:// scheduler: the CA that signed the cluster's certificates "
+                       "(default: Dask's distributed.comm.tls.ca-file)")
+    sweep.add_argument("--tls-cert", type=Path, metavar="PEM",
+                       help="tls:// scheduler: this client's certificate, signed by that CA "
+                       "(default: Dask's distributed.comm.tls.client.cert)")
+    sweep.add_argument("--tls-key", type=Path, metavar="PEM",
+                       help="tls:// scheduler: the private key of --tls-cert, if not in its "
+                       "file (default: Dask's distributed.comm.tls.client.key)")
     sweep.add_argument("--runs-per-task", default="auto",
                        help="runs per Dask task: an integer, or auto (about 8 tasks per worker thread, "
                             "at most 32 runs each; a task costs about as much as a native run)")
@@ -204,6 +268,8 @@ def add(sub) -> None:
                        help="seconds without any worker before giving up: at the start, "
                             "exit 2; mid-sweep, the runs not done fail")
     fmu_arguments(sweep)
-    sweep.add_argument("--out", type=Path, default=Path("results"),
-                       help="where the CSV and the figure go")
+    sweep.add_argument("--out", type=Path,
+                       help="where the CSV, its identity file sweep_<study>.json and the figure "
+                       "go (default: results)")
+    add_options(sweep)
     sweep.set_defaults(func=cmd_sweep)

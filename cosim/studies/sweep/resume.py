@@ -18,7 +18,7 @@ import json
 import math
 import re
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from cosim.master.checkpoint import write_atomically
@@ -198,13 +198,18 @@ def merged(kept: Sequence[dict], new: Sequence[dict]) -> list[dict]:
 
 class RowJournal:
     """The sweep's CSV written again, whole and atomically, as rows arrive: the rows kept
-    from before and those that arrived, at most every JOURNAL_SECONDS (`add`), and all of
-    them on `flush`. A process killed at any moment leaves the last CSV written."""
+    from before and those that arrived, at most every JOURNAL_SECONDS (`add`), all of
+    them on `flush`, and the sweep's last rows (`replace`). A process killed at any moment
+    leaves the last CSV written. `prologue()` is called once, before the first CSV is
+    written (a new sweep's identity file), so that a sweep that never starts writes
+    nothing."""
 
-    def __init__(self, path: Path, kept: Sequence[dict], seconds: float = JOURNAL_SECONDS):
+    def __init__(self, path: Path, kept: Sequence[dict], seconds: float = JOURNAL_SECONDS,
+                 prologue: Callable[[], None] | None = None):
         self.path = path
         self.rows = {r["run"]: r for r in kept}
         self.seconds = seconds
+        self.prologue = prologue
         self.written = -math.inf
         self.dirty = False
 
@@ -219,6 +224,15 @@ class RowJournal:
         """The CSV with every row so far, in run order."""
         if not self.dirty:
             return
+        if self.prologue is not None:
+            self.prologue()
+            self.prologue = None
         write_rows([self.rows[k] for k in sorted(self.rows)], self.path)
         self.written = time.monotonic()
         self.dirty = False
+
+    def replace(self, rows: Sequence[dict]) -> None:
+        """The CSV of exactly `rows` (the sweep's every row, at its end)."""
+        self.rows = {r["run"]: r for r in rows}
+        self.dirty = True
+        self.flush()
