@@ -29,6 +29,7 @@ from cosim.studies.sweep import (
     TIMEOUTS,
     FmuFile,
     RunSpec,
+    SchedulerLost,
     SweepError,
     batch_size,
     describe,
@@ -37,7 +38,8 @@ from cosim.studies.sweep import (
     run_sweep,
     write_rows,
 )
-from cosim.studies.sweep.collect import GRACE_SECONDS, NOT_RUN_WORDS
+from cosim.studies.sweep import collect as collecting
+from cosim.studies.sweep.collect import GRACE_SECONDS, NOT_RUN_WORDS, answered, collect
 
 
 @pytest.mark.slow  # a local Dask cluster
@@ -729,3 +731,146 @@ def test_a_worker_joining_mid_sweep_unfit_for_it(fmus, local_rows, tmp_path, kin
     done = [r for r in rows if r["message"] != message]
     assert len(done) >= 3 and all(r == expected[r["run"]] for r in done)
     assert all(r["status"] == "error" for r in rows if r not in done)
+
+
+# --- the collection's deadlines, on a stand-in for Dask's client and futures ----------------
+# What a worker killed under a sweep can leave behind in Dask's bookkeeping, made on purpose:
+# a future whose result went with its worker and is never computed again, tasks that stay
+# pending with every worker idle, a scheduler that stops answering. Each must end the
+# sweep (or be run again) within a deadline, never wait for ever.
+
+
+class FakeFuture:
+    """A Dask future as collect uses it: status, key, result(timeout), add_done_callback
+    (called at once when the future is no longer pending, as Dask does)."""
+
+    def __init__(self, key: str, status: str, value=None) -> None:
+        self.key, self.status, self.value = key, status, value
+        self.callbacks: list = []
+
+    def add_done_callback(self, fn) -> None:
+        if self.status == "pending":
+            self.callbacks.append(fn)
+        else:
+            fn(self)
+
+    def result(self, timeout: float | None = None):
+        if self.status == "finished":
+            return self.value
+        # "lost": Dask's wait for a result that does not come ends with its timeout
+        raise TimeoutError(f"timed out after {timeout} s.")
+
+
+class FakeClient:
+    """The client's calls collect makes: status, nthreads, processing, cancel; `hang`:
+    nthreads never returns (a scheduler that stopped answering)."""
+
+    def __init__(self, hang: bool = False) -> None:
+        self.status = "running"
+        self.hang = hang
+        self.cancelled: list = []
+
+    def nthreads(self) -> dict:
+        if self.hang:
+            threading.Event().wait()
+        return {"tcp://127.0.0.1:1": 1}
+
+    def processing(self) -> dict:
+        return {"tcp://127.0.0.1:1": []}  # the worker is idle
+
+    def cancel(self, futures) -> None:
+        self.cancelled += list(futures)
+
+
+def _row(spec: RunSpec) -> dict:
+    return {"run": spec.index, "status": "ok"}
+
+
+def _collect_within(seconds: float, *args, **kwargs) -> list[dict]:
+    """collect(*args, **kwargs) in a thread: its rows, AssertionError if it has not ended
+    within `seconds` (where the code before these deadlines waited for ever)."""
+    box: dict = {}
+
+    def go() -> None:
+        try:
+            box["rows"] = collect(*args, **kwargs)
+        except BaseException as exc:  # noqa: BLE001 - handed to the test
+            box["error"] = exc
+
+    t = threading.Thread(target=go, daemon=True)
+    t.start()
+    t.join(seconds)
+    assert not t.is_alive(), f"collect did not end within {seconds} s"
+    if "error" in box:
+        raise box["error"]
+    return box["rows"]
+
+
+def test_a_result_lost_with_its_worker_and_never_computed_again_is_run_again():
+    """Run 1's task finished on a worker that then died: its result never comes (Dask's
+    wait times out, again and again), while a worker is there. Its run goes again as a new
+    task (the old one cancelled), instead of waiting for it for ever; run 0 is as it was."""
+    specs = [RunSpec(0, ()), RunSpec(1, ())]
+    done = FakeFuture("a", "finished", _row(specs[0]))
+    lost = FakeFuture("b", "lost")
+    client = FakeClient()
+    sent = []
+
+    def resubmit(spec: RunSpec) -> FakeFuture:
+        sent.append(spec)
+        return FakeFuture(f"again-{spec.index}", "finished", _row(spec))
+
+    rows = _collect_within(10, client, {done: [specs[0]], lost: [specs[1]]}, "the cluster",
+                           False, 60.0, resubmit)
+    assert sorted(rows, key=lambda r: r["run"]) == [_row(s) for s in specs]
+    assert sent == [specs[1]] and client.cancelled == [lost]
+
+
+def test_tasks_pending_with_every_worker_idle_are_run_again_after_worker_timeout():
+    """A batch of 2 runs and a run stay pending for ever, their callbacks never called,
+    while the one worker runs nothing: after worker_timeout (0.5 s here) with no row, each
+    run goes again as a task of its own; every row comes, once."""
+    specs = [RunSpec(i, ()) for i in range(3)]
+    stuck = {FakeFuture("b", "pending"): specs[:2], FakeFuture("c", "pending"): specs[2:]}
+    client = FakeClient()
+    sent = []
+
+    def resubmit(spec: RunSpec) -> FakeFuture:
+        sent.append(spec)
+        return FakeFuture(f"again-{spec.index}", "finished", _row(spec))
+
+    t0 = time.monotonic()
+    rows = _collect_within(10, client, dict(stuck), "the cluster", False, 0.5, resubmit)
+    assert sorted(rows, key=lambda r: r["run"]) == [_row(s) for s in specs]
+    assert sorted(s.index for s in sent) == [0, 1, 2]
+    assert set(client.cancelled) == set(stuck)
+    # worker_timeout, then at most two 0.5 s polls (a busy machine: 5 s more)
+    assert 0.5 <= time.monotonic() - t0 < 0.5 + 2 * collecting.POLL_SECONDS + 5
+
+
+def test_a_scheduler_that_stops_answering_ends_the_sweep_with_every_row(monkeypatch):
+    """While no task completes the collection asks the scheduler for its workers; when
+    that question goes unanswered for ANSWER_SECONDS (0.3 s here) the scheduler is lost:
+    SchedulerLost with a failed row for every run, saying what went unanswered."""
+    monkeypatch.setattr(collecting, "ANSWER_SECONDS", 0.3)
+    specs = [RunSpec(0, ()), RunSpec(1, ())]
+    futures = {FakeFuture("a", "pending"): [specs[0]], FakeFuture("b", "pending"): [specs[1]]}
+    with pytest.raises(SchedulerLost) as caught:
+        _collect_within(10, FakeClient(hang=True), futures, "the Dask scheduler at X",
+                        False, 60.0, lambda spec: None)
+    words = ("lost the Dask scheduler at X (TimeoutError: the scheduler's list of workers: "
+             "no answer within 0.3 s)")
+    assert str(caught.value) == words
+    assert [(r["run"], r["status"], r["message"]) for r in caught.value.rows] == \
+        [(0, "error", words), (1, "error", words)]
+
+
+def test_answered_gives_the_value_the_exception_or_a_timeout_naming_the_question():
+    assert answered(lambda: 42, "a question", 5) == 42
+    with pytest.raises(KeyError, match="m1"):
+        answered(lambda: {}["m1"], "a question", 5)
+    t0 = time.monotonic()
+    with pytest.raises(TimeoutError, match="^the version check on the workers: no answer "
+                                           "within 0.2 s$"):
+        answered(threading.Event().wait, "the version check on the workers", 0.2)
+    assert 0.2 <= time.monotonic() - t0 < 0.2 + 2  # 2 s for a busy machine

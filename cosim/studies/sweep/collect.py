@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import asyncio
 import queue
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import CancelledError
+from typing import TypeVar
 
 from cosim.master.interrupt import INTERRUPTED
 
@@ -32,6 +34,36 @@ POLL_SECONDS = 0.5  # between two looks at the cluster while no task completes
 # of the native pair takes about 0.3 s, one run of the Python pair 0.1 s)
 GRACE_SECONDS = 3.0
 NOT_RUN_WORDS = "not run: the sweep was interrupted (Ctrl-C) before this run finished"
+# The longest a question to the scheduler (or, through it, to the workers) may go without
+# an answer: it takes milliseconds, seconds on a busy machine; one that never comes (a
+# scheduler or a worker stuck or half gone) must not hold the sweep for ever
+ANSWER_SECONDS = 30.0
+
+T = TypeVar("T")
+
+
+def answered(call: Callable[[], T], question: str, seconds: float | None = None) -> T:
+    """call() (a blocking call into Dask, most of which take no deadline) given `seconds`
+    (default ANSWER_SECONDS) to return: its value, or its exception raised here;
+    TimeoutError naming the question when it has not returned by then. The call goes on
+    in a daemon thread of its own, which is left behind if it never returns."""
+    seconds = ANSWER_SECONDS if seconds is None else seconds
+    box: queue.Queue = queue.Queue(maxsize=1)
+
+    def ask() -> None:
+        try:
+            box.put((True, call()))
+        except BaseException as exc:  # noqa: BLE001 - handed over, raised in the caller
+            box.put((False, exc))
+
+    threading.Thread(target=ask, daemon=True, name=f"sweep question: {question}").start()
+    try:
+        ok, value = box.get(timeout=seconds)
+    except queue.Empty:
+        raise TimeoutError(f"{question}: no answer within {seconds:g} s") from None
+    if not ok:
+        raise value
+    return value
 
 
 def collect(client, futures: dict, where: str, progress: bool, worker_timeout: float,
@@ -75,6 +107,7 @@ class _Collection:
         self.rows: list[dict] = []
         self.pending = set(futures)
         self.alone_since: float | None = None
+        self.progress_at = time.monotonic()  # when rows last came (or runs were sent again)
 
     def run(self) -> list[dict]:
         while self.pending:
@@ -134,7 +167,8 @@ class _Collection:
     def running_keys(self) -> set:
         """The keys of the tasks the scheduler has given to workers (none if it cannot say)."""
         try:
-            return {k for keys in self.client.processing().values() for k in keys}
+            return {k for keys in answered(self.client.processing, "the scheduler's list of "
+                                           "running tasks").values() for k in keys}
         except (OSError, *TIMEOUTS):
             return set()
 
@@ -151,6 +185,7 @@ class _Collection:
 
     def add(self, rows: list[dict]) -> None:
         self.rows += rows
+        self.progress_at = time.monotonic()
         if self.on_rows is not None:
             self.on_rows(rows)
         if self.bar is not None:
@@ -193,13 +228,15 @@ class _Collection:
             raise self.lost(f"the sweep stopped: {why}", SweepError) from exc
 
     def orphaned(self, fut) -> list[dict] | None:
-        """A future done whose result did not come: None while workers are there to compute
-        it again, failed rows when none is."""
-        try:
-            alive = len(self.client.nthreads())
-        except (OSError, *TIMEOUTS) as exc:
-            raise self.scheduler_lost(exc) from exc
-        if alive:  # it is being computed again: wait for it as for any run
+        """A future done whose result did not come within the wait (its worker died with
+        it): while workers are there, its runs go again as new tasks, since Dask need not
+        ever compute the old one again (waiting for it could last for ever); failed rows
+        when no worker is."""
+        alive = self.workers_now()
+        if alive and self.resubmit is not None:
+            self.again(fut)
+            return None
+        if alive:  # nothing to send again with: wait for it as for any run
             fut.add_done_callback(self.finished.put)
             return None
         # its result went with its worker, and no worker is left to compute it
@@ -211,25 +248,53 @@ class _Collection:
         batch = self.futures[fut]
         if len(batch) == 1 or self.resubmit is None:
             return failed_rows(batch, f"KilledWorker: {exc}")
+        self.again(fut)
+        return None
+
+    def again(self, fut) -> None:
+        """The runs of a pending future sent again, one new task each (resubmit), and the
+        future itself cancelled and no longer waited for."""
         self.pending.discard(fut)
-        for spec in batch:
+        self.cancel([fut])
+        for spec in self.futures[fut]:
             one = self.resubmit(spec)
             self.futures[one] = [spec]
             self.pending.add(one)
             one.add_done_callback(self.finished.put)
-        return None
+        self.progress_at = time.monotonic()
+
+    def workers_now(self) -> int:
+        """How many workers the scheduler has (SweepError with every row when it does not
+        answer within ANSWER_SECONDS or the connection fails: it is lost)."""
+        try:
+            return len(answered(self.client.nthreads, "the scheduler's list of workers"))
+        except (OSError, *TIMEOUTS) as exc:
+            raise self.scheduler_lost(exc) from exc
+
+    def stalled(self) -> None:
+        """Workers there, no rows for worker_timeout s, and no task of any kind running on
+        any worker: the pending tasks are lost in Dask's bookkeeping (processing on a worker
+        that is gone, say) and would never complete; their runs go again as new tasks."""
+        if self.resubmit is None or time.monotonic() - self.progress_at < self.worker_timeout:
+            return
+        try:
+            running = answered(self.client.processing, "the scheduler's list of running tasks")
+        except (OSError, *TIMEOUTS) as exc:
+            raise self.scheduler_lost(exc) from exc
+        if not any(running.values()):
+            for fut in list(self.pending):
+                self.again(fut)
+        self.progress_at = time.monotonic()
 
     def look_at_workers(self) -> None:
         """While nothing completes: a lost client stops the sweep; no worker for
-        worker_timeout s fails the runs not done."""
+        worker_timeout s fails the runs not done; tasks that stalled go again."""
         if self.client.status != "running":
             raise self.lost(f"lost {self.where} (client {self.client.status})")
-        try:
-            n = len(self.client.nthreads())
-        except (OSError, *TIMEOUTS) as exc:
-            raise self.scheduler_lost(exc) from exc
+        n = self.workers_now()
         if n:
             self.alone_since = None
+            self.stalled()
         elif self.alone_since is None:
             self.alone_since = time.monotonic()
         elif time.monotonic() - self.alone_since > self.worker_timeout:

@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
-from .collect import TIMEOUTS, collect
+from .collect import TIMEOUTS, answered, collect
 from .security import tls_refusal
 from .specs import RunSpec, SchedulerLost, SweepError, failed_rows
 from .worker import (
@@ -38,7 +38,11 @@ def check_workers(client) -> None:
     """Stop with SweepError naming every worker that lacks this project or has another
     version (or other sources) of it than this client."""
     mine = project_fingerprint()
-    theirs = client.run(fingerprint_function(), on_error="return")
+    try:
+        theirs = answered(lambda: client.run(fingerprint_function(), on_error="return"),
+                          "the version check on the workers")
+    except TIMEOUTS as exc:
+        raise SweepError(f"the sweep cannot start: {exc}") from exc
     bad = unfit_workers(mine, theirs)
     if bad:
         raise SweepError(
@@ -89,7 +93,8 @@ def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str
         try:
             _wait_for_workers(client, where, worker_timeout)
             threads = (lambda: workers) if cluster is not None else \
-                (lambda: sum(client.nthreads().values()))
+                (lambda: sum(answered(client.nthreads, "the scheduler's list of "
+                                      "workers").values()))
             run_args = (scenario, law, stop_time, start_values)
             rows, rate = _with_plugin(client, files, specs, where, threads, run_args,
                                       runs_per_task, progress, worker_timeout, on_rows)
@@ -194,7 +199,10 @@ def _with_plugin(client, files: tuple[FmuFile, FmuFile], specs: list[RunSpec], w
     """The rows and the runs per second, the FMUs carried by a plugin registered for the
     sweep and unregistered after it (unless the scheduler is gone)."""
     plugin = FmuPlugin(files, project_fingerprint(), uuid.uuid4().hex[:12])
-    client.register_plugin(plugin)
+    try:
+        answered(lambda: client.register_plugin(plugin), "the sweep's FMUs sent to the workers")
+    except TIMEOUTS as exc:
+        raise SweepError(f"the sweep cannot start on {where}: {exc}") from exc
     gone = False
     try:
         args = (plugin.name, files[0].digest, files[1].digest, *run_args)
@@ -219,6 +227,7 @@ def _with_plugin(client, files: tuple[FmuFile, FmuFile], specs: list[RunSpec], w
     finally:
         if not gone and client.status == "running":
             try:
-                client.unregister_worker_plugin(plugin.name)
+                answered(lambda: client.unregister_worker_plugin(plugin.name),
+                         "the sweep's FMUs removed from the workers")
             except Exception:  # noqa: BLE001 - cleanup must not hide the sweep's rows
                 pass  # a worker gone meanwhile frees its folder as it exits
