@@ -40,9 +40,16 @@ are: when the sweep stops early (Ctrl-C, a lost scheduler, no worker), the runs 
 unfinished batch are failed (or, on Ctrl-C, not run) rows, those it had already finished
 on its worker included.
 
+Resume: the sweep's identity is kept beside its CSV, which is written again, whole and
+atomically, as rows arrive (`on_rows` of `run_sweep`), so that a sweep stopped in any
+way (its process killed, its scheduler lost, Ctrl-C) resumes to the rows of a sweep never
+stopped, running only the runs not done (`resume`). A cluster nobody else can use: a
+tls:// scheduler with certificates (`security`).
+
 The package: `specs` (the runs, the rows' fields, the errors), `worker` (what runs on a
 worker), `collect` (the rows as the tasks complete), `run` (`run_sweep`: the cluster and
-the tasks) and `report` (CSV and figures). The names below are the sweep's public ones,
+the tasks), `report` (CSV and figures), `resume` (identity, rows read back, the journal)
+and `security` (TLS, the plain-address warning). The names below are the sweep's public ones,
 as `cosim sweep` and scripts use them.
 """
 
