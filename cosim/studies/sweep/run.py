@@ -99,11 +99,28 @@ def run_sweep(specs: list[RunSpec], plant: Path, controller: Path, scenario: str
             rows, rate = _with_plugin(client, files, specs, where, threads, run_args,
                                       runs_per_task, progress, worker_timeout, on_rows)
         finally:
-            client.close(timeout=connect_timeout)
-            if cluster is not None:
-                cluster.close()
+            _close(client, cluster, connect_timeout)
     rows.sort(key=lambda r: r["run"])
     return rows, rate
+
+
+# How long a local cluster may take to close: a few seconds, more on a busy machine
+CLOSE_SECONDS = 60.0
+
+
+def _close(client, cluster, connect_timeout: float) -> None:
+    """The client closed within connect_timeout s, then the local cluster (if any) within
+    CLOSE_SECONDS: a close that takes longer is given up, not waited for without end (the
+    rows are whole by then; what is left ends with this process)."""
+    try:
+        client.close(timeout=connect_timeout)
+    except TIMEOUTS:
+        pass  # a scheduler gone or stuck: the client's connections end with this process
+    if cluster is not None:
+        try:
+            cluster.close(timeout=CLOSE_SECONDS)
+        except TIMEOUTS:
+            pass  # its worker processes are this process's children: they end with it
 
 
 def _connect(scheduler: str | None, workers: int, connect_timeout: float):
