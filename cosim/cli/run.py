@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
@@ -98,6 +99,39 @@ def cmd_run(args: argparse.Namespace) -> int:
     args = resumed_options(args, _defaults())
     if args.ssp is not None:
         return run_ssp_package(args)
+    plan = _prepared(args)
+    rows, failed, interrupted = _run_scenarios(args, plan)
+    if not rows:  # every run resumed had finished
+        return 0
+    print()
+    print("\n".join(plan.changed.lines()))
+    print(format_table(rows))
+    for name, message in failed:
+        print(f"\nFAILED {name}:\n{message}\nPartial results were kept on disk.", file=sys.stderr)
+    if interrupted or INTERRUPTED.is_set():
+        print(f"\ninterrupted (Ctrl-C): the table shows what was reached; its rows are kept in "
+              f"{plan.out}")
+        return EXIT_INTERRUPTED
+    return 1 if failed else 0
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What `cosim run` runs, every option checked."""
+
+    plant: Path
+    controller: Path
+    name_map: dict
+    sets: dict[str, dict]
+    scenarios: list[str]
+    record: list[str] | None
+    e_max: float | None
+    out: Path
+    changed: RunParameters
+
+
+def _prepared(args: argparse.Namespace) -> _Plan:
+    """The options' defaults filled in and every check made, before anything is written."""
     from cosim.master.connections import load_name_map
 
     args.scenario = args.scenario or "all"
@@ -118,49 +152,42 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_out(out)  # made by the run's first file: none if it cannot start
     bigrun.check_references(args, len(scenarios))
-    changed = for_run(plant, controller, sets, name_map, e_max)
-    rows = []
-    failed = []
+    return _Plan(plant, controller, name_map, sets, scenarios, record, e_max, out,
+                 for_run(plant, controller, sets, name_map, e_max))
 
+
+def _run_scenarios(args: argparse.Namespace, plan: _Plan
+                   ) -> tuple[list, list[tuple[str, str]], bool]:
+    """Each scenario's co-simulation, references and figure: (table rows, (name, message)
+    of each failed run, whether Ctrl-C stopped it)."""
+    rows, failed = [], []
     progress = _progress(args.stop_time)
-    interrupted = False
-    for scenario in scenarios:
+    for scenario in plan.scenarios:
         run = run_scenario(
-            plant, controller, scenario, args.law, args.step_size, args.stop_time, out,
-            name_map, e_max, args.scheme, extra_start_values=sets, record=record,
-            output_interval=args.output_interval, warn_bytes=WARN_BYTES,
+            plan.plant, plan.controller, scenario, args.law, args.step_size, args.stop_time,
+            plan.out, plan.name_map, plan.e_max, args.scheme, extra_start_values=plan.sets,
+            record=plan.record, output_interval=args.output_interval, warn_bytes=WARN_BYTES,
             interface=args.interface, progress=progress, checkpoint_every=args.checkpoint_every,
             resume=args.resume is not None, options=saved_options(args),
         )
         res = run.result
         if res.status == "finished":  # resumed, and it had finished: nothing to do
-            print(f"{scenario}: {res.message} (in {out})")
+            print(f"{scenario}: {res.message} (in {plan.out})")
             continue
         name = f"{scenario}: cosim {args.scheme} {args.step_size:g}s, law {args.law}"
         if args.interface == "me":
             name += ", ME where offered"
         rows.extend(_marked(scenario, args.stop_time, [
             (name, res.status, run.metrics, res.wall_time),
-            *_references_and_figure(args, run, name, e_max, sets, out, changed)]))
+            *_references_and_figure(args, run, name, plan.e_max, plan.sets, plan.out,
+                                    plan.changed)]))
         if res.status == "interrupted" or INTERRUPTED.is_set():
-            interrupted = True  # Ctrl-C's line on stderr was said when it came
-            if res.status == "interrupted":
+            if res.status == "interrupted":  # Ctrl-C's line on stderr was said when it came
                 print(f"interrupted: {name}: {res.message}")
-            break
+            return rows, failed, True
         if res.status != "ok":
             failed.append((name, res.message))
-    if not rows:  # every run resumed had finished
-        return 0
-    print()
-    print("\n".join(changed.lines()))
-    print(format_table(rows))
-    for name, message in failed:
-        print(f"\nFAILED {name}:\n{message}\nPartial results were kept on disk.", file=sys.stderr)
-    if interrupted or INTERRUPTED.is_set():
-        print(f"\ninterrupted (Ctrl-C): the table shows what was reached; its rows are kept in "
-              f"{out}")
-        return EXIT_INTERRUPTED
-    return 1 if failed else 0
+    return rows, failed, False
 
 
 def _defaults() -> argparse.Namespace:
