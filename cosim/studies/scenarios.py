@@ -201,9 +201,7 @@ def run_scenario(
         check_scenario(fmus, scenario, law, step_size, stop_time, nm, e_max, record, interface,
                        extra_start_values, {role: s.md for role, s in slaves.items()}, source)
         master = Master(slaves, loop_connections(nm), step_size, 0.0, stop_time, scheme)
-        columns = list(record) if record is not None else \
-            default_record(nm, {role: set(s.vars) for role, s in slaves.items()})
-        chosen = [(role, fmu_name(nm, role, name)) for role, name in parse_record(columns)]
+        columns, chosen = _columns(nm, slaves, record)
         given = start_values(scenario, law, e_max, extra_start_values)
         values = {role: {fmu_name(nm, role, k): v for k, v in vals.items()}
                   for role, vals in given.items()}
@@ -282,6 +280,15 @@ def _checkpointing(out_dir: str | Path | None, scenario: str, law: int, every: i
     if resume and every is None:
         every = read_checkpoint(path).every
     return Checkpointing(path, every, about, dict(options or {}), resume)
+
+
+def _columns(nm: dict[str, dict[str, str]], slaves: dict, record: Sequence[str] | None
+             ) -> tuple[list[str], list[tuple[str, str]]]:
+    """The recorded columns as role.contract_name (`record`, else `default_record`), and
+    each as (role, the FMU's name of it)."""
+    columns = list(record) if record is not None else \
+        default_record(nm, {role: set(s.vars) for role, s in slaves.items()})
+    return columns, [(role, fmu_name(nm, role, name)) for role, name in parse_record(columns)]
 
 
 def _tracker(scenario: str, columns: Sequence[str],
