@@ -143,6 +143,18 @@ def missing_docstrings(modules: dict[str, tuple[Path, ast.Module]]) -> list[str]
     return [name for name, (_, tree) in modules.items() if not ast.get_docstring(tree)]
 
 
+MAX_FUNCTION_LINES = 60  # a function a reader takes in at once: def line to last line
+
+
+def long_functions(modules: dict[str, tuple[Path, ast.Module]],
+                   limit: int = MAX_FUNCTION_LINES) -> list[str]:
+    """Each function (or method) longer than `limit` lines, as 'module.name: N lines'."""
+    return [f"{name}.{node.name}: {node.end_lineno - node.lineno + 1} lines"
+            for name, (_, tree) in modules.items() for node in ast.walk(tree)
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+            and node.end_lineno - node.lineno + 1 > limit]
+
+
 # --- the project's layout ------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -166,6 +178,18 @@ def test_the_import_graph_has_no_cycle(project):
 
 def test_every_module_has_a_docstring(project):
     assert missing_docstrings(project) == []
+
+
+def test_no_function_is_longer_than_60_lines(project):
+    assert long_functions(project) == []
+
+
+def test_the_length_check_counts_from_def_to_the_last_line(tmp_path):
+    body = "".join(f"    x{i} = {i}\n" for i in range(59))
+    tree = _tree(tmp_path, {"cosim/__init__.py": DOC,
+                            "cosim/a.py": DOC + "def fits():\n" + body,
+                            "cosim/b.py": DOC + "def over():\n" + body + "    return x0\n"})
+    assert long_functions(tree) == ["cosim.b.over: 61 lines"]
 
 
 # --- each check fails on the layout it forbids ----------------------------------------------

@@ -190,8 +190,7 @@ def run_scenario(
     else from the scenario's reference). With a cache, the FMUs of a run that ended
     well stay loaded for the next run. `interface` ("cs" or "me"): what an FMU that offers
     both co-simulation and Model Exchange is run as (the master integrates it for "me").
-    `checkpoint_every`, `resume`, `options`: checkpoints and resuming (_checkpointing).
-    """
+    `checkpoint_every`, `resume`, `options`: checkpoints and resuming (_checkpointing)."""
     source = None if isinstance(name_map, dict) else name_map
     nm = name_map if isinstance(name_map, dict) else load_name_map(name_map)
     fmus = {PLANT: plant_fmu, CONTROLLER: controller_fmu}
