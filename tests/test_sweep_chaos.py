@@ -124,9 +124,10 @@ def _check_chaos(plant: Path, controller: Path, runs: int, stop_time: float, tmp
                                           tmp_path / "quiet", "--workers", "2"),
                            capture_output=True, text=True, timeout=DEADLINE,
                            stdin=subprocess.DEVNULL)
-    assert quiet.returncode in (0, 1), quiet.stderr  # 1: a drawn mismatch fails a run
     expected = _rows(tmp_path / "quiet")
     assert [int(r["run"]) for r in expected] == list(range(runs))
+    # 1 when some drawn mismatch fails a run, else 0
+    assert quiet.returncode == int(any(r["status"] != "ok" for r in expected)), quiet.stderr
     with process_cluster(tmp_path / "cluster") as cluster:
         cluster.add_worker("a")
         cluster.add_worker("b")
@@ -146,12 +147,13 @@ def _check_chaos(plant: Path, controller: Path, runs: int, stop_time: float, tmp
 
 def test_native_sweep_under_a_worker_killer_keeps_every_row(native, native_controller,
                                                             tmp_path):
-    # 2000 runs of 5 s (about 3 ms each, some 20 s on two workers; run 1662 of seed 5
-    # reaches the joint limit, so the exit status is 1 and a failed row is compared too)
+    # 2000 runs of 5 s (about 3 ms each, some 20 s on two workers; runs 18, 100, 660 and
+    # 1728 of seed 5 reach the joint limit: exit status 1, and failed rows compared too)
     _check_chaos(native, native_controller, 2000, 5.0, tmp_path, seed=1)
 
 
 def test_pythonfmu_sweep_under_a_worker_killer_keeps_every_row(fmus, tmp_path):
-    # 200 runs of 5 s of the pythonfmu pair (about 0.25 s each, some 25 s on two workers)
+    # 200 runs of 5 s of the pythonfmu pair (about 0.25 s each, some 25 s on two workers;
+    # runs 18 and 100 fail as in the native sweep: exit status 1)
     _check_chaos(fmus["plant"], fmus["controller"], 200, 5.0, tmp_path, seed=2)
 
