@@ -3,7 +3,10 @@
 Run from the project folder, with the project installed and the FMUs built into build/:
 
     nice -n 10 python docs/write_memory.py [--build-dir build] [--native-cycles 100000]
-        [--python-cycles 10000] [--fresh-cycles 2000] [--steps 1000000] [--out docs/memory.md]
+        [--python-cycles 10000] [--fresh-cycles 2000] [--trace-cycles 500]
+        [--steps 1000000] [--out docs/memory.md] [--json FILE]
+
+(`--from-json FILE` writes the page again from a measurement saved with `--json`.)
 
 Every measurement runs in a fresh child process (`python docs/write_memory.py --child ...`,
 which prints one JSON line), so that one does not inherit another's heap:
@@ -13,10 +16,14 @@ which prints one JSON line), so that one does not inherit another's heap:
   steps, terminate, free; the resident set (RSS, /proc/self/statm) sampled 100 times;
 - fresh: the same with a fresh extraction and library load (and unload) per lifecycle;
 - trace: a Python FMU's 2N lifecycles under tracemalloc: what the second N leave
-  allocated, per lifecycle, and where (the innermost Python line; a C wrapper's allocation shows the
-  fmpy call that entered it), with sys.path's growth;
+  allocated, per lifecycle, and where (the innermost Python line; what a C wrapper
+  allocated shows the fmpy call that entered it), with sys.path's growth;
 - run: a plant and controller pair coupled in a plain fmpy loop for N steps of 0.01 s (the
   60 deg step, law 2), RSS sampled every N/10 steps.
+
+After its last instance each child frees a pythonfmu library's embedded Python before
+unloading it (`cosim.master.fmi2.release_embedded_python`), as docs/hosts.md asks of
+hosts: without it the process may abort at exit.
 
 The growth per lifecycle is the least-squares slope of RSS over the lifecycles after a
 warm-up (the first tenth: allocator pools and caches fill there); "in all" is the RSS
@@ -126,6 +133,15 @@ class Fmu:
         """Free the instance, keeping the library loaded (fmpy's freeInstance unloads it)."""
         (s.fmi3FreeInstance if self.fmi3 else s.fmi2FreeInstance)(s.component)
 
+    @staticmethod
+    def unload(s: object) -> None:
+        """After the last instance: a pythonfmu library's embedded Python freed while the
+        process is whole (else it may abort at exit, docs/hosts.md), then the library."""
+        from cosim.master.fmi2 import release_embedded_python
+
+        release_embedded_python(s.dll)
+        s.freeLibrary()
+
 
 def sampled_cycles(n: int, cycle: object) -> dict:
     """n lifecycles, RSS sampled SAMPLES times; wall times of the first and last tenth."""
@@ -158,6 +174,7 @@ def child_lifecycles(path: str, n: int) -> dict:
         paths = len(sys.path)
         out = sampled_cycles(n, lambda: fmu.cycle(s))
         out["sys_path_added"] = len(sys.path) - paths
+        fmu.unload(s)
         return out
     finally:
         shutil.rmtree(unzip, ignore_errors=True)
@@ -174,7 +191,7 @@ def child_fresh(path: str, n: int) -> dict:
         unzip = extract(path, tempfile.mkdtemp(dir=work))
         s = fmu.make(unzip)
         fmu.cycle(s)
-        s.freeLibrary()
+        fmu.unload(s)
         shutil.rmtree(unzip)
 
     try:
@@ -208,6 +225,7 @@ def child_trace(path: str, n: int) -> dict:
         gc.collect()
         stats = tracemalloc.take_snapshot().compare_to(first, "traceback")
         tracemalloc.stop()
+        fmu.unload(s)
     finally:
         shutil.rmtree(unzip, ignore_errors=True)
     sites = [{"bytes": st.size_diff / n, "blocks": st.count_diff / n,
@@ -255,6 +273,7 @@ def child_run(plant_path: str, controller_path: str, steps: int) -> dict:
         for fmu, s in ((plant, p), (controller, c)):
             s.terminate()
             fmu.free(s)
+            fmu.unload(s)
     finally:
         for d in dirs:
             shutil.rmtree(d, ignore_errors=True)
@@ -294,9 +313,13 @@ def kb(b: float) -> str:
 def cycle_row(name: str, m: dict) -> str:
     """A markdown row of a lifecycle measurement."""
     added = m.get("sys_path_added")
+    at = dict(m["samples"])
+    last = max(at)
+    half = min(at, key=lambda i: abs(i - last / 2))
     return (f"| {name} | {m['cycles']} | {m['warmup']} | {kb(m['before'])} | "
-            f"{kb(m['after'] - m['before'])} | {m['per_cycle']:.1f} | "
-            f"{m['ms_first']:.3f} / {m['ms_last']:.3f} | {'-' if added is None else added} |")
+            f"{kb(m['after'] - m['before'])} | {kb(at[last] - at[half])} | "
+            f"{m['per_cycle']:.1f} | {m['ms_first']:.3f} / {m['ms_last']:.3f} | "
+            f"{'-' if added is None else added} |")
 
 
 def run_row(label: str, m: dict) -> tuple[str, bool]:
@@ -330,24 +353,36 @@ def versions() -> str:
     return f"Python {platform.python_version()}, {', '.join(found)}, {libc}"
 
 
-def header(args: argparse.Namespace, load_before: str) -> list[str]:
-    """The page's title, how it was written, the machine and the versions."""
+def about(args: argparse.Namespace) -> dict:
+    """What the page says of the run: the command, the date, commit, machine, versions, load."""
     from write_performance import commit, cpu_model, load
 
+    return {"command": "nice -n 10 python docs/write_memory.py "
+                       f"--native-cycles {args.native_cycles} "
+                       f"--python-cycles {args.python_cycles} "
+                       f"--fresh-cycles {args.fresh_cycles} "
+                       f"--trace-cycles {args.trace_cycles} --steps {args.steps}",
+            "date": f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC", "commit": commit(),
+            "machine": f"{cpu_model()}, {os.cpu_count()} cores, {platform.system()} "
+                       f"{platform.release()}",
+            "versions": versions(), "load_before": load()}
+
+
+def header(meta: dict) -> list[str]:
+    """The page's title, how it was written, the machine and the versions."""
     return [
         "# Memory",
         "",
-        "Written by `nice -n 10 python docs/write_memory.py "
-        f"--native-cycles {args.native_cycles} --python-cycles {args.python_cycles} "
-        f"--fresh-cycles {args.fresh_cycles} --steps {args.steps}`; run it again to measure "
-        "another machine. Every figure comes from a fresh child process (the script's "
-        "docstring says what each does); RSS is the resident set from /proc/self/statm.",
+        f"Written by `{meta['command']}`; run it again to measure another machine. Every "
+        "figure comes from a fresh child process (the script's docstring says what each "
+        "does); RSS is the resident set from /proc/self/statm.",
         "",
-        f"- date: {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, commit {commit()}",
-        f"- machine: {cpu_model()}, {os.cpu_count()} cores, {platform.system()} "
-        f"{platform.release()}",
-        f"- {versions()}",
-        f"- load average (1, 5, 15 min): {load_before} before, {load()} after",
+        f"- date: {meta['date']} (the measurement's start), commit {meta['commit']}",
+        f"- machine: {meta['machine']}",
+        f"- {meta['versions']}",
+        f"- load average (1, 5, 15 min): {meta['load_before']} before, "
+        f"{meta['load_after']} after (the machine's other work moves the times, hardly "
+        "the memory)",
         "",
     ]
 
@@ -368,8 +403,9 @@ def targets(native: dict[str, dict], runs: list[tuple[str, dict]]) -> list[str]:
 
 
 CYCLE_HEAD = ["| FMU | lifecycles | warm-up | RSS before [kB] | growth in all [kB] | "
-              "growth per lifecycle after warm-up [B] | ms per lifecycle, first / last tenth | "
-              "sys.path entries added |", "|---|---|---|---|---|---|---|---|"]
+              "growth over the second half [kB] | growth per lifecycle after warm-up [B] | "
+              "ms per lifecycle, first / last tenth | sys.path entries added |",
+              "|---|---|---|---|---|---|---|---|---|"]
 
 
 def lifecycle_sections(native: dict, fresh: dict, python: dict) -> list[str]:
@@ -386,11 +422,36 @@ def lifecycle_sections(native: dict, fresh: dict, python: dict) -> list[str]:
         *CYCLE_HEAD,
         *(cycle_row(n, m) for n, m in {**native, **python}.items()),
         "",
+        "RSS before is taken with the library loaded and fmpy imported; the growth in all "
+        "includes the first instance, which for a Python FMU starts the slave's package and "
+        "model in the process (some 9 MB, once). The sys.path column counts entries added "
+        "over all the lifecycles: 1 is the first instance's resources folder, which stays.",
+        "",
         "A fresh extraction (into a new folder) and library load per lifecycle, unloaded "
         "(fmpy's freeLibrary) and deleted after it, for the native FMUs:",
         "",
         *CYCLE_HEAD,
         *(cycle_row(n, m) for n, m in fresh.items()),
+        "",
+        *fresh_note(native, fresh),
+    ]
+
+
+def fresh_note(native: dict[str, dict], fresh: dict[str, dict]) -> list[str]:
+    """What a fresh extraction and load per lifecycle costs against one load, in words."""
+    if not fresh:
+        return []
+    span = lambda xs: f"{min(xs):.3g} to {max(xs):.3g}"  # noqa: E731
+    ms = [m["ms_last"] for m in fresh.values()]
+    ms_once = [native[n]["ms_last"] for n in fresh if n in native]
+    grow = [m["per_cycle"] for m in fresh.values()]
+    return [
+        f"A lifecycle with its own extraction and load costs {span(ms)} ms, against "
+        f"{span(ms_once)} ms with the library loaded once, and grows RSS by {span(grow)} B "
+        "per lifecycle where the FMU loaded once grows by none: the cost of loading, not of "
+        "the FMU's instances (the loader's and the allocator's bookkeeping of each new "
+        "folder and library; not traced further here). A host that loads an FMU once and "
+        "makes instance after instance does not pay it.",
         "",
     ]
 
@@ -414,10 +475,11 @@ def run_section(runs: list[tuple[str, dict]]) -> list[str]:
     ]
 
 
-def where_section(traces: dict[str, dict]) -> list[str]:
+def where_section(traces: dict[str, dict], python: dict[str, dict]) -> list[str]:
     """Where a Python FMU's growth is kept: the traced sites and the wrappers' source lines."""
-    fp = traces.get("FingerPlant", {"bytes": 0.0})
-    fp3 = traces.get("FingerPlant3", {"bytes": 0.0})
+    fmi2 = [n for n in traces if not n.endswith("3")]
+    traced = " and ".join(f"{traces[n]['bytes']:.0f}" for n in fmi2)
+    slopes = " and ".join(f"{python[n]['per_cycle']:.0f}" for n in fmi2 if n in python)
     return [
         "## Where a Python FMU's growth is kept",
         "",
@@ -431,10 +493,12 @@ def where_section(traces: dict[str, dict]) -> list[str]:
         "|---|---|---|---|---|",
         *(row for name, m in traces.items() for row in trace_rows(name, m)),
         "",
-        f"**pythonfmu 0.7.0 (FMI 2.0), about {fp['bytes']:.0f} B per lifecycle**, is kept by "
+        f"**pythonfmu 0.7.0 (FMI 2.0), {traced} B per lifecycle traced, {slopes} B of RSS** "
+        "(FingerPlant, BacksteppingController), is kept by "
         "the wrapper's C++ code in fmi2Instantiate, in `findClass` of "
-        "pythonfmu-export/src/pythonfmu/PySlaveInstance.cpp (the wheel ships only the "
-        "compiled libpythonfmu-export.so; its calls, in order, are those of this source). "
+        "pythonfmu-export/src/pythonfmu/PySlaveInstance.cpp of PythonFMU's published "
+        "source (the wheel ships only the compiled libpythonfmu-export.so, whose calls, in "
+        "order, are those of this source; the line numbers are the source's). "
         "For every instance it evaluates the entry module's source again into a new "
         "namespace and walks the `__mro__` of every class bound there:",
         "",
@@ -453,8 +517,20 @@ def where_section(traces: dict[str, dict]) -> list[str]:
         "Nothing on the Python side owns these objects (the strings and bytes are not even "
         "tracked by the garbage collector), so the slave code cannot release them; their "
         "size follows the length of the slave class's MRO and of its module's name. The "
-        "fix belongs in the wrapper (a Py_DECREF of each).",
+        "fix belongs in the wrapper (a Py_DECREF of each). A metaclass answering a cached "
+        "repr would spare the strings of the project's four classes, not their bytes, the "
+        "list or the reprs of Fmi2Slave, ABC and object; the project does not do it.",
         "",
+        *wrapper_notes(traces, python),
+    ]
+
+
+def wrapper_notes(traces: dict[str, dict], python: dict[str, dict]) -> list[str]:
+    """sys.path's growth, stopped; pythonfmu3's wrapper; the figures of earlier runs."""
+    fmi3 = [n for n in traces if n.endswith("3")]
+    traced = " and ".join(f"{traces[n]['bytes']:.0f}" for n in fmi3)
+    slopes = " and ".join(f"{python[n]['per_cycle']:.1f}" for n in fmi3 if n in python)
+    return [
         "Both wrappers also insert the resources folder at the front of sys.path for every "
         "instance, `PyList_Insert(sys_path, 0, PyUnicode_FromString(resourceLocation()"
         ".c_str()))` (line 148 of the same file, in PySlaveInstance's constructor; "
@@ -463,13 +539,23 @@ def where_section(traces: dict[str, dict]) -> list[str]:
         "constructor (`ContractLogic.__init__` in fmu_src/slave_logic.py, through "
         "`drop_repeated_resources_path` in fmu_src/pythonfmu_fixes.py) takes the entry out "
         "again when the same folder is further down sys.path, and releases the wrapper's "
-        "reference when it is the only other one; the tables' sys.path column reads 0.",
+        "reference when it is the only other one: sys.path keeps the first instance's "
+        "entry (the lifecycle tables' 1) and no other (the traced lifecycles' +0).",
         "",
-        f"**pythonfmu3 0.3.4 (FMI 3.0), about {fp3['bytes']:.0f} B per lifecycle**: its "
-        "wrapper finds the class in the source text (`findClassName`, a regular "
-        "expression) and keeps nothing of the MRO. What remains is allocated by its C++ "
-        "code during fmi3InstantiateCoSimulation and fmi3DoStep (the sites above); this "
-        "page does not pin it to a source line.",
+        f"**pythonfmu3 0.3.4 (FMI 3.0): {traced} B per lifecycle traced, {slopes} B per "
+        "lifecycle of RSS** (FingerPlant3, BacksteppingController3). Its wrapper finds the "
+        "class in the source text (`findClassName`, a regular expression) and keeps "
+        "nothing of the MRO; with the sys.path entry taken out, nothing of an instance "
+        "stays. The sites listed for it, under one block per lifecycle during "
+        "fmi3InstantiateCoSimulation and fmi3DoStep, are offset by what other sites give "
+        "back (the total, first): free lists and caches settling, not traced to a "
+        "source line here.",
+        "",
+        "Earlier figures of 1.3 kB per lifecycle in a plain process and up to 5.2 kB inside "
+        "pytest came from 1000 lifecycles that also made a new fmpy FMU2Slave and unloaded "
+        "the library each time (fmpy's freeInstance does), with sys.path still growing. "
+        "The pytest figure is not reproduced here: tests/test_memory.py measures in a "
+        "child process, outside pytest's heap.",
         "",
     ]
 
@@ -506,18 +592,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=1_000_000)
     parser.add_argument("--out", type=Path, default=Path("docs/memory.md"))
     parser.add_argument("--json", type=Path, help="also write every measurement here")
+    parser.add_argument("--from-json", type=Path,
+                        help="write the page from a measurement --json saved; measure nothing")
     args = parser.parse_args(argv)
-    build = args.build_dir.resolve()
-    from write_performance import load
+    if args.from_json:
+        m = json.loads(args.from_json.read_text())
+    else:
+        from write_performance import load
 
-    load_before = load()
-    m = measure_all(build, args)
-    lines = [*header(args, load_before), *targets(m["native"], m["runs"]),
+        meta = about(args)
+        m = measure_all(args.build_dir.resolve(), args)
+        m["about"] = {**meta, "load_after": load()}
+        if args.json:
+            args.json.write_text(json.dumps(m, indent=1))
+    lines = [*header(m["about"]), *targets(m["native"], m["runs"]),
              *lifecycle_sections(m["native"], m["fresh"], m["python"]),
-             *run_section(m["runs"]), *where_section(m["traces"])]
+             *run_section(m["runs"]), *where_section(m["traces"], m["python"])]
     args.out.write_text("\n".join(lines))
-    if args.json:
-        args.json.write_text(json.dumps(m, indent=1))
     print(f"wrote {args.out}")
     return 0
 

@@ -17,21 +17,23 @@ NATIVE_CYCLES = 20_000
 PYTHON_CYCLES = 2_000
 TRACE_CYCLES = 300  # traced twice: the second 300 are measured
 
-# B per lifecycle, the least-squares slope of RSS after the warm-up. Measured on the 2-core
-# machine (docs/memory.md): the native FMUs 0.5 B at 2*10^4 lifecycles (a 4 kB page over
-# 18000 lifecycles is 0.2 B), so 16 B leaves room for noise and fails on any instance left
-# behind (the smallest native instance, the controller's, is over 1 kB). pythonfmu 0.7.0's
-# wrapper keeps about 1.4 kB per instance (docs/memory.md, "Where a Python FMU's growth is
-# kept"), 1.9 kB of RSS measured: 3 kB is that with 50 % for the allocator's noise, below
-# what a leaked slave (its variables, dicts and integrator, tens of kB) would add.
-# pythonfmu3 0.3.4's FMUs keep nothing per lifecycle (120 B of RSS measured at 2000, the
-# allocator settling): 1 kB.
+# B per lifecycle, the least-squares slope of RSS after the warm-up, from docs/memory.md's
+# measurement on the 2-core machine and these tests' own runs there:
+# - native FMUs: 0.0 to 0.1 B over 10^5 lifecycles, 0.2 to 0.7 B over 2*10^4 (one 4 kB page
+#   over 18000 lifecycles reads 0.2 B); 16 B leaves room for noise and still fails on an
+#   instance left behind (the values alone of the plant's 32 variables are 256 B);
+# - pythonfmu 0.7.0: 1.5 and 1.7 kB over 10^4, 1.9 kB over 2000, all of it the wrapper's
+#   findClass (docs/memory.md, "Where a Python FMU's growth is kept"); 3 kB is that with
+#   half again for the allocator's noise, far below a leaked slave (its variables, dicts
+#   and integrator: tens of kB);
+# - pythonfmu3 0.3.4: 14 and 1 B over 10^4, 120 to 430 B over 2000 (the allocator still
+#   settling there); 1 kB.
 SLOPE_BOUND = {"native": 16.0, "pythonfmu": 3072.0, "pythonfmu3": 1024.0}
-NATIVE_IN_ALL = 1 << 20  # B: a native FMU's RSS growth over all its lifecycles
-# B per lifecycle left allocated under tracemalloc: 1.35 kB measured for pythonfmu 0.7.0
-# (17 to 18 objects per instance in its findClass), 45 to 63 B for pythonfmu3 0.3.4 (free
-# lists and caches still filling, nothing per instance)
-TRACED_BOUND = {"pythonfmu": 1600.0, "pythonfmu3": 200.0}
+NATIVE_IN_ALL = 1 << 20  # B: a native FMU's RSS growth over all its lifecycles (the target)
+# B per lifecycle left allocated under tracemalloc: 1.34 and 1.48 kB measured for pythonfmu
+# 0.7.0's pair (17.8 to 18.3 blocks per instance, its findClass), 26 to 60 B for pythonfmu3
+# 0.3.4's (free lists settling, nothing per instance); a leaked slave would add tens of kB
+TRACED_BOUND = {"pythonfmu": 2048.0, "pythonfmu3": 200.0}
 NATIVE = ("FingerPlantNative", "BacksteppingControllerNative", "FingerPlantNative3",
           "BacksteppingControllerNative3")
 PYTHON = {"FingerPlant": "pythonfmu", "BacksteppingController": "pythonfmu",
