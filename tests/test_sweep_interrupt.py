@@ -214,6 +214,11 @@ def test_a_second_ctrl_c_ends_the_sweep_at_once(native, native_controller, tmp_p
     assert sweep.group_empty(), "worker processes outlived the sweep"
     for noise in DASK_NOISE:
         assert noise not in stderr, stderr
-    assert _words(stderr) == ["cosim: stopped at once (Ctrl-C twice): the sweep's CSV and "
-                              "figure are not written"]
-    assert not (tmp_path / "out" / "sweep_mismatch.csv").exists()
+    # the CSV, written as rows arrive, holds rows done (those the progress bar counted)
+    csv_path = tmp_path / "out" / "sweep_mismatch.csv"
+    assert _words(stderr) == [f"cosim: stopped at once (Ctrl-C twice): {csv_path} holds the "
+                              "rows done before, no figure is written; cosim sweep --resume "
+                              f"{tmp_path / 'out'} runs the others"]
+    rows = _rows(csv_path)
+    assert rows and all(r["status"] not in ("not run", "") for r in rows)
+    assert not (tmp_path / "out" / "sweep_mismatch.png").exists()

@@ -256,8 +256,8 @@ def test_another_version_of_the_project_is_refused(small_sweep, tmp_path, monkey
     import cosim.cli.sweep_resume as sweep_resume
 
     out = _copy(small_sweep, tmp_path)
-    real = sweep_resume.project_fingerprint()
-    monkeypatch.setattr(sweep_resume, "project_fingerprint",
+    real = sweep_resume.sweep_project()
+    monkeypatch.setattr(sweep_resume, "sweep_project",
                         lambda: {**real, "version": "9.9.9", "sources": "0123456789abcdef"})
     assert cli.main(["sweep", "--resume", str(out)]) == 2
     err = capsys.readouterr().err

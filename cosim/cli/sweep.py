@@ -56,6 +56,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not begun.todo:  # a resumed sweep that had every row
         return _summary(begun, begun.kept, None, args, csv_path, png_path)
     WRITING.clear()
+    STOPPING.update(journal=begun.journal, out=out)
     with quiet_dask(), tls_configured(tls):
         try:
             rows, rate = run_sweep(begun.todo, plant, controller, args.scenario, args.law,
@@ -129,13 +130,23 @@ def _stopped(exc, args: argparse.Namespace, csv_path: Path, png_path: Path, stat
 
 # set when the sweep's CSV and figure start being written, which a second Ctrl-C's words say
 WRITING = threading.Event()
+# the sweep's journal of its CSV and its --out folder ("journal", "out"), for a second
+# Ctrl-C's words
+STOPPING: dict[str, object] = {}
 
 
 def again_words() -> str:
     """What a second Ctrl-C says as it ends the process at once (interrupt.deferred_sigint):
-    the local cluster's workers end as their parent does."""
-    files = ("while writing the sweep's CSV and figure (they may be incomplete)"
-             if WRITING.is_set() else "the sweep's CSV and figure are not written")
+    the local cluster's workers end as their parent does. The CSV, written atomically as
+    rows arrive, is whole: the rows done so far, or none."""
+    journal = STOPPING.get("journal")
+    if WRITING.is_set():
+        files = "while writing the sweep's figure (the CSV is whole, the figure may not be)"
+    elif getattr(journal, "wrote", False):  # a resume.RowJournal that wrote the CSV
+        files = (f"{journal.path} holds the rows done before, no figure is written; cosim "
+                 f"sweep --resume {STOPPING['out']} runs the others")
+    else:
+        files = "the sweep's CSV and figure are not written"
     return f"\ncosim: stopped at once (Ctrl-C twice): {files}"
 
 

@@ -13,23 +13,16 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cosim.master.errors import UserError
-from cosim.studies.sweep.resume import (
-    RowJournal,
-    csv_path,
-    differences,
-    fmu_identity,
-    identity_path,
-    merged,
-    read_identity,
-    read_rows,
-    split_runs,
-    write_identity,
-)
-from cosim.studies.sweep.specs import RunSpec
-from cosim.studies.sweep.worker import project_fingerprint
 from fmu_src.contract import DEFAULT_LAW
+
+# The sweep's modules (and Dask with them) are imported when a sweep runs, not with the
+# command line: every other command starts without them.
+if TYPE_CHECKING:
+    from cosim.studies.sweep.resume import RowJournal
+    from cosim.studies.sweep.specs import RunSpec
 
 # option -> its default, for the options whose values make the sweep's rows
 IDENTITY_OPTIONS = {"study": "mismatch", "runs": None, "spread": None, "seed": 1,
@@ -66,6 +59,8 @@ def restore_options(args: argparse.Namespace) -> tuple[dict[str, object], Path] 
     """With --resume OUT: the sweep's options from OUT's identity file, under those given
     again (--out becomes OUT); returns (its identity, its path). None without --resume.
     UserError for a folder that holds no sweep, or several and no --study."""
+    from cosim.studies.sweep.resume import identity_path, read_identity
+
     if args.resume is None:
         return None
     folder = Path(args.resume)
@@ -111,8 +106,10 @@ def sweep_identity(args: argparse.Namespace, grids: dict[str, list[float]],
     """What makes this sweep's rows, as JSON data: the study and its own options, the
     scenario, law, stop time, the --set values, both FMUs (GUID, SHA-256), the project's
     version and sources."""
+    from cosim.studies.sweep.resume import fmu_identity
+
     own = {"runs": args.runs, "spread": args.spread, "seed": args.seed, **grids}
-    project = project_fingerprint()
+    project = sweep_project()
     return {"study": args.study,
             **{name: own[name] for name in STUDY_OPTIONS[args.study]},
             "scenario": args.scenario, "law": args.law, "stop time [s]": args.stop_time,
@@ -120,6 +117,13 @@ def sweep_identity(args: argparse.Namespace, grids: dict[str, list[float]],
             "plant FMU": fmu_identity(plant, "plant"),
             "controller FMU": fmu_identity(controller, "controller"),
             "project": {"fingerfmu": project["version"], "sources": project["sources"]}}
+
+
+def sweep_project() -> dict[str, str]:
+    """This process's version of the project, as the sweep's workers are checked against."""
+    from cosim.studies.sweep.worker import project_fingerprint
+
+    return project_fingerprint()
 
 
 @dataclass(frozen=True)
@@ -133,6 +137,8 @@ class Start:
 
     def every(self, rows: list[dict]) -> list[dict]:
         """The rows kept and `rows` (of the runs done now), once each, in run order."""
+        from cosim.studies.sweep.resume import merged
+
         return merged(self.kept, rows)
 
 
@@ -141,6 +147,16 @@ def start(args: argparse.Namespace, resumed: tuple[dict, Path] | None, specs: li
     """A new sweep: its journal, which, before it first writes the CSV, removes an old
     one and writes the identity file. A resumed one: its identity compared (UserError
     saying what differs), its rows read back."""
+    from cosim.studies.sweep.resume import (
+        RowJournal,
+        csv_path,
+        differences,
+        identity_path,
+        read_rows,
+        split_runs,
+        write_identity,
+    )
+
     path = csv_path(args.out, args.study)
     if resumed is None:
         def prologue() -> None:  # an old CSV goes first: none of its rows passes for this

@@ -231,6 +231,11 @@ class RowJournal:
         self.written = time.monotonic()
         self.dirty = False
 
+    @property
+    def wrote(self) -> bool:
+        """Whether it has written the CSV (of this sweep's rows) yet."""
+        return self.written > -math.inf
+
     def replace(self, rows: Sequence[dict]) -> None:
         """The CSV of exactly `rows` (the sweep's every row, at its end)."""
         self.rows = {r["run"]: r for r in rows}
