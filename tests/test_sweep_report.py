@@ -11,10 +11,10 @@ from decimal import Decimal
 import numpy as np
 import pytest
 
+from cosim.studies.metrics import on_time_grid
 from cosim.studies.scenarios import run_scenario
 from cosim.studies.sweep import write_rows
 from cosim.studies.sweep.report import cell
-from cosim.studies.sweep.specs import on_time_grid
 
 
 def test_cells_are_the_shortest_text_that_reads_back():
@@ -29,7 +29,6 @@ def test_a_time_on_the_grid_is_written_as_its_decimal():
     """k·0.01 for every k of 1000 s at 0.01 s against the decimal k/100 (Decimal, not a
     float operation), and 0.83 itself: the value of the issue, 83·0.01."""
     assert 83 * 0.01 == 0.8300000000000001 and on_time_grid(83 * 0.01) == 0.83
-    assert on_time_grid(None) is None
     for k in range(100_001):
         assert on_time_grid(k * 0.01) == float(Decimal(k) / 100), k
 
@@ -49,8 +48,9 @@ def test_write_rows_writes_grid_values_as_typed(tmp_path):
 @pytest.mark.slow  # a local Dask cluster
 def test_a_step_gains_sweep_writes_its_settling_times_on_the_grid(native, native_controller,
                                                                   tmp_path):
-    """lambda = 5, k1 = 28 settles 0.83 s after the step, which the metrics hold as
-    83 · 0.01 = 0.8300000000000001: the CSV says 0.83, and the grid values as typed."""
+    """lambda = 5, k1 = 28 settles 0.83 s after the step, at the point the master computes
+    as 83 · 0.01 = 0.8300000000000001: the metrics and the CSV say 0.83, and the grid
+    values as typed."""
     p = subprocess.run([sys.executable, "-m", "cosim.cli", "sweep", "--study", "gains",
                         "--scenario", "step", "--lambdas", "0.83,5", "--k1s", "28",
                         "--workers", "1", "--plant", str(native), "--controller",
@@ -62,5 +62,6 @@ def test_a_step_gains_sweep_writes_its_settling_times_on_the_grid(native, native
     assert [(r["lambda"], r["k1"]) for r in rows] == [("0.83", "28.0"), ("5.0", "28.0")]
     single = run_scenario(native, native_controller, "step", 2, echo=None,
                           extra_start_values={"controller": {"lambda": 5.0, "k1": 28.0}})
-    assert single.metrics.settling_time == 0.8300000000000001  # as the master computes it
+    assert 0.8300000000000001 in single.result.recorder.column("time")  # the point, 83 · 0.01
+    assert single.metrics.settling_time == 0.83
     assert rows[1]["settling_time_s"] == "0.83"

@@ -68,14 +68,6 @@ class UnfitWorker(SweepError):
     with another version of this project, or without the sweep's FMUs): the sweep stops."""
 
 
-def on_time_grid(t: float | None) -> float | None:
-    """A time on the communication grid (a point k·h less the step's time) without the
-    rounding of k·h: 83 · 0.01 is 0.8300000000000001 in floats, and 0.83 here. Rounded to
-    12 significant digits, which keeps every point of a 1 µs grid over 1e5 s apart and
-    lies far above the last-bit noise (1e-16 relative) it removes."""
-    return None if t is None else float(f"{t:.12g}")
-
-
 def failed_row(spec: RunSpec, message: str) -> dict[str, object]:
     """The row of a run that failed or did not run, saying why."""
     return {"run": spec.index, **dict(spec.controller), "status": "error", "message": message}

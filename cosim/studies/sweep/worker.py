@@ -17,7 +17,7 @@ from distributed import WorkerPlugin
 from cosim.master.slaves import SlaveCache
 
 from ..scenarios import run_scenario
-from .specs import RunSpec, UnfitWorker, on_time_grid
+from .specs import RunSpec, UnfitWorker
 
 
 @dataclass(frozen=True)
@@ -212,7 +212,7 @@ def run_one(spec: RunSpec, plugin: str, plant: str, controller: str, scenario: s
         row.update(status=run.result.status,
                    message=" | ".join(run.result.message.splitlines()))
         if m is not None:
-            row.update(settling_time_s=on_time_grid(m.settling_time),
+            row.update(settling_time_s=m.settling_time,  # on the grid: metrics.on_time_grid
                        overshoot_deg=m.overshoot_deg,
                        max_error_deg=m.max_error_deg, peak_voltage_V=m.peak_voltage)
     except Exception as exc:  # noqa: BLE001 - a sweep keeps every run, failed ones too
