@@ -346,3 +346,27 @@ def test_doctor_says_in_words_why_an_fmu_does_not_load(tmp_path, capsys):
     assert cli.main(["doctor", "--build-dir", str(tmp_path)]) == 1
     line = next(ln for ln in capsys.readouterr().out.splitlines() if "Broken.fmu" in ln)
     assert "not a zip file" in line and not any(word in line for word in INTERNALS), line
+
+
+def test_in_words_says_each_kind_of_problem_without_its_class():
+    """errors.in_words, for the messages a sweep's rows carry: a UserError's sentence, a
+    system error's reason and file, a time-out, and anything else as a fault of cosim with
+    the place it was raised; never the class's name."""
+    from cosim.master.errors import in_words
+
+    try:
+        {}["x"]
+    except KeyError as exc:
+        other = exc
+    said = {
+        "user": in_words(UserError("plant.m1 = 0 must be > 0")),
+        "os": in_words(FileNotFoundError(2, "No such file or directory", "a.fmu")),
+        "timeout": in_words(TimeoutError("timed out after 30 s")),
+        "other": in_words(other, "the run"),
+    }
+    assert said["user"] == "plant.m1 = 0 must be > 0"
+    assert said["os"] == "a.fmu: No such file or directory"
+    assert said["timeout"] == "no answer within the time allowed"
+    assert said["other"].startswith("the run stopped on a problem none of its checks foresaw "
+                                    "(raised at test_mistakes.py:")
+    assert not any(word in text for text in said.values() for word in INTERNALS), said

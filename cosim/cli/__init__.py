@@ -12,7 +12,7 @@ import fmu_src
 from cosim.cli import bigrun, params, run, ssp, sweep, tools
 from cosim.cli.common import Help
 from cosim.cli.table import format_table
-from cosim.master.errors import UserError, check_positive
+from cosim.master.errors import UserError, check_positive, unforeseen, where_raised
 from cosim.master.interrupt import deferred_sigint, sigint_quits
 
 __all__ = ["build_parser", "format_table", "main"]
@@ -97,26 +97,10 @@ def _main(args: argparse.Namespace) -> int:
 PACKAGES = (Path(__file__).resolve().parent.parent, Path(fmu_src.__file__).resolve().parent)
 
 
-def _innermost(exc: BaseException) -> tuple[str, int]:
-    """(file, line) where exc was raised."""
-    tb = exc.__traceback__
-    while tb is not None and tb.tb_next is not None:
-        tb = tb.tb_next
-    return (tb.tb_frame.f_code.co_filename, tb.tb_lineno) if tb is not None else ("", 0)
-
-
 def raised_by_this_project(exc: BaseException) -> bool:
     """Whether exc was raised in this project's own code (cosim, fmu_src), whose ValueErrors
     and KeyErrors carry sentences written for users."""
-    filename, _ = _innermost(exc)
+    filename, _ = where_raised(exc)
     where = Path(filename).resolve()
     return any(where.is_relative_to(package) for package in PACKAGES)
 
-
-def unforeseen(exc: BaseException) -> str:
-    """The words for a problem no check of this project foresaw: where it happened, not the
-    library's text."""
-    filename, line = _innermost(exc)
-    return (f"the command stopped on a problem none of its checks foresaw (raised at "
-            f"{Path(filename).name}:{line}); this is a fault of cosim, not of what was given: "
-            "please report it with the command line")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import difflib
 import math
 from collections.abc import Iterable
+from pathlib import Path
 
 
 class UserError(ValueError):
@@ -23,6 +24,36 @@ class UserError(ValueError):
 class UnknownName(UserError, KeyError):
     """A variable (or column, or key) that is not there; also a KeyError for the callers
     that look names up, without KeyError's quotes around the words."""
+
+
+def where_raised(exc: BaseException) -> tuple[str, int]:
+    """(file, line) where exc was raised: the innermost frame of its traceback."""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return (tb.tb_frame.f_code.co_filename, tb.tb_lineno) if tb is not None else ("", 0)
+
+
+def unforeseen(exc: BaseException, what: str = "the command") -> str:
+    """The words for a problem no check of this project foresaw: where it happened, not the
+    library's text (which would not speak of what the user gave)."""
+    filename, line = where_raised(exc)
+    place = f" (raised at {Path(filename).name}:{line})" if filename else ""
+    return (f"{what} stopped on a problem none of its checks foresaw{place}; this is a fault "
+            "of cosim, not of what was given: please report it with the command line")
+
+
+def in_words(exc: BaseException, what: str = "the command") -> str:
+    """A problem said in words: a UserError's sentence; a system error's reason (and file);
+    a time-out as such; anything else as unforeseen."""
+    if isinstance(exc, UserError):
+        return str(exc)
+    if isinstance(exc, TimeoutError):
+        return "no answer within the time allowed"
+    if isinstance(exc, OSError):
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{exc.strerror or 'the system refused it'}"
+    return unforeseen(exc, what)
 
 
 def check_positive(what: str, value: float | None) -> None:

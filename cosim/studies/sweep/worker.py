@@ -14,6 +14,7 @@ from pathlib import Path
 
 from distributed import WorkerPlugin
 
+from cosim.master.errors import in_words
 from cosim.master.slaves import SlaveCache
 
 from ..scenarios import run_scenario
@@ -63,9 +64,9 @@ def fingerprint_function():
             out["version"] = _metadata.version("fingerfmu")
         except _metadata.PackageNotFoundError:
             return {**out, "error": "the fingerfmu project is not installed"}
-        except Exception as exc:  # noqa: BLE001 - a broken install is reported, not raised
-            return {**out, "error": f"the fingerfmu project's metadata cannot be read "
-                                    f"({type(exc).__name__}: {exc})"}
+        except Exception:  # noqa: BLE001 - a broken install is reported, not raised
+            return {**out, "error": "the fingerfmu project's metadata cannot be read there: "
+                                    "its installation is broken"}
         h = _hashlib.sha256()
         for package in ("cosim", "fmu_src"):
             spec = _util.find_spec(package)
@@ -110,7 +111,7 @@ def unfit_workers(mine: dict[str, str], theirs: dict[str, object]) -> list[str]:
     for address, fp in sorted(theirs.items()):
         if isinstance(fp, BaseException):
             lines.append(f"worker {address}: the version check failed there "
-                         f"({type(fp).__name__}: {fp})")
+                         f"({in_words(fp, 'the check')})")
         elif not isinstance(fp, dict):
             lines.append(f"worker {address}: the version check returned {fp!r}")
         elif "error" in fp:
@@ -216,7 +217,7 @@ def run_one(spec: RunSpec, plugin: str, plant: str, controller: str, scenario: s
                        overshoot_deg=m.overshoot_deg,
                        max_error_deg=m.max_error_deg, peak_voltage_V=m.peak_voltage)
     except Exception as exc:  # noqa: BLE001 - a sweep keeps every run, failed ones too
-        row.update(status="error", message=f"{type(exc).__name__}: {exc}")
+        row.update(status="error", message=in_words(exc, "the run"))
     return row
 
 
