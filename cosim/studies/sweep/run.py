@@ -171,10 +171,13 @@ def workers_deaf_to_sigint() -> Iterator[None]:
             spawn.set_executable(python)
 
 
-# What quiet_dask puts into the environment of the processes started within it: Dask's
-# log level, and no warning from multiprocessing's resource tracker, which frees the
-# semaphores of a client ended at once (a second Ctrl-C) and would say so.
-QUIET_ENVIRONMENT = {"DASK_LOGGING__DISTRIBUTED": "error",
+# What quiet_dask puts into the environment of the processes started within it (the local
+# cluster's scheduler and workers): Dask's log level, critical only (a worker whose heartbeat
+# finds its scheduler gone, as after a Ctrl-C, logs an error with a traceback; what a run
+# or a lost worker costs is in the rows, said by the client), and no warning from
+# multiprocessing's resource tracker, which frees the semaphores of a client ended at once
+# (a second Ctrl-C) and would say so.
+QUIET_ENVIRONMENT = {"DASK_LOGGING__DISTRIBUTED": "critical",
                      "PYTHONWARNINGS": "ignore:resource_tracker:UserWarning"}
 
 
