@@ -5,6 +5,8 @@ in the monolithic reference."""
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -76,27 +78,41 @@ def test_the_monolithic_reference_says_joint_limit_too():
 def test_a_state_that_breaks_math_is_a_divergence_with_the_c_plants_words(fmu_named, pair):
     """theta1_limit = inf and E = 1e4 V held: in the step to 0.03 s the state overflows;
     C's cos(inf) is NaN where Python's math raises ValueError. Every plant discards the step
-    with the same words (NaN state), none ends in an error or fatal status."""
-    from fmpy import simulate_fmu
-    from fmpy.fmi1 import FMICallException
-
+    with the same words (NaN state), none ends in an error or fatal status. fmpy's
+    simulate_fmu runs in a child process: on an FMI 3.0 discard it raises without freeing
+    the instance, which would stay alive in this process for the tests after it."""
     plant = str(fmu_named(PAIRS[pair][0]))
-    logs: list[str] = []
-
-    def logger(*args):  # FMI 2.0: (component, instance, status, category, message); 3.0: 4
-        message = args[-1]
-        logs.append(message.decode() if isinstance(message, bytes) else message)
-
-    try:  # fmpy ends an FMI 2.0 run at a discard with its rows, raises on an FMI 3.0 one
-        rows = simulate_fmu(plant, stop_time=1.0, output_interval=0.01,
-                            start_values={"theta1_limit": math.inf, "E": 1e4}, logger=logger)
-        assert rows["time"][-1] == pytest.approx(0.02, abs=1e-12)  # the rows before the step
-    except FMICallException as exc:
-        assert str(exc) == "fmi3DoStep failed with status 2 (discard)."
-    words = [w for w in logs if "diverged" in w]
-    assert words and words[-1].endswith(
+    child = subprocess.run([sys.executable, "-c", SIMULATE_HELD, plant], capture_output=True,
+                           text=True, timeout=120, stdin=subprocess.DEVNULL)
+    said = dict(line.split(": ", 1) for line in child.stdout.splitlines() if ": " in line)
+    assert child.returncode == 0, child.stderr
+    assert said["end"] in ("rows to 0.02", "fmi3DoStep failed with status 2 (discard)."), said
+    assert said["words"].endswith(
         "plant diverged in the step to t = 0.03 s: theta1 = nan rad, omega1 = nan rad/s, "
-        "tau_a = nan N.m (|theta1| bound theta1_limit = inf rad, E = 10000.0 V)"), logs
+        "tau_a = nan N.m (|theta1| bound theta1_limit = inf rad, E = 10000.0 V)"), said
+
+
+# fmpy's simulate_fmu of a plant with E = 1e4 V held and no joint limit; prints how it ended
+# ("rows to T", or the FMI 3.0 call's exception) and the last message that says "diverged"
+SIMULATE_HELD = """
+import math, os, sys
+from fmpy import simulate_fmu
+from fmpy.fmi1 import FMICallException
+logs = []
+def logger(*args):  # FMI 2.0: (component, instance, status, category, message); 3.0: 4
+    m = args[-1]
+    logs.append(m.decode() if isinstance(m, bytes) else m)
+try:  # fmpy ends an FMI 2.0 run at a discard with its rows, raises on an FMI 3.0 one
+    rows = simulate_fmu(sys.argv[1], stop_time=1.0, output_interval=0.01,
+                        start_values={"theta1_limit": math.inf, "E": 1e4}, logger=logger)
+    end = f"rows to {rows['time'][-1]:.6g}"
+except FMICallException as exc:
+    end = str(exc)
+words = [w for w in logs if "diverged" in w]
+print(f"end: {end}")
+print(f"words: {words[-1] if words else ''}", flush=True)
+os._exit(0)  # no interpreter finalization under a pythonfmu FMU still loaded
+"""
 
 
 def test_the_continuous_reference_ends_at_the_first_point_past_the_limit():
