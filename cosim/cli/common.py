@@ -77,14 +77,26 @@ def e_max_for(law: int, e_max: float | None, say=print) -> float | None:
     return e_max
 
 
-def fmu_arguments(p: argparse.ArgumentParser) -> None:
-    """--plant, --controller, --build-dir and --set, shared by the subcommands that load FMUs."""
+BUILD_DIR_HELP = ("where default FMUs are built if missing or out of date, and the monolithic "
+                  "references are cached")
+
+
+def fmu_arguments(p: argparse.ArgumentParser, settable: bool = True,
+                  build_dir_help: str = BUILD_DIR_HELP) -> None:
+    """--plant, --controller, --build-dir, --set (when `settable`) and --fmi, shared by the
+    subcommands that load FMUs."""
     p.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
     p.add_argument("--controller", type=Path,
                    help="controller FMU (default: build/BacksteppingController.fmu)")
-    p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD,
-                   help="where default FMUs are built if missing or out of date, and the "
-                   "monolithic references are cached")
+    p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD, help=build_dir_help)
+    if settable:
+        _set_argument(p)
+    p.add_argument("--fmi", choices=["2", "3"], default="2",
+                   help="FMI version of the default FMUs: 2 (FingerPlant.fmu, ...) or 3 "
+                        "(FingerPlant3.fmu, ...); given FMUs may be of either version")
+
+
+def _set_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", metavar="[ROLE.]NAME=VALUE",
                    help="a start value (repeatable, in order): m1=0.06 sets every FMU with that "
                    "parameter, the plant and the controller's model of it alike; plant.m1=0.06 "
@@ -93,9 +105,6 @@ def fmu_arguments(p: argparse.ArgumentParser) -> None:
                    "deg/s, deg/s2, deg/s3 for rad, rad/s, ...), or a display unit of the FMU "
                    "(60g); without one, the FMU's unit (rad for angles). Checked against the "
                    "FMUs' modelDescriptions before anything runs; `cosim params` lists the names")
-    p.add_argument("--fmi", choices=["2", "3"], default="2",
-                   help="FMI version of the default FMUs: 2 (FingerPlant.fmu, ...) or 3 "
-                        "(FingerPlant3.fmu, ...); given FMUs may be of either version")
 
 
 class Help(argparse.ArgumentDefaultsHelpFormatter):

@@ -11,10 +11,9 @@ import json
 import math
 import sys
 from dataclasses import asdict
-from pathlib import Path
 
 from cosim.build.fmus import ensure_fmus
-from cosim.cli.common import DEFAULT_BUILD, add_command
+from cosim.cli.common import add_command, fmu_arguments
 from cosim.master.connections import CONTROLLER, PLANT
 from cosim.studies.params import Parameter, fmu_parameters, in_degrees
 
@@ -104,13 +103,8 @@ def add(sub) -> None:
                     "'assumed: ...'; 'FMU' for an FMU of another contract: what its "
                     "modelDescription says). Names without a role in `cosim run --set "
                     "NAME=VALUE` set every FMU that lists the name.")
-    p.add_argument("--plant", type=Path, help="plant FMU (default: build/FingerPlant.fmu)")
-    p.add_argument("--controller", type=Path,
-                   help="controller FMU (default: build/BacksteppingController.fmu)")
-    p.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD,
-                   help="where default FMUs are built if missing or out of date")
-    p.add_argument("--fmi", choices=["2", "3"], default="2",
-                   help="FMI version of the default FMUs: 2 (FingerPlant.fmu, ...) or 3")
+    fmu_arguments(p, settable=False,
+                  build_dir_help="where default FMUs are built if missing or out of date")
     p.add_argument("--format", choices=["table", "csv", "json"], default="table",
                    help="table for reading, csv or json for tools")
     p.set_defaults(func=cmd_params)
