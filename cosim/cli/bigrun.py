@@ -63,30 +63,31 @@ def _ask(question: str) -> bool:
 def decider(args: argparse.Namespace) -> Callable[[SizeEstimate], None]:
     """For recording.size_guard: go on with --yes, or after a terminal's yes (asked once
     per command); else RecordingRefused with the words."""
-    said_yes = bool(getattr(args, "yes", False))
-
     def decide(estimate: SizeEstimate) -> None:
-        nonlocal said_yes
-        limit = recording.REFUSE_BYTES
-        text = words(estimate, args.output_interval, limit)
-        if said_yes:
-            return
-        if sys.stdin is not None and sys.stdin.isatty():
-            said_yes = _ask(text)
-            if said_yes:
-                return
-            raise RecordingRefused(f"not started, nothing written: {text}")
-        raise RecordingRefused(f"not started, nothing written (standard input is not a "
-                               f"terminal to ask): {text}")
+        allowed(args, words(estimate, args.output_interval, recording.REFUSE_BYTES))
 
     return decide
+
+
+def allowed(args: argparse.Namespace, text: str) -> None:
+    """Go on with --yes, or after a terminal's yes to `text` (asked once per command: a yes
+    stands for the rest of it); else RecordingRefused with the words."""
+    if getattr(args, "yes", False):
+        return
+    if sys.stdin is not None and sys.stdin.isatty():
+        if _ask(text):
+            args.yes = True
+            return
+        raise RecordingRefused(f"not started, nothing written: {text}")
+    raise RecordingRefused(f"not started, nothing written (standard input is not a "
+                           f"terminal to ask): {text}")
 
 
 def check_references(args: argparse.Namespace, scenarios: int) -> None:
     """The same rule for the monolithic references' CSVs (two per scenario, every
     communication point: --output-interval does not thin them): past the limit, go on with
     --yes or a terminal's yes, else RecordingRefused naming --no-reference."""
-    if not args.reference or getattr(args, "yes", False):
+    if not args.reference:
         return
     rows = round(args.stop_time / args.step_size) + 1
     columns = np.dtype([(name, "f8") for name in REFERENCE_COLUMNS])
@@ -98,13 +99,7 @@ def check_references(args: argparse.Namespace, scenarios: int) -> None:
             f"files in {args.out}, up to {fmt_bytes(size)} in all, more than the "
             f"{fmt_bytes(limit)} a run writes without asking; pass --no-reference to run "
             "without them, or --yes to write them anyway")
-    if sys.stdin is not None and sys.stdin.isatty():
-        if _ask(text):
-            args.yes = True  # asked once per command
-            return
-        raise RecordingRefused(f"not started, nothing written: {text}")
-    raise RecordingRefused(f"not started, nothing written (standard input is not a "
-                           f"terminal to ask): {text}")
+    allowed(args, text)
 
 
 def guarded(args: argparse.Namespace) -> AbstractContextManager[None]:
