@@ -23,6 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from csv_watch import complete_at
 
 from cosim.studies.scenarios import run_scenario
 from cosim.studies.sweep import (
@@ -585,13 +586,21 @@ def test_a_lost_scheduler_ends_the_sweep_with_every_row_and_exit_2(fmus, local_r
                              alive=lambda: sweep.poll() is None)
                 cluster.procs[0].kill()  # the scheduler
                 t0 = time.monotonic()
-                stdout, stderr = sweep.communicate(timeout=120)
-                elapsed = time.monotonic() - t0
+                ended: dict[str, tuple[str, str]] = {}
+                talk = threading.Thread(target=lambda: ended.setdefault(
+                    "out", sweep.communicate(timeout=120)), daemon=True)
+                talk.start()  # its pipes read while the CSV is watched
+                done_at = complete_at(out / "sweep_mismatch.csv", len(LONG_SPECS),
+                                      talk.is_alive, 120)
+                talk.join(120)
+                stdout, stderr = ended["out"]
             finally:
                 sweep.kill()
     assert sweep.returncode == 2, stderr
     assert f"cosim: lost the Dask scheduler at {cluster.address}" in stderr
-    assert elapsed < 3 + 10  # noticed at once; 3 s connect timeout, 10 s for a busy machine
+    # noticed at once: every row written within the 3 s connect timeout and 10 s for a busy
+    # machine (the figure drawn after that and the command's exit are not the sweep's wait)
+    assert done_at - t0 < 3 + 10
     with open(out / "sweep_mismatch.csv") as f:
         rows = list(csv.DictReader(f))
     assert [int(r["run"]) for r in rows] == list(range(len(LONG_SPECS)))

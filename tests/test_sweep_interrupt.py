@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from csv_watch import complete_at
 
 from cosim.studies.sweep.collect import GRACE_SECONDS, NOT_RUN_WORDS
 
@@ -157,12 +158,15 @@ def test_ctrl_c_mid_sweep_keeps_the_rows_done_as_a_quiet_sweep_has_them(native,
     sweep = Sweep(native, native_controller, tmp_path / "stopped")
     sweep.wait_for(lambda: sweep.rows_done() > 0, "a row was done")
     t0 = sweep.ctrl_c()
+    # every row written (those not run too) within the grace and the margin; the figure
+    # and the cluster's close come after, and a loaded machine slows those down
+    done_at = complete_at(tmp_path / "stopped" / "sweep_mismatch.csv", RUNS,
+                          lambda: sweep.proc.poll() is None, GRACE_SECONDS + MARGIN + 30)
     status, stdout, stderr = sweep.end(GRACE_SECONDS + MARGIN + 30)
-    elapsed = time.monotonic() - t0
     assert sweep.group_empty(), "worker processes outlived the sweep"
     done, not_run = _check_interrupted(status, stderr, tmp_path / "stopped")
     assert stdout == ""
-    assert elapsed < GRACE_SECONDS + MARGIN
+    assert done_at - t0 < GRACE_SECONDS + MARGIN
     assert done and not_run
     # a quiet sweep of the same seed up to the last run done: the same rows, run by run
     last = max(int(r["run"]) for r in done)
