@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
@@ -235,8 +236,11 @@ def _recorder(slaves: Mapping[str, object], columns: Sequence[str],
                     base.with_suffix(".npy") if base else None, units=units, **options)
 
 
+@functools.cache
 def project_version() -> str:
-    """This project's version, as installed ('unknown' from a source tree not installed)."""
+    """This project's version, as installed ('unknown' from a source tree not installed);
+    read once per process (reading the package's metadata costs about 1 ms, which a
+    sweep's run would pay each time)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
