@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import fmu_src
-from cosim.cli import bigrun, params, run, ssp, sweep, tools
+from cosim.cli import bigrun, linearize, params, run, ssp, sweep, tools
 from cosim.cli.common import Help
 from cosim.cli.table import format_table
 from cosim.master.errors import UserError, check_positive, unforeseen, where_raised
@@ -18,7 +18,7 @@ from cosim.master.interrupt import deferred_sigint, sigint_quits
 __all__ = ["build_parser", "format_table", "main"]
 
 DESCRIPTION = ("Command line of the co-simulation master: `cosim run`, `export-ssp`, "
-               "`cross-check`, `bench`, `sweep`, `params`, `doctor`, `build`.")
+               "`cross-check`, `bench`, `sweep`, `params`, `doctor`, `build`, `linearize`.")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     params.add(sub)
     tools.add_doctor(sub)
     tools.add_build(sub)
+    linearize.add(sub)
     return parser
 
 
