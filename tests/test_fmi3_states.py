@@ -75,6 +75,9 @@ NATIVE_REFUSED = {
     "fmi3GetOutputDerivatives": "is not supported (maxOutputDerivativeOrder is 0)",
     "fmi3GetDirectionalDerivative": "is not supported (providesDirectionalDerivatives is false)",
 }
+# but the native plant offers its partial derivatives (tests/test_directional_derivatives.py)
+PLANT_OFFERS = {"FingerPlantNative3": {"fmi3GetDirectionalDerivative"}}
+
 # pythonfmu3 answers these itself, without the slave (and without checking the state)
 PYTHONFMU3_OWN = {"fmi3SetDebugLogging", "fmi3EnterConfigurationMode", "fmi3ExitConfigurationMode",
                   "fmi3EnterEventMode", "fmi3EnterStepMode", "fmi3UpdateDiscreteStates",
@@ -158,7 +161,8 @@ def test_every_function_in_every_state(fmu_named, name, state, label):
         # carry any status); pythonfmu3 turns any other refusal into fmi3Fatal
         recovers = native or label == "fmi3DoStep"
         expected = Expected(allowed=state in FMI3_TABLE[label],
-                            unsupported=NATIVE_REFUSED.get(label) if native else None,
+                            unsupported=(NATIVE_REFUSED.get(label) if native and
+                                         label not in PLANT_OFFERS.get(name, ()) else None),
                             refused_status=3 if recovers else 4,
                             words=expected_words(KINDS[name], FMI3, label, state, "step mode"),
                             recovers=recovers)

@@ -74,6 +74,9 @@ NATIVE_REFUSED = {
     "fmi2GetIntegerStatus": "has no Integer value",
     "fmi2GetStringStatus": "no step is pending",
 }
+# but the native plant offers its partial derivatives (tests/test_directional_derivatives.py)
+PLANT_OFFERS = {"native": {"fmi2GetDirectionalDerivative"}}
+
 # Per FMU: the variables the calls use
 KINDS = {"plant": PLANT, "controller": CONTROLLER, "native": PLANT, "native-controller": CONTROLLER}
 NATIVE_KINDS = {"native": NATIVE_NAME, "native-controller": NATIVE_CONTROLLER_NAME}
@@ -180,7 +183,8 @@ def test_every_function_in_every_state(request, kind, state, label):
         native = kind in NATIVE_KINDS
         refused = 3 if native else (2 if label == "fmi2DoStep" else 4)  # fmi2Error; pythonfmu
         expected = Expected(allowed=state in FMI2_TABLE[label],
-                            unsupported=NATIVE_REFUSED.get(label) if native else None,
+                            unsupported=(NATIVE_REFUSED.get(label) if native and
+                                         label not in PLANT_OFFERS.get(kind, ()) else None),
                             refused_status=refused,
                             words=expected_words(KINDS[kind], FMI2, label, state, "step complete"),
                             recovers=native or label == "fmi2DoStep")

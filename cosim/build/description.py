@@ -135,14 +135,22 @@ def _root(fmi: str, model_name: str, guid: str, description: str, generation_too
     return Element("fmiModelDescription", attrs)
 
 
+# The flags of an FMU that offers partial derivatives (the native plant: glue.c), in both
+# interfaces
+_PARTIAL_FLAGS = {"2": {"providesDirectionalDerivative": "true"},
+                  "3": {"providesDirectionalDerivatives": "true",
+                        "providesAdjointDerivatives": "true"}}
+
+
 def _interfaces(root: Element, fmi: str, model_name: str, source_files: tuple[str, ...],
-                native: bool, model_exchange: bool) -> None:
+                native: bool, model_exchange: bool, partials: bool = False) -> None:
     """ModelExchange (when model_exchange) and CoSimulation. FMI 2.0 lists the C sources
     there; FMI 3.0 in sources/buildDescription.xml (build_description)."""
     for kind in ("ModelExchange", "CoSimulation") if model_exchange else ("CoSimulation",):
         tool = "false" if native or kind == "ModelExchange" else "true"
         element = SubElement(root, kind, {"modelIdentifier": model_name, "needsExecutionTool": tool,
-                                          **_INTERFACE_FLAGS[fmi, kind]})
+                                          **_INTERFACE_FLAGS[fmi, kind],
+                                          **(_PARTIAL_FLAGS[fmi] if partials else {})})
         if fmi == "2" and (source_files or kind == "ModelExchange"):
             files = SubElement(element, "SourceFiles")
             for name in source_files:
@@ -230,7 +238,7 @@ def _structure(root: Element, fmi: str, variables: tuple[Var, ...], refs: dict[s
 def model_description(
     model_name: str, variables: tuple[Var, ...], description: str, guid: str,
     generation_tool: str, source_files: tuple[str, ...] = (), model_exchange: bool = False,
-    *, fmi: str = "2", native: bool | None = None,
+    *, fmi: str = "2", native: bool | None = None, partial_derivatives: bool = False,
 ) -> bytes:
     """modelDescription.xml for one FMU of the contract: FMI 2.0 or 3.0 (fmi) co-simulation,
     and Model Exchange beside it when model_exchange (the variables then include the
@@ -238,7 +246,8 @@ def model_description(
 
     source_files: C sources shipped in sources/ (FMI 2.0 lists them here). native: a C
     FMU that needs no execution tool (by default: when there are source_files); else a
-    pythonfmu or pythonfmu3 FMU.
+    pythonfmu or pythonfmu3 FMU. partial_derivatives: the FMU offers directional (and with
+    FMI 3.0 adjoint) derivatives.
     """
     check_fmi(fmi)
     native = bool(source_files) if native is None else native
@@ -247,7 +256,7 @@ def model_description(
     refs = {v.name: (i + 1 if fmi == "2" else contract.value_reference(i))
             for i, v in enumerate(variables)}
     root = _root(fmi, model_name, guid, description, generation_tool)
-    _interfaces(root, fmi, model_name, source_files, native, model_exchange)
+    _interfaces(root, fmi, model_name, source_files, native, model_exchange, partial_derivatives)
     _units_categories_experiment(root, fmi, variables)
     _variables(root, fmi, variables, refs, model_exchange)
     _structure(root, fmi, variables, refs, model_exchange)

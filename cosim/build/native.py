@@ -54,6 +54,8 @@ class NativeSpec:
     data_header: str  # the model file's header, which defines its ModelData
     model_exchange: bool = False  # offers Model Exchange beside co-simulation
     fmi: str = "2"  # the FMI version of its glue (sources: fmi2_glue.c or fmi3_glue.c)
+    # offers partial derivatives: its data header defines MODEL_N_KNOWNS (model.h)
+    partial_derivatives: bool = False
 
 
 _COMMON_HEADERS = ("model.h", "glue.h", "visibility.h", "finger_model.h", "finger_parameters.h")
@@ -63,7 +65,8 @@ NATIVE_FMUS: dict[str, NativeSpec] = {
         contract.PLANT_DESCRIPTION + " (native C implementation, no Python; co-simulation and "
         "Model Exchange)",
         ("fmi2_glue.c", "glue.c", "finger_model.c", "finger_plant.c"),
-        (*_COMMON_HEADERS, "finger_plant.h"), "finger_plant.h", model_exchange=True),
+        (*_COMMON_HEADERS, "finger_plant.h"), "finger_plant.h", model_exchange=True,
+        partial_derivatives=True),
     "BacksteppingControllerNative": NativeSpec(
         contract.CONTROLLER_VARIABLES,
         contract.CONTROLLER_DESCRIPTION + " (native C implementation, no Python)",
@@ -195,7 +198,8 @@ def build_native(out_dir: Path, cc: str | None = None, name: str = NATIVE_NAME,
                              spec.model_exchange)
         libs = _compile_binaries(src, tmp, name, spec, cc, win64)
         xml = model_description(name, spec.variables, spec.description, guid,
-                                GENERATION_TOOLS[fmi], spec.sources, spec.model_exchange, fmi=fmi)
+                                GENERATION_TOOLS[fmi], spec.sources, spec.model_exchange, fmi=fmi,
+                                partial_derivatives=spec.partial_derivatives)
         target = out_dir / f"{name}.fmu"
         with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)

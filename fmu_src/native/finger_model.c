@@ -346,3 +346,50 @@ void integrator_step(HeldVoltageIntegrator *it, double x[3], double E, double h)
     x[1] = w;
     x[2] = tau;
 }
+
+/* ---- partial derivatives of the state equations and the outputs ---------------------------
+ * Differentiated by hand from the equations above (docs/model.md, "Partial derivatives"):
+ *   omega1' = (tau - Phi(th, w)) / M(th)
+ *     d/dth = -(dPhi/dth + omega1' * dM/dth) / M,  d/dw = -(dPhi/dw) / M,  d/dtau = 1/M
+ *   tau'    = -a*tau - b*w + c*E
+ *   T       = (tau - Jm*omega1' - Bm*w) / ra   (the tendon tension)
+ * No output depends on E (no direct feedthrough); only tau' does. */
+void finger_jacobian(const ReducedModel *m, const double x[3], FingerJacobian *jac) {
+    double t[5];
+    model_terms(m, x[0], x[1], t);
+    double M = t[0], dM = t[1], Phi = t[2], dPhi_th = t[3], dPhi_w = t[4];
+    double acc = (x[2] - Phi) / M;                      /* rad/s^2, omega1' */
+    double dacc_th = -(dPhi_th + acc * dM) / M;         /* 1/s^2 */
+    double dacc_w = -dPhi_w / M;                        /* 1/s */
+    double dacc_tau = 1.0 / M;                          /* 1/(kg.m^2) */
+    double ra = m->p.ra;
+    int i, j;
+    for (i = 0; i < 3; i++) {
+        jac->dfdu[i] = 0.0;
+        for (j = 0; j < 3; j++) jac->dfdx[i][j] = 0.0;
+    }
+    for (i = 0; i < FINGER_OUTPUTS; i++) {
+        jac->dgdu[i] = 0.0;
+        for (j = 0; j < 3; j++) jac->dgdx[i][j] = 0.0;
+    }
+    /* theta1' = omega1 */
+    jac->dfdx[0][1] = 1.0;
+    /* omega1' */
+    jac->dfdx[1][0] = dacc_th;
+    jac->dfdx[1][1] = dacc_w;
+    jac->dfdx[1][2] = dacc_tau;
+    /* tau_a' (eq. 17) */
+    jac->dfdx[2][1] = -m->b;                            /* N.m/rad */
+    jac->dfdx[2][2] = -m->a;                            /* 1/s */
+    jac->dfdu[2] = m->c;                                /* N.m/(V.s) */
+    /* the outputs */
+    jac->dgdx[0][0] = 1.0;                              /* theta1 */
+    jac->dgdx[1][1] = 1.0;                              /* omega1 */
+    jac->dgdx[2][2] = 1.0;                              /* tau_a */
+    jac->dgdx[3][0] = m->p.r1 / m->p.r2;                /* theta2 = rho*theta1 */
+    jac->dgdx[4][2] = 1.0 / m->p.Kt;                    /* current, A/(N.m) */
+    jac->dgdx[5][0] = -m->Jm * dacc_th / ra;            /* tendon tension, N/rad */
+    jac->dgdx[5][1] = -(m->Jm * dacc_w + m->Bm) / ra;   /* N.s/rad */
+    jac->dgdx[5][2] = (1.0 - m->Jm * dacc_tau) / ra;    /* 1/m */
+    jac->dgdx[6][0] = m->p.r1;                          /* slider_x, m/rad */
+}

@@ -35,6 +35,21 @@ double voltage_for_torque(const ReducedModel *m, double tau, double w);
 /* d tau_a/dt [N.m/s], eq. (17) */
 double torque_rate(const ReducedModel *m, double w, double tau, double E);
 
+/* The plant's outputs in FINGER_OUTPUTS order: theta1, omega1, tau_a, theta2 = rho*theta1,
+ * current = tau_a/Kt, tendon_tension, slider_x = r1*theta1 */
+#define FINGER_OUTPUTS 7
+/* Analytic partial derivatives of the state equations f (eq. 18: theta1', omega1', tau_a')
+ * and of the outputs g, with respect to the state x = (theta1, omega1, tau_a) and the
+ * input u = E; units: those of the row over those of the column */
+typedef struct {
+    double dfdx[3][3]; /* f_i by x_j */
+    double dfdu[3];    /* f_i by E */
+    double dgdx[FINGER_OUTPUTS][3];
+    double dgdu[FINGER_OUTPUTS];
+} FingerJacobian;
+/* The partial derivatives at the state x (derived from the equations, not by differences) */
+void finger_jacobian(const ReducedModel *m, const double x[3], FingerJacobian *jac);
+
 /* ETDRK4 over an interval with the voltage held; max_substep as in Python */
 typedef struct {
     const ReducedModel *model;

@@ -138,3 +138,41 @@ Status model_do_step(ModelInstance *inst, double t, double h) {
     d->slack = T < 0.0;
     return OK;
 }
+
+/* ---- partial derivatives (model.h): finger_jacobian mapped onto the value references ------ */
+
+Status model_jacobian(ModelInstance *inst, double jac[N_VARS][MODEL_N_KNOWNS]) {
+    static const int f_rows[3] = {VR_der_theta1, VR_der_omega1, VR_der_tau_a};
+    static const int g_rows[FINGER_OUTPUTS] = {VR_theta1, VR_omega1, VR_tau_a, VR_theta2,
+                                               VR_current, VR_tendon_tension, VR_slider_x};
+    ModelData *d = &inst->data;
+    ReducedModel m0;
+    double x0[3];
+    const ReducedModel *m = &d->model;
+    const double *x = d->x;
+    FingerJacobian J;
+    if (!d->initialized) { /* initialization mode: at the start state of the parameters */
+        char msg[256];
+        if (invalid_parameter(inst, msg, sizeof msg)) { /* NaN, as the outputs (calculate_values) */
+            for (int i = 0; i < 3; i++)
+                for (int j = 0; j < MODEL_N_KNOWNS; j++) jac[f_rows[i]][j] = NAN;
+            for (int i = 0; i < FINGER_OUTPUTS; i++)
+                for (int j = 0; j < MODEL_N_KNOWNS; j++) jac[g_rows[i]][j] = NAN;
+            log_message(inst, Warning, "%s: the partial derivatives are NaN: %s", inst->name, msg);
+            return Warning;
+        }
+        build(inst, &m0, x0);
+        m = &m0;
+        x = x0;
+    }
+    finger_jacobian(m, x, &J);
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) jac[f_rows[i]][j] = J.dfdx[i][j];
+        jac[f_rows[i]][3] = J.dfdu[i];
+    }
+    for (int i = 0; i < FINGER_OUTPUTS; i++) {
+        for (int j = 0; j < 3; j++) jac[g_rows[i]][j] = J.dgdx[i][j];
+        jac[g_rows[i]][3] = J.dgdu[i];
+    }
+    return OK;
+}

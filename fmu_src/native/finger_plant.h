@@ -12,5 +12,10 @@ typedef struct {
     int initialized; /* x and model are set (after fmi2ExitInitializationMode) */
     int slack;       /* the tendon is slack now (one warning per episode) */
 } ModelData;
+
+/* The plant offers partial derivatives (model_jacobian of model.h), with respect to these
+ * knowns: the continuous states and the input */
+#define MODEL_N_KNOWNS 4
+#define MODEL_KNOWNS {VR_theta1, VR_omega1, VR_tau_a, VR_E}
 INTERNAL_END
 #endif

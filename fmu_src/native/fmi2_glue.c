@@ -237,8 +237,16 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n
                                              n, s);
 }
 
-/* ---- what this FMU does not offer (its capability flags say so) ------------------------------ */
+/* ---- partial derivatives, and what this FMU does not offer (its capability flags say so) ---- */
 
+#ifdef MODEL_N_KNOWNS /* the model offers partial derivatives (glue.c) */
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+                                        const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
+                                        fmi2Real dz[]) {
+    BEGIN(fmi2GetDirectionalDerivative, MASK_fmi2GetDirectionalDerivative);
+    return (fmi2Status)partial_derivatives(inst, "fmi2GetDirectionalDerivative", 0, u, nu, z, nz, dv, dz);
+}
+#else
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real dv[],
                                         fmi2Real dz[]) {
@@ -251,6 +259,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     UNSUPPORTED(fmi2GetDirectionalDerivative, MASK_fmi2GetDirectionalDerivative,
                 "providesDirectionalDerivative is false");
 }
+#endif
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                                        const fmi2Integer o[], const fmi2Real v[]) {
     (void)vr;

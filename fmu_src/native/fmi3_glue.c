@@ -430,6 +430,34 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference depend
     (void)n;
     UNSUPPORTED(fmi3GetVariableDependencies, MASK_fmi3Dependencies, "providesPerElementDependencies is false");
 }
+#ifdef MODEL_N_KNOWNS /* the model offers partial derivatives (glue.c) */
+/* nSeed and nSensitivity as the value references ask (check_n's words) */
+static int check_seed(ModelInstance *inst, const char *function, size_t ns, size_t want_s,
+                      size_t nsens, size_t want_sens) {
+    const char *what = ns != want_s ? "nSeed" : "nSensitivity";
+    size_t n = ns != want_s ? ns : nsens, want = ns != want_s ? want_s : want_sens;
+    if (ns == want_s && nsens == want_sens) return 0;
+    log_message(inst, Error, "%s: %s: %s = %lu, but the value references name %lu scalars: %s must "
+                "be %lu", inst->name, function, what, (unsigned long)n, (unsigned long)want, what,
+                (unsigned long)want);
+    return 1;
+}
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
+                                        const fmi3ValueReference k[], size_t nk, const fmi3Float64 seed[],
+                                        size_t ns, fmi3Float64 sens[], size_t nsens) {
+    BEGIN(fmi3GetDirectionalDerivative, MASK_fmi3GetDerivative);
+    if (check_seed(inst, "fmi3GetDirectionalDerivative", ns, nk, nsens, nu)) return fmi3Error;
+    return (fmi3Status)partial_derivatives(inst, "fmi3GetDirectionalDerivative", 0, u, nu, k, nk, seed,
+                                           sens);
+}
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
+                                    const fmi3ValueReference k[], size_t nk, const fmi3Float64 seed[],
+                                    size_t ns, fmi3Float64 sens[], size_t nsens) {
+    BEGIN(fmi3GetAdjointDerivative, MASK_fmi3GetDerivative);
+    if (check_seed(inst, "fmi3GetAdjointDerivative", ns, nu, nsens, nk)) return fmi3Error;
+    return (fmi3Status)partial_derivatives(inst, "fmi3GetAdjointDerivative", 1, u, nu, k, nk, seed, sens);
+}
+#else
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference u[], size_t nu,
                                         const fmi3ValueReference k[], size_t nk, const fmi3Float64 seed[],
                                         size_t ns, fmi3Float64 sens[], size_t nsens) {
@@ -456,6 +484,7 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference u[]
     (void)nsens;
     UNSUPPORTED(fmi3GetAdjointDerivative, MASK_fmi3GetDerivative, "providesAdjointDerivatives is false");
 }
+#endif
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
                                     const fmi3Int32 orders[], fmi3Float64 v[], size_t nv) {
     (void)vr;

@@ -809,3 +809,109 @@ Status deserialize_fmu_state(ModelInstance *inst, const char *function, const un
                 function, repr_double(snap.time, a), state_name((ModelState)snap.state), nb);
     return OK;
 }
+
+/* ---- partial derivatives (MODEL_N_KNOWNS: the model file offers model_jacobian) ---------- */
+#ifdef MODEL_N_KNOWNS
+
+/* The name of a value reference in messages: the variable's, "time" for FMI 3.0's
+ * independent variable, or NULL for none */
+static const char *vr_name(unsigned vr) {
+    if (vr > 0 && vr < N_VARS) return VARS[vr].name;
+    return vr == N_VARS && GLUE_PREFIX[3] == '3' ? "time" : NULL;
+}
+
+/* 1 when vr is an output or a state derivative */
+static int is_unknown(unsigned vr) {
+    if (vr == 0 || vr >= N_VARS) return 0;
+    if (VARS[vr].causality == 'o') return 1;
+#if N_STATES > 0
+    static const int ders[N_STATES] = DERIVATIVE_VRS;
+    for (int k = 0; k < N_STATES; k++)
+        if ((int)vr == ders[k]) return 1;
+#endif
+    return 0;
+}
+
+/* The column of vr among MODEL_KNOWNS, or -1 when it is no known now */
+static int known_column(const ModelInstance *inst, unsigned vr) {
+    static const int knowns[MODEL_N_KNOWNS] = MODEL_KNOWNS;
+    for (int k = 0; k < MODEL_N_KNOWNS; k++)
+        if ((int)vr == knowns[k])
+            return inst->state == InitializationMode && VARS[vr].causality != 'i' ? -1 : k;
+    return -1;
+}
+
+/* The names of the knowns now, "theta1, omega1, tau_a, E", into buf */
+static const char *known_names(const ModelInstance *inst, char *buf, size_t len) {
+    static const int knowns[MODEL_N_KNOWNS] = MODEL_KNOWNS;
+    size_t used = 0;
+    buf[0] = '\0';
+    for (int k = 0; k < MODEL_N_KNOWNS; k++) {
+        if (known_column(inst, (unsigned)knowns[k]) < 0) continue;
+        int n = snprintf(buf + used, len - used, "%s%s", used ? ", " : "", VARS[knowns[k]].name);
+        if (n < 0 || (size_t)n >= len - used) break;
+        used += (size_t)n;
+    }
+    return buf;
+}
+
+/* 0 when every unknown and known is one; else log the first that is not and return 1 */
+static int check_partials(ModelInstance *inst, const char *function, const unsigned unknowns[],
+                          size_t nu, const unsigned knowns[], size_t nk) {
+    char names[256];
+    for (size_t i = 0; i < nu; i++) {
+        if (is_unknown(unknowns[i])) continue;
+        const char *name = vr_name(unknowns[i]);
+        if (!name)
+            log_message(inst, Error, "%s: " MSG_no_variable " (given as an unknown)", inst->name, function,
+                        unknowns[i]);
+        else
+            log_message(inst, Error, "%s: %s: %s (value reference %u) is no unknown of the partial "
+                        "derivatives: those are the outputs and the state derivatives", inst->name,
+                        function, name, unknowns[i]);
+        return 1;
+    }
+    for (size_t k = 0; k < nk; k++) {
+        if (known_column(inst, knowns[k]) >= 0) continue;
+        const char *name = vr_name(knowns[k]);
+        if (!name)
+            log_message(inst, Error, "%s: " MSG_no_variable " (given as a known)", inst->name, function,
+                        knowns[k]);
+        else
+            log_message(inst, Error, "%s: %s: %s (value reference %u) is no known of the partial "
+                        "derivatives in state %s: those are %s: %s%s", inst->name, function, name,
+                        knowns[k], state_name(inst->state),
+                        inst->state == InitializationMode
+                            ? "the inputs (the states are initial unknowns there)"
+                            : "the continuous states and the inputs",
+                        known_names(inst, names, sizeof names),
+                        knowns[k] < N_VARS && VARS[knowns[k]].causality == 'p'
+                            ? " (derivatives with respect to parameters are not offered)" : "");
+        return 1;
+    }
+    return 0;
+}
+
+Status partial_derivatives(ModelInstance *inst, const char *function, int adjoint,
+                           const unsigned unknowns[], size_t nu, const unsigned knowns[], size_t nk,
+                           const double seed[], double sens[]) {
+    double jac[N_VARS][MODEL_N_KNOWNS];
+    size_t nseed = adjoint ? nu : nk, nsens = adjoint ? nk : nu;
+    if ((nu && !unknowns) || (nk && !knowns) || (nseed && !seed) || (nsens && !sens)) {
+        log_message(inst, Error, "%s: %s: an array argument is NULL", inst->name, function);
+        return Error;
+    }
+    if (check_partials(inst, function, unknowns, nu, knowns, nk)) return Error;
+    Status status = model_jacobian(inst, jac);
+    for (size_t j = 0; j < nsens; j++) sens[j] = 0.0;
+    for (size_t i = 0; i < nu; i++)
+        for (size_t k = 0; k < nk; k++) {
+            double d = jac[unknowns[i]][known_column(inst, knowns[k])];
+            if (adjoint)
+                sens[k] += seed[i] * d;
+            else
+                sens[i] += d * seed[k];
+        }
+    return status;
+}
+#endif

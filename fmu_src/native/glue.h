@@ -92,6 +92,18 @@ Status get_event_indicators(ModelInstance *inst, const char *function, size_t nz
  * diverged), else 0 */
 int completed_integrator_step(ModelInstance *inst);
 
+#ifdef MODEL_N_KNOWNS
+/* ---- partial derivatives (providesDirectionalDerivative(s), providesAdjointDerivatives):
+ * the same in both versions. The unknowns are the outputs and the state derivatives; the
+ * knowns the model's MODEL_KNOWNS (its continuous states and inputs; in initialization mode
+ * only the inputs: the states are initial unknowns there). adjoint 0: sens = J*seed
+ * (nu values); adjoint 1: sens = seed^T*J (nk values). A value reference that is neither
+ * is refused in words naming it. */
+Status partial_derivatives(ModelInstance *inst, const char *function, int adjoint,
+                           const unsigned unknowns[], size_t nu, const unsigned knowns[], size_t nk,
+                           const double seed[], double sens[]);
+#endif
+
 /* ---- FMU state (canGetAndSetFMUstate, canSerializeFMUstate): the same in both versions;
  * a state is void * (fmi2FMUstate, fmi3FMUState), function: the caller's name. Allowed
  * where the glue's masks say; a pointer that is not one of inst's states is refused. */

@@ -113,5 +113,16 @@ void model_get_derivatives(ModelInstance *inst, double dx[]);
 Status model_completed_integrator_step(ModelInstance *inst);
 #endif
 
+#ifdef MODEL_N_KNOWNS
+/* ---- partial derivatives, by a model file whose data header defines MODEL_N_KNOWNS and
+ * MODEL_KNOWNS (the value references of the knowns: its continuous states, then its
+ * inputs); the glue then offers fmi2GetDirectionalDerivative, fmi3GetDirectionalDerivative
+ * and fmi3GetAdjointDerivative ----------------------------------------------------------- */
+/* jac[vr][k] = d(variable vr)/d(known k) at the current state and inputs (in initialization
+ * mode: at the start state), for every output and state derivative vr; other rows are not
+ * written. OK, or Warning (logged, every value NaN) when a parameter is invalid. */
+Status model_jacobian(ModelInstance *inst, double jac[N_VARS][MODEL_N_KNOWNS]);
+#endif
+
 INTERNAL_END
 #endif
