@@ -356,3 +356,39 @@ def test_capability_flags_and_validation(native, native3, native_controller):
     # the controller offers none: the flag is left out (its default, false)
     assert "providesDirectionalDerivative" not in _interface_flags(native_controller)["CoSimulation"]
     assert validate_fmu(str(native)) == [] and validate_fmu(str(native3)) == []
+
+
+# ---- the master's CVode with the Jacobian ------------------------------------------------------
+
+def test_master_cvode_takes_the_jacobian_from_the_plant(native, native_controller, monkeypatch):
+    """The 10 s cubic (law 2) with the Model Exchange plant, CVode with and without the
+    FMU's Jacobian: the same theta1 within the integration's accuracy, fewer derivative calls."""
+    import cosim.master.fmi2 as master_fmi2
+    from cosim.master.model_exchange import JACOBIAN_ENV, RELATIVE_TOLERANCE, ModelExchangeStepper
+    from cosim.studies.scenarios import run_scenario
+
+    made: list[ModelExchangeStepper] = []
+
+    class Recorded(ModelExchangeStepper):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+    monkeypatch.setattr(master_fmi2, "ModelExchangeStepper", Recorded)
+    runs = {}
+    for flag in ("0", "1"):
+        monkeypatch.setenv(JACOBIAN_ENV, flag)
+        made.clear()
+        r = run_scenario(native, native_controller, "cubic", 2, echo=None, interface="me")
+        assert r.result.status == "ok"
+        (stepper,) = made
+        assert stepper.jacobian == (flag == "1")
+        runs[flag] = (np.array(r.result.recorder.column("plant.theta1")), stepper.rhs_calls,
+                      stepper.jacobian_calls)
+    (a, rhs_without, jac_without), (b, rhs_with, jac_with) = runs["0"], runs["1"]
+    # each run is within about 10 RELATIVE_TOLERANCE rad of the exact solution (|theta1| <=
+    # 1.1 rad; test_model_exchange measures 1.1e-9 rad at 1e-10), so they differ by at most
+    # twice that
+    assert np.max(np.abs(a - b)) <= 20 * RELATIVE_TOLERANCE
+    assert jac_without == 0 and jac_with > 0
+    assert rhs_with < rhs_without  # CVode no longer differences the derivatives for J

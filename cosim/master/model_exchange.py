@@ -9,25 +9,69 @@ because a held input jumps there. Absolute tolerances are the relative tolerance
 FMU's nominal state values. Events are not handled: an FMU that asks for one (state
 events, time events, step events) is stopped with a message, so that no result silently
 ignores it.
+
+Where the FMU offers directional derivatives (providesDirectionalDerivative(s)), CVode's
+Newton iteration takes its Jacobian from them, a column per state (fmi*GetDirectionalDerivative
+of the state derivatives by one state), instead of difference quotients of the derivatives:
+fewer right-hand-side calls, the same answer within the tolerance. fmpy's CVodeSolver has no
+Jacobian argument; CVodeSetJacFn is bound with ctypes from the SUNDIALS library fmpy loads.
+JACOBIAN_ENV = "0" in the environment (or jacobian=False) switches it off.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from ctypes import CFUNCTYPE, POINTER, c_double, c_int, c_void_p
+from pathlib import Path
+from xml.etree import ElementTree
 
 from fmpy.fmi1 import FMICallException
 
 # Relative tolerance of the integration between communication points: the Model Exchange
 # plant then stays within 1e-7 rad of the co-simulation plant over the 10 s cubic (tests)
 RELATIVE_TOLERANCE = 1e-10
+JACOBIAN_ENV = "COSIM_ME_JACOBIAN"  # "0": CVode differences the derivatives itself
+
+
+def offers_directional_derivatives(fmu, model_description) -> bool:
+    """The Model Exchange interface's providesDirectionalDerivative (FMI 2.0) or
+    providesDirectionalDerivatives (FMI 3.0: fmpy 0.3.32 does not read this one, so it is
+    read from the unzipped modelDescription.xml)."""
+    me = model_description.modelExchange
+    if me is None:
+        return False
+    if not model_description.fmiVersion.startswith("3"):
+        return bool(me.providesDirectionalDerivative)
+    xml = Path(fmu.unzipDirectory) / "modelDescription.xml"
+    element = ElementTree.parse(xml).getroot().find("ModelExchange")
+    return element is not None and element.get("providesDirectionalDerivatives") in ("true", "1")
+
+
+def _jacobian_binding():
+    """(CVLsJacFn, CVodeSetJacFn, SUNDenseMatrix_Data) from fmpy's SUNDIALS libraries."""
+    from fmpy.sundials.libraries import sundials_cvode, sundials_sunmatrixdense
+    from fmpy.sundials.sundials_nvector import N_Vector
+
+    jac_fn = CFUNCTYPE(c_int, c_double, N_Vector, N_Vector, c_void_p, c_void_p, N_Vector,
+                       N_Vector, N_Vector)
+    set_jac = sundials_cvode.CVodeSetJacFn
+    set_jac.argtypes = [c_void_p, jac_fn]
+    set_jac.restype = c_int
+    data = sundials_sunmatrixdense.SUNDenseMatrix_Data
+    data.argtypes = [c_void_p]
+    data.restype = POINTER(c_double)
+    return jac_fn, set_jac, data
 
 
 class ModelExchangeStepper:
     """fmi2DoStep for a Model Exchange FMU: CVode over [t, t + h] with the inputs held."""
 
     def __init__(self, fmu, model_description, name: str,
-                 relative_tolerance: float | None = None) -> None:
-        """fmu: fmpy's FMU2Model or FMU3Model, instantiated, of model_description."""
+                 relative_tolerance: float | None = None, jacobian: bool | None = None) -> None:
+        """fmu: fmpy's FMU2Model or FMU3Model, instantiated, of model_description.
+        jacobian: CVode's Jacobian from the FMU's directional derivatives; None: where the
+        FMU offers them, unless JACOBIAN_ENV is "0"."""
         self.fmu = fmu
         self.md = model_description
         self.name = name
@@ -39,6 +83,12 @@ class ModelExchangeStepper:
         self._derivatives = fmu.getContinuousStateDerivatives if fmi3 else fmu.getDerivatives
         self.rtol = RELATIVE_TOLERANCE if relative_tolerance is None else relative_tolerance
         self.solver = None
+        if jacobian is None:
+            jacobian = (os.environ.get(JACOBIAN_ENV, "1") != "0"
+                        and offers_directional_derivatives(fmu, model_description))
+        self.jacobian = jacobian
+        self.rhs_calls = 0  # fmi*GetDerivatives calls of the integrator
+        self.jacobian_calls = 0  # Jacobians taken from the directional derivatives
         if model_description.numberOfEventIndicators:
             raise ValueError(f"{name}: the Model Exchange FMU has event indicators, which the "
                              "master does not handle")
@@ -63,10 +113,44 @@ class ModelExchangeStepper:
         self.solver = CVodeSolver(
             nx=self.md.numberOfContinuousStates, nz=0,
             get_x=fmu.getContinuousStates, set_x=fmu.setContinuousStates,
-            get_dx=self._derivatives, get_z=fmu.getEventIndicators,
+            get_dx=self._counted_derivatives, get_z=fmu.getEventIndicators,
             get_nominals=fmu.getNominalsOfContinuousStates, set_time=fmu.setTime,
             input=_HeldInputs(), startTime=t0, relativeTolerance=self.rtol,
             maxNumSteps=100_000)
+        if self.jacobian:
+            self._set_jacobian()
+
+    def _counted_derivatives(self, dx, nx) -> None:
+        self.rhs_calls += 1
+        self._derivatives(dx, nx)
+
+    def _set_jacobian(self) -> None:
+        """CVode's Jacobian from fmi*GetDirectionalDerivative: column j is the state
+        derivatives' derivative by state j, written into the dense SUNMatrix (column-major)."""
+        from fmpy.sundials.nvector_serial import NV_DATA_S
+
+        jac_fn, set_jac, matrix_data = _jacobian_binding()
+        fmu, solver, nx = self.fmu, self.solver, self.md.numberOfContinuousStates
+        ders = [d.variable.valueReference for d in self.md.derivatives]
+        states = [d.variable.derivative.valueReference for d in self.md.derivatives]
+
+        def jac(t, y, fy, matrix, user_data, tmp1, tmp2, tmp3) -> int:
+            try:
+                fmu.setTime(t)
+                fmu.setContinuousStates(NV_DATA_S(y), nx)
+                data = matrix_data(matrix)
+                for j, known in enumerate(states):
+                    column = fmu.getDirectionalDerivative(ders, [known], [1.0])
+                    for i in range(nx):
+                        data[j * nx + i] = column[i]
+            except FMICallException:
+                return -1  # unrecoverable: CVode stops, step() raises
+            self.jacobian_calls += 1
+            return 0
+
+        self._jac = jac_fn(jac)  # kept: CVode holds the pointer
+        if set_jac(solver.cvode_mem, self._jac) != 0:
+            raise RuntimeError(f"{self.name}: CVodeSetJacFn failed")
 
     def stepper(self) -> Callable[[float, float], None]:
         """A call that integrates from t to t + h (the states and time end at t + h)."""
