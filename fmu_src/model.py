@@ -14,7 +14,6 @@ State of the reduced plant: x1 = theta1 [rad], x2 = omega1 [rad/s], x3 = tau_a [
 from __future__ import annotations
 
 import cmath
-import itertools
 import math
 from dataclasses import dataclass, field, fields
 from enum import IntEnum
@@ -231,7 +230,6 @@ class Reference(NamedTuple):
 # than some of the short functions that make them), and the functions called most there
 # (_inertia_and_bias, _terms) give plain tuples, which unpack faster.
 _new = tuple.__new__
-_chain = itertools.chain.from_iterable
 
 
 # --- the finger: two-link Euler-Lagrange terms --------------------------------------------
@@ -347,6 +345,17 @@ class ReducedModel:
         self.a = p.Ra / p.L  # 1/s
         self.b = p.Kt * p.Kb * (p.r1 / p.ra) / p.L  # N.m/rad, back-EMF term of tau'
         self.c = p.Kt / p.L  # N.m/(V.s)
+        # Products of the constants above, in the order the terms below multiply them
+        # (each term then makes the same roundings with one multiplication fewer)
+        self.rho1 = 1.0 + rho  # -, (theta1 + theta2)/theta1
+        self.Cw0 = -0.5 * rho * self.A1  # kg.m^2, C'w = Cw0*sin(rho*th)*w^2
+        self.dM0 = -rho * self.A1  # kg.m^2/rad, dM'/dth = dM0*sin(rho*th)
+        self.ddM0 = -rho * rho * self.A1  # kg.m^2/rad^2, d2M'/dth2 = ddM0*cos(rho*th)
+        self.dgb = self.rho1 * self.gb  # N.m, cos((1 + rho)*th) part of -dG'/dth
+        # The last _terms and the float objects it was made from: the controller asks for
+        # the terms of one state twice (its law, its predictions' linear part); identity,
+        # not equality, so that a cached result is only ever the one of the very same bits
+        self._terms_of: tuple = (None, None, None)
 
     def inertia_and_bias(self, th: float, w: float) -> InertiaAndBias:
         """(M'', Phi) at (theta1, omega1): the reduced equation M'' th'' + Phi = tau_a."""
@@ -357,8 +366,8 @@ class ReducedModel:
         n = self.n
         rho = self.rho
         Mp = self.A0 + self.A1 * math.cos(rho * th)  # kg.m^2, M'
-        Cw = -0.5 * rho * self.A1 * math.sin(rho * th) * w * w  # N.m, C'(th, w)*w
-        Gp = self.ga * math.cos(th) + self.gb * math.cos((1.0 + rho) * th)  # N.m, G'
+        Cw = self.Cw0 * math.sin(rho * th) * w * w  # N.m, C'(th, w)*w
+        Gp = self.ga * math.cos(th) + self.gb * math.cos(self.rho1 * th)  # N.m, G'
         Kp = self.ks * th  # N.m, K'
         M = n * Mp + self.Jm  # kg.m^2, M''
         Phi = n * (Cw + Gp + Kp) + self.Bm * w  # N.m, C''w + G'' + K''
@@ -371,16 +380,21 @@ class ReducedModel:
     def _terms(self, th: float, w: float) -> tuple[float, float, float, float, float]:
         """terms as a plain tuple, in the order of Terms, for the stepping path (a plain
         tuple unpacks faster than a named one)."""
+        last_th, last_w, last = self._terms_of
+        if th is last_th and w is last_w:
+            return last
         M, Phi = self._inertia_and_bias(th, w)
         n = self.n
         rho = self.rho
-        dMp = -rho * self.A1 * math.sin(rho * th)  # kg.m^2/rad, dM'/dth
-        ddMp = -rho * rho * self.A1 * math.cos(rho * th)  # kg.m^2/rad^2
+        dMp = self.dM0 * math.sin(rho * th)  # kg.m^2/rad, dM'/dth
+        ddMp = self.ddM0 * math.cos(rho * th)  # kg.m^2/rad^2
         dGp = (-self.ga * math.sin(th)
-               - (1.0 + rho) * self.gb * math.sin((1.0 + rho) * th))  # N.m/rad, dG'/dth
+               - self.dgb * math.sin(self.rho1 * th))  # N.m/rad, dG'/dth
         dPhi_dth = n * (0.5 * ddMp * w * w + dGp + self.ks)  # N.m/rad
         dPhi_dw = n * dMp * w + self.Bm  # N.m.s/rad
-        return M, n * dMp, Phi, dPhi_dth, dPhi_dw
+        terms = (M, n * dMp, Phi, dPhi_dth, dPhi_dw)
+        self._terms_of = (th, w, terms)
+        return terms
 
     def acceleration(self, th: float, w: float, tau: float) -> float:
         """theta1'' [rad/s^2] from M'' th'' + Phi = tau_a."""
@@ -542,17 +556,18 @@ def _matrix_functions(J11: float, J12: float, J21: float, J22: float, h: float) 
     d = l1 - l2
     exp = math.exp if real else cmath.exp
     pairs = zip(_etd_weights(h * l1, h, exp), _etd_weights(h * l2, h, exp))
-    out = []
+    out: list[float] = []
+    add = out.extend  # the four entries of each function, flat, in EtdWeights' order
     if real:
         for f1, f2 in pairs:
             alpha = (f1 - f2) / d
             beta = (f2 * l1 - f1 * l2) / d
-            out.append((alpha * J11 + beta, alpha * J12, alpha * J21, alpha * J22 + beta))
-        return _new(EtdWeights, _chain(out))
+            add((alpha * J11 + beta, alpha * J12, alpha * J21, alpha * J22 + beta))
+        return _new(EtdWeights, out)
     for f1, f2 in pairs:
         alpha = (f1 - f2) / d
         beta = (f2 * l1 - f1 * l2) / d
-        out.append(
+        add(
             (
                 (alpha * J11 + beta).real,
                 (alpha * J12).real,
@@ -560,7 +575,7 @@ def _matrix_functions(J11: float, J12: float, J21: float, J22: float, h: float) 
                 (alpha * J22 + beta).real,
             )
         )
-    return _new(EtdWeights, _chain(out))
+    return _new(EtdWeights, out)
 
 
 class LinearPart(NamedTuple):
@@ -599,10 +614,16 @@ class HeldVoltageIntegrator:
         # The linear part of the last step's start (law 2 predicts several voltages from one)
         self._last_start: tuple | None = None
         self._last_linear: LinearPart | None = None
+        self._substeps_of = (math.nan, 0)  # the last h [s] and its substeps
 
     def substeps(self, h: float) -> int:
         """Number of inner steps for an interval of h seconds."""
-        return max(1, math.ceil(h / self.max_substep - 1e-9))
+        last_h, nsub = self._substeps_of
+        if h == last_h:  # the same positive h (a NaN never equals)
+            return nsub
+        nsub = max(1, math.ceil(h / self.max_substep - 1e-9))
+        self._substeps_of = (h, nsub)
+        return nsub
 
     def _linear_part(self, x: tuple, h: float) -> LinearPart:
         """Substeps, substep length, J11, J12, the matrix functions, M'' and Phi for a step
@@ -702,16 +723,16 @@ def reference(settings: ReferenceSettings, t: float, external: Reference) -> Ref
     """Desired theta1 and derivatives at time t: external inputs, a step, or the cubic."""
     if settings.kind == REFERENCE_STEP:
         on = t >= settings.step_time - 1e-12 * max(1.0, abs(settings.step_time))
-        return Reference(settings.step_amplitude if on else 0.0, 0.0, 0.0, 0.0)
+        return _new(Reference, (settings.step_amplitude if on else 0.0, 0.0, 0.0, 0.0))
     if settings.kind == REFERENCE_CUBIC:
         a2 = settings.cubic_a2  # rad/s^2
         a3 = settings.cubic_a3  # rad/s^3
-        return Reference(
+        return _new(Reference, (
             a2 * t * t + a3 * t * t * t,
             2.0 * a2 * t + 3.0 * a3 * t * t,
             2.0 * a2 + 6.0 * a3 * t,
             6.0 * a3,
-        )
+        ))
     return external
 
 
@@ -764,7 +785,7 @@ def backstepping_terms(
     ds = dde + lam * de  # rad/s^2
     dv = ref.dddtheta - lam * dde - k1 * ds  # rad/s^3
     dx3d = dM * w * v + M * dv + dPhi_dth * w + dPhi_dw * dw  # N.m/s
-    return BacksteppingTerms(e, s, x3d, tau - x3d, dx3d)
+    return _new(BacksteppingTerms, (e, s, x3d, tau - x3d, dx3d))
 
 
 def paper_law(model: ReducedModel, gains: ControllerGains, bt: BacksteppingTerms, x: tuple) -> float:

@@ -49,6 +49,7 @@ from .pythonfmu_fixes import ALWAYS_SENT, drop_repeated_resources_path, raise_in
 
 _NO_REFERENCE = model.Reference(0.0, 0.0, 0.0, 0.0)  # stands in when the reference is internal
 _CAST = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+_LAWS = {int(code): code for code in model.Law}  # what model.code_of gives for a known code
 
 
 def _attr(name: str) -> str:
@@ -232,6 +233,7 @@ class ContractLogic:
         self._set: dict[str, dict[int, object]] = {t: {} for t in _CAST}  # type -> vr -> setter
         self._var_of: dict[int, Var] = {}
         self._set_states: dict[int, frozenset[str]] = {}  # vr -> states Set* may change it
+        self._allowed = self.fmi.allowed  # function (no prefix) -> the states it may be called in
         for v in self.variables:
             attr = _attr(v.name)
             if v.start is not None:
@@ -247,8 +249,10 @@ class ContractLogic:
             if v.causality != "output":
                 self._set[v.type][var.value_reference] = var.setter
             self._set_states[var.value_reference] = frozenset(allowed_set_states(v))
+        # (attribute, name, unit, bound, whether the bound asks only for a finite value)
         self._input_bounds = tuple(
-            (_attr(v.name), v.name, f" {v.unit}" if v.unit else "", v.bound)
+            (_attr(v.name), v.name, f" {v.unit}" if v.unit else "", v.bound,
+             v.bound == model.FINITE)
             for v in self.variables if v.causality == "input" and v.bound is not None)
 
     def make_variable(self, v: Var, getter, setter):
@@ -344,7 +348,7 @@ class ContractLogic:
         """Check what the bounds cannot (ValueError) and build the model; subclasses."""
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self.fmi_state not in self.fmi.allowed["DoStep"]:
+        if self.fmi_state not in self._allowed["DoStep"]:
             # pythonfmu's least severe non-OK answer for a step is Discard
             self.error(f"{self.instance_name}: {self.not_allowed('DoStep')}")
             return False
@@ -378,8 +382,10 @@ class ContractLogic:
 
     def check_inputs(self, current_time: float) -> bool:
         """Reject a step whose inputs break their bounds, naming the input and value."""
-        for attr, name, unit, bound in self._input_bounds:
+        for attr, name, unit, bound, finite_only in self._input_bounds:
             value = getattr(self, attr)
+            if finite_only and math.isfinite(value):
+                continue  # FINITE's violation, without the call
             if bound.violation(value) is not None:
                 self.error(f"{self.instance_name}: " + MESSAGES["bad_input"].format(
                     name=name, value=value, unit=unit, t=current_time))
@@ -402,9 +408,20 @@ class ContractLogic:
                                                     what="an output"))
 
     def _getter_values(self, kind: str, vrs: list[int]) -> list:
+        if self.fmi_state not in self._allowed["Get"]:
+            self.reject(not_allowed(f"{self.fmi.prefix}Get{self.fmi.types[kind]}",
+                                    self.fmi.states[self.fmi_state]))
+        if kind == "Real":  # the usual call: outputs only, all from one computation
+            out_names = self._real_out
+            names = [out_names.get(vr) for vr in vrs]
+            if None not in names:
+                outputs = self.outputs() if names else {}
+                return [outputs[name] for name in names]
+        return self._any_values(kind, vrs)
+
+    def _any_values(self, kind: str, vrs: list[int]) -> list:
+        """_getter_values of any variables, state checked: one by one."""
         function = f"{self.fmi.prefix}Get{self.fmi.types[kind]}"
-        if self.fmi_state not in self.fmi.allowed["Get"]:
-            self.reject(not_allowed(function, self.fmi.states[self.fmi_state]))
         getters = self._get[kind]
         out_names = self._real_out if kind == "Real" else {}
         values = []
@@ -424,23 +441,27 @@ class ContractLogic:
 
     def _set_values(self, kind: str, vrs: list[int], values: list) -> None:
         function = f"{self.fmi.prefix}Set{self.fmi.types[kind]}"
-        if self.fmi_state not in self.fmi.allowed["Set"]:
-            self.reject(not_allowed(function, self.fmi.states[self.fmi_state]))
+        fmi_state = self.fmi_state
+        if fmi_state not in self._allowed["Set"]:
+            self.reject(not_allowed(function, self.fmi.states[fmi_state]))
         setters = self._set[kind]
+        set_states = self._set_states
+        stepping = fmi_state == STEP_COMPLETE
         checked = []
         for vr, value in zip(vrs, values):
             set_value = setters.get(vr)
             if set_value is None:
                 self._no_variable(function, kind, vr)
-            v = self._var_of[vr]
-            if self.fmi_state not in self._set_states[vr]:
-                state = self.fmi.states[self.fmi_state]
-                if v.causality == "parameter" and self.fmi_state == STEP_COMPLETE:  # a fixed one
+            if fmi_state not in set_states[vr]:
+                v = self._var_of[vr]
+                state = self.fmi.states[fmi_state]
+                if v.causality == "parameter" and stepping:  # a fixed one
                     self.reject(MESSAGES["fixed_parameter"].format(
                         function=function, name=v.name, state=state, prefix=self.fmi.prefix))
                 self.reject(MESSAGES["not_settable_now"].format(function=function, name=v.name,
                                                                 state=state))
-            if v.causality == "parameter" and self.fmi_state == STEP_COMPLETE:
+            if stepping and self._var_of[vr].causality == "parameter":
+                v = self._var_of[vr]
                 problem = validity(v, value)  # a tunable parameter is checked as it is set
                 if problem is not None:
                     self.reject(MESSAGES["set_parameter"].format(function=function, name=v.name,
@@ -785,7 +806,7 @@ class ControllerLogic(ContractLogic):
         ref = model.reference(refset, self.time, external)
         bt = model.backstepping_terms(m, gains, x, ref)
         try:
-            code = model.code_of(model.Law, "law", self.law)
+            code = _LAWS.get(self.law) or model.code_of(model.Law, "law", self.law)
             demand = model.demanded_voltage(code, m, gains, law, x, bt, refset, self.time, ref)
         except (ValueError, ArithmeticError):  # a math function out of its range
             demand = math.nan

@@ -79,7 +79,7 @@ class _Contract3Slave(ContractLogic, Fmi3Slave):
     # --- what pythonfmu3 calls ----------------------------------------------------------------
 
     def do_step(self, current_time: float, step_size: float) -> Fmi3StepResult:
-        if self.fmi_state not in self.fmi.allowed["DoStep"]:
+        if self.fmi_state not in self._allowed["DoStep"]:
             # FMI 3.0 answers a call where it is not allowed with fmi3Error, state unchanged
             self.error(f"{self.instance_name}: {self.not_allowed('DoStep')}")
             return Fmi3StepResult(status=Fmi3Status.error)
