@@ -16,7 +16,10 @@ first of these it offers:
   Markov parameters Gamma, Phi Gamma, Phi^2 Gamma, Phi^3 Gamma of the discrete step map,
   so Phi = [Phi Gamma, Phi^2 Gamma, Phi^3 Gamma] [Gamma, Phi Gamma, Phi^2 Gamma]^-1 (the
   discrete map over dt, with the FMU's own integrator), and A = logm(Phi)/dt,
-  B = (int_0^dt e^(As) ds)^-1 Gamma.
+  B = (int_0^dt e^(As) ds)^-1 Gamma. At an equilibrium this is the FMU's Jacobian to about
+  1e-6 of a column; at a point that moves (--at on a scenario), the Jacobian changes over
+  the four steps and the Markov matrix's conditioning amplifies that (1e-3 of a column on
+  the cubic at 2 s with dt = 1 ms): a Model Exchange plant is exact there.
 
 The sampled loop at a communication step h: the plant over one step with E held (zero-order
 hold: Phi = expm(A h), Gamma = int_0^h e^(As) ds B), the controller as the gain K of its
@@ -146,9 +149,11 @@ class PlantFmu(FmuValues):
 
     @property
     def directional(self) -> bool:
-        """Whether the modelDescription offers directional derivatives for this interface."""
-        spec = self.slave.md.modelExchange if self.me else self.slave.md.coSimulation
-        return bool(getattr(spec, "providesDirectionalDerivative", False))
+        """Whether the modelDescription offers directional derivatives for this interface:
+        providesDirectionalDerivative (FMI 2.0) or providesDirectionalDerivatives (FMI 3.0,
+        read from the XML: fmpy 0.3 reads only the FMI 2.0 spelling)."""
+        return declares_directional(self.slave.filename, self.me, self.fmi3)
+
 
     def initialize(self) -> None:
         """Setup, initialization mode and out of it; Model Exchange: continuous time."""
@@ -198,6 +203,19 @@ class PlantFmu(FmuValues):
         fmu = self.slave.fmu
         (fmu.setFMUState if self.fmi3 else fmu.setFMUstate)(saved[0])
         self.t = saved[1]
+
+
+def declares_directional(filename: str | Path, me: bool, fmi3: bool) -> bool:
+    """Whether the FMU's modelDescription.xml sets its interface's directional-derivative
+    attribute to true."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    with zipfile.ZipFile(filename) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    spec = root.find("ModelExchange" if me else "CoSimulation")
+    word = "providesDirectionalDerivatives" if fmi3 else "providesDirectionalDerivative"
+    return spec is not None and spec.get(word, "false") == "true"
 
 
 def _real_pointer():

@@ -1,0 +1,269 @@
+"""`cosim linearize` and cosim.studies.linear: the plant's A and B against central differences
+of fmu_src.model's reduced right-hand side in plain Python and against the entries the
+equations give in closed form; the eigenvalues against what the model gives analytically
+(the electrical mode near -Ra/L, law 1's continuous (s, eta) pair, law 2's designed decay
+rates); the command's output for the default plant and for a plant given by path; law 1's
+stability boundary in h confirmed by co-simulation on both sides of it."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from cosim.cli import main
+from cosim.studies import linear
+from fmu_src import model
+
+PARAMS = model.FingerParameters()
+GAINS = model.ControllerGains()
+REDUCED = model.ReducedModel(PARAMS)
+TAU0 = REDUCED.equilibrium_torque(0.0)  # N.m, holds the finger at rest at theta1 = 0
+E0 = REDUCED.voltage_for_torque(TAU0, 0.0)  # V
+G = 1.0 / REDUCED.inertia_and_bias(0.0, 0.0).M  # 1/(kg.m^2), the paper's g = 1/M''
+
+
+def model_jacobian(x: tuple[float, float, float], E: float) -> tuple[np.ndarray, np.ndarray]:
+    """A and B of ReducedModel.rhs by central differences in plain Python, steps 1e-6
+    (truncation ~ f''' dx^2 ~ 1e-10 relative, rounding ~ 1e-16 |f| / 1e-6 ~ 1e-9)."""
+    def f(z):
+        return np.array(REDUCED.rhs(tuple(z[:3]), z[3]))
+
+    z0 = np.array([*x, E])
+    cols = []
+    for i in range(4):
+        dz = np.zeros(4)
+        dz[i] = 1e-6 * max(abs(z0[i]), 1.0)
+        cols.append((f(z0 + dz) - f(z0 - dz)) / (2.0 * dz[i]))
+    J = np.array(cols).T
+    return J[:, :3], J[:, 3]
+
+
+def column_error(A: np.ndarray, reference: np.ndarray) -> float:
+    """The largest error of a column relative to that column's size (the entries that are
+    zero in the model are held to their column's scale, not to zero)."""
+    return float(max(np.linalg.norm(A[:, j] - reference[:, j]) / np.linalg.norm(reference[:, j])
+                     for j in range(reference.shape[1])))
+
+
+def linearized(path, method: str = "auto", voltage: float | None = E0):
+    with linear.plant_fmu(path, method) as plant:
+        point = linear.equilibrium(plant, linear.holding_voltage(plant) if voltage is None
+                                   else voltage)
+        return linear.linearize(plant, point, method)
+
+
+def test_the_step_map_of_the_pythonfmu_plant_gives_the_models_A_and_B(fmus):
+    lin = linearized(fmus["plant"])
+    assert lin.method.startswith("step map of the co-simulation FMU")
+    assert lin.states == ("theta1", "omega1", "tau_a")
+    A, B = model_jacobian(tuple(lin.point.x), E0)
+    # The step map is the FMU's ETDRK4 over 1 ms, whose theta1 coupling (gravity, spring)
+    # goes through its stages, not its exact linear part: measured 2e-7 of a column's
+    # size; 1e-5 leaves room for the conditioning of the Markov matrix (cond ~ 1e5).
+    assert column_error(lin.A, A) < 1e-5
+    assert abs(lin.B[2] - B[2]) < 1e-5 * B[2]
+    assert np.all(np.abs(lin.B[:2]) < 1e-4)  # B has only the tau_a entry Kt/L = 50
+    # the equilibrium it settled to: theta1 = 0 with the exact holding voltage E0
+    assert abs(lin.point.x[0]) < 1e-7 and abs(lin.point.x[2] - TAU0) < 1e-9
+
+
+def test_the_held_voltage_at_the_start_is_the_one_that_holds_the_finger(fmus):
+    with linear.plant_fmu(fmus["plant"]) as plant:
+        E = linear.holding_voltage(plant)
+    # (Ra/Kt) tau_eq(0) = 80 * 0.055917; the one-step estimate of a co-simulation FMU is
+    # good to the ETDRK4 step's departure from affine in E: measured 1.7e-8 relative
+    assert E == pytest.approx(E0, rel=1e-6)
+
+
+@pytest.mark.slow  # compiles the native FMUs
+@pytest.mark.parametrize("name", ["FingerPlantNative", "FingerPlantNative3"])
+def test_the_model_exchange_plant_gives_the_models_A_and_B(natives, name):
+    lin = linearized(natives[name])
+    assert lin.method.startswith(("directional derivatives", "central differences"))
+    A, B = model_jacobian(tuple(lin.point.x), E0)
+    # both sides central differences of the same equations (or exact derivatives on one
+    # side): each below 1e-9 relative (model_jacobian), so 1e-7 of a column
+    assert column_error(lin.A, A) < 1e-7
+    assert lin.B == pytest.approx(B, rel=1e-7, abs=1e-9)
+    # and the closed-form entries of eq. (18): 1/M'', -Ra/L, -Kt Kb (r1/ra)/L, Kt/L
+    assert lin.A[1, 2] == pytest.approx(G, rel=1e-7)
+    assert lin.A[2, 2] == pytest.approx(-PARAMS.Ra / PARAMS.L, rel=1e-7)
+    assert lin.A[2, 1] == pytest.approx(-REDUCED.b, rel=1e-7)
+    assert lin.B[2] == pytest.approx(PARAMS.Kt / PARAMS.L, rel=1e-7)
+
+
+@pytest.mark.slow  # compiles the native FMUs
+@pytest.mark.parametrize("name", ["FingerPlantNative", "FingerPlantNative3"])
+def test_directional_derivatives_agree_with_differences(natives, name):
+    path = natives[name]
+    if not linear.declares_directional(path, me=True, fmi3=name.endswith("3")):
+        pytest.skip(f"{name} does not declare directional derivatives")
+    exact = linearized(path, "directional")
+    diff = linearized(path, "differences")
+    assert exact.method.startswith("directional derivatives")
+    assert column_error(exact.A, diff.A) < 1e-7  # differences: 1e-9 relative, as above
+    assert exact.B == pytest.approx(diff.B, rel=1e-7, abs=1e-9)
+
+
+def test_the_plant_eigenvalues_are_the_models(fmus):
+    lam = linearized(fmus["plant"]).eigenvalues()
+    a = PARAMS.Ra / PARAMS.L  # 1/s
+    # the electrical mode: -a shifted by the back-EMF coupling b*g/(a - dPhi/dw/M''), to
+    # first order in b*g/a^2 = 1e-4 (the next term ~ (b g)^2 / a^3 = 5e-5 1/s)
+    damping = REDUCED.terms(0.0, 0.0).dPhi_dw * G  # 1/s
+    fast = -a + REDUCED.b * G / (a - damping)
+    assert lam[-1].real == pytest.approx(fast, abs=0.01)
+    # the two mechanical ones: the roots of the 2x2 reduced (theta1, omega1) block with the
+    # torque following quasi-statically (tau = -(b/a) omega1): s^2 + (damping + g b/a) s
+    # + dPhi/dth g = 0, to the same first order in 1/a
+    stiffness = REDUCED.terms(0.0, 0.0).dPhi_dth * G  # 1/s^2
+    slow = np.sort(np.roots([1.0, damping + G * REDUCED.b / a, stiffness]).real)[::-1]
+    assert lam[:2].real == pytest.approx(slow, rel=2e-3)
+
+
+def gain(path, point, law: int, h: float = 0.01) -> linear.ControllerGain:
+    return linear.controller_gain(path, point, law, h)
+
+
+def test_law_1_closes_the_papers_s_eta_loop_in_continuous_time(fmus):
+    lin = linearized(fmus["plant"])
+    K = gain(fmus["controller"], lin.point, 1)
+    A = lin.A + np.outer(lin.B, K.K @ lin.C[:3])
+    lam = np.sort_complex(np.linalg.eigvals(A))
+    # eq. (24), (27): e' = s - lambda e gives -lambda; (s, eta) the pair
+    # -(k1 + k2)/2 +- j sqrt(g^2 - ((k2 - k1)/2)^2), g = 1/M''(0)
+    pair = complex(-(GAINS.k1 + GAINS.k2) / 2, math.sqrt(G**2 - ((GAINS.k2 - GAINS.k1) / 2) ** 2))
+    expected = np.sort_complex(np.array([-GAINS.lam, pair, pair.conjugate()]))
+    # the step map's A to 1e-5 of a column (above) and the controller's differences
+    # (1e-9): the pair's 1470 1/s within 1e-5 * 4000 = 0.04 1/s
+    assert np.abs(lam - expected).max() < 0.05
+    assert abs(pair) / (2 * math.pi) == pytest.approx(234.1, abs=0.1)  # Hz, the 234 Hz mode
+
+
+def test_sampled_law_1_diverges_at_0_01_s_and_law_2_decays_as_designed(fmus):
+    lin = linearized(fmus["plant"])
+    h = 0.01
+    z1 = linear.loop_eigenvalues(lin, gain(fmus["controller"], lin.point, 1, h), h)
+    z2 = linear.loop_eigenvalues(lin, gain(fmus["controller"], lin.point, 2, h), h)
+    assert abs(z1[0]) > 2.0  # 2.37 per step (docs/model.md)
+    assert abs(z2[0]) < 1.0
+    # law 2's design: s(t + Ts) = exp(-k1 Ts) s(t) and e' = s - lambda e: the loop has
+    # exp(-k1 h) and exp(-lambda h) (its secant step misses by 1e-10 rad/s: 1e-6 here)
+    for rate in (GAINS.k1, GAINS.lam):
+        assert np.min(np.abs(z2 - math.exp(-rate * h))) < 1e-5
+
+
+def test_at_a_small_step_law_1s_sampled_loop_is_its_continuous_one(fmus):
+    lin = linearized(fmus["plant"])
+    h = 1e-7
+    z = linear.loop_eigenvalues(lin, gain(fmus["controller"], lin.point, 1, h), h)
+    lam = np.array([linear.as_continuous(v, h) for v in z])
+    pair = complex(-(GAINS.k1 + GAINS.k2) / 2, math.sqrt(G**2 - ((GAINS.k2 - GAINS.k1) / 2) ** 2))
+    # the hold's lag: z = exp(lambda h) (1 + O(h |lambda|^2 / |Re lambda|)) = 0.6 % of the
+    # real part at 1e-7 s; the imaginary part to 1e-4
+    top = lam[np.argmax(lam.imag)]
+    assert top.imag == pytest.approx(pair.imag, rel=1e-4)
+    assert top.real == pytest.approx(pair.real, rel=0.02)
+
+
+def test_law_1_becomes_stable_below_a_step_of_about_72_us(fmus):
+    lin = linearized(fmus["plant"])
+    K = gain(fmus["controller"], lin.point, 1)
+    changes = linear.stability_changes(lin, K, 1e-6, 0.02)
+    h_star, stable_above = changes[0]
+    assert not stable_above
+    # below the forward-Euler bound 2|Re|/|lambda|^2 = 3.1e-5 s a held step is as good as
+    # the continuous loop; above 1e-4 s (docs/model.md) it is not; bisected: 7.21e-5 s
+    assert 3e-5 < h_star < 1e-4
+    assert linear.spectral_radius(lin, K, h_star * (1 - 1e-6)) < 1.0
+    assert linear.spectral_radius(lin, K, h_star * (1 + 1e-6)) > 1.0
+
+
+def run_command(args: list[str], capsys) -> tuple[int, str]:
+    status = main(["linearize", *args])
+    return status, capsys.readouterr().out
+
+
+def test_the_command_on_the_default_plant(fmus, tmp_path, capsys):
+    status, out = run_command(["--build-dir", str(fmus["dir"]), "--out", str(tmp_path)], capsys)
+    assert status == 0
+    assert "method: step map of the co-simulation FMU" in out
+    assert "operating point: equilibrium at E = 4.47336 V" in out
+    assert "law 1 becomes stable below h = 7.21" in out
+    assert "law 2: K = " in out and "stable" in out
+    data = json.loads((tmp_path / "linear.json").read_text())
+    assert data["law1"]["spectral_radius"] == pytest.approx(2.370, abs=1e-3)
+    assert data["law2"]["spectral_radius"] < 1.0
+    assert (tmp_path / "linear_bode.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow  # compiles the native FMUs
+def test_the_command_on_a_plant_given_by_path(natives, fmus, tmp_path, capsys):
+    status, out = run_command(["--plant", str(natives["FingerPlantNative3"]),
+                               "--controller", str(fmus["controller"]),
+                               "--voltage", "5", "--out", str(tmp_path)], capsys)
+    assert status == 0
+    assert "FingerPlantNative3.fmu" in out
+    assert "method: directional derivatives of the Model Exchange FMU (fmi3GetDirectional" in out
+    # the equilibrium at 5 V: G''(theta) + K''(theta) = (Kt/Ra) 5 V, solved here apart
+    from scipy.optimize import brentq
+
+    theta = brentq(lambda th: REDUCED.equilibrium_torque(th) - PARAMS.Kt / PARAMS.Ra * 5.0,
+                   -1.0, 1.0, xtol=1e-15)
+    data = json.loads((tmp_path / "linear.json").read_text())
+    assert data["point"]["x"][0] == pytest.approx(theta, abs=1e-12)
+    A, _ = model_jacobian(tuple(data["point"]["x"]), 5.0)
+    assert column_error(np.array(data["A"]), A) < 1e-7
+
+
+def test_the_command_at_a_time_on_the_cubic(fmus, tmp_path, capsys):
+    status, out = run_command(["--build-dir", str(fmus["dir"]), "--at", "2", "--scenario",
+                               "cubic", "--out", str(tmp_path)], capsys)
+    assert status == 0
+    assert "operating point: cubic, law 2, co-simulated at 0.01 s to t = 2 s" in out
+    data = json.loads((tmp_path / "linear.json").read_text())
+    ref = model.reference(model.ReferenceSettings(kind=model.REFERENCE_CUBIC), 2.0,
+                          model.Reference(0.0, 0.0, 0.0, 0.0))
+    # law 2 tracks the cubic within 0.002 deg (docs/model.md)
+    assert data["point"]["x"][0] == pytest.approx(ref.theta, abs=math.radians(0.002))
+    A, _ = model_jacobian(tuple(data["point"]["x"]), data["point"]["E"])
+    # The step map at a point that moves: its Markov parameters come from four steps of
+    # 1 ms along the trajectory, whose Jacobian changes on the way; the Markov matrix's
+    # conditioning amplifies that to 1.1e-3 of a column here (measured; 0.02 with 0.3 ms
+    # steps, 8e-4 with 3 ms). The Model Exchange plant at the same point: 1e-9.
+    assert column_error(np.array(data["A"]), A) < 3e-3
+
+
+def test_voltage_and_at_together_are_refused(fmus, tmp_path, capsys):
+    assert main(["linearize", "--build-dir", str(fmus["dir"]), "--voltage", "4", "--at", "1",
+                 "--out", str(tmp_path)]) == 2
+    assert "--voltage and --at" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # compiles the native FMUs; two runs of 20 000 steps
+def test_co_simulation_confirms_law_1s_stability_boundary(natives):
+    from cosim.api import simulate
+
+    plant, controller = natives["FingerPlantNative"], natives["BacksteppingControllerNative"]
+    lin = linearized(plant)
+    K = gain(controller, lin.point, 1)
+    h_star = linear.stability_changes(lin, K, 1e-6, 0.02)[0][0]
+    steps = 20_000
+    for factor, grows in ((0.9, False), (1.1, True)):
+        h = factor * h_star
+        rho = linear.spectral_radius(lin, K, h)
+        r = simulate("step", plant, controller, law=1, step_size=h, stop_time=steps * h,
+                     set={"step_amplitude": 1e-3}, e_max=1e9, record=["controller.eta"])
+        assert r.status == "ok"
+        eta = np.abs(r.data["controller.eta"])
+        tenth = len(eta) // 10
+        middle, end = eta[len(eta) // 2:][:tenth].max(), eta[-tenth:].max()
+        # eta's envelope over the second half, against rho^(steps/2): the same sign of
+        # growth, and its rate per step within a factor of 2 (the windows' maxima sample
+        # the envelope of a mode mixed with the slower ones)
+        rate = math.log(end / middle) / (len(eta) - len(eta) // 2 - tenth)
+        assert (end > middle) == grows
+        assert 0.5 < rate / math.log(rho) < 2.0
