@@ -122,7 +122,7 @@ def plot_bode(lin: linear.PlantLinearization, path: Path, output: str = "theta1"
         if lam.imag >= 0:
             for ax in axes:
                 ax.axvline(abs(lam) / (2 * math.pi), color="grey", lw=0.8, ls="--")
-    axes[0].set_ylabel("magnitude [dB rad/V]")
+    axes[0].set_ylabel("magnitude [dB re 1 rad/V]")
     axes[1].set_ylabel("phase [deg]")
     axes[1].set_xlabel("frequency [Hz] (dashed: |eigenvalues| / 2 pi)")
     for ax in axes:
