@@ -249,6 +249,11 @@ class Slave:
         self.failed = status > fmi2Discard
         raise FMICallException(function=name, status=status)
 
+    def fail(self, name: str, status: int) -> NoReturn:
+        """What the stepping loop's call `name` does when it returns `status` above a warning
+        (also when cosim.master.compiled's C loop made the call)."""
+        self._fail(name, status)
+
     def after_initialization(self, t0: float) -> None:
         """What follows fmi2ExitInitializationMode: for Model Exchange, the event iteration,
         continuous-time mode and the master's integrator."""

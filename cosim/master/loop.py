@@ -38,6 +38,7 @@ from .checkpoint import (
     run_identity,
     write_checkpoint,
 )
+from .compiled import ChunkRunner, loop_choice, loop_library
 from .connections import Connection, evaluation_order
 from .fmi2 import Slave, claim_fmi2_logger
 from .interrupt import INTERRUPTED
@@ -58,6 +59,7 @@ class RunResult:
     wall_time: float = 0.0  # s
     steps: int = 0
     order: list[Connection] = field(default_factory=list)
+    loop: str = "python"  # the stepping loop that ran: "python" or "compiled" (in C)
 
 
 class Master:
@@ -71,7 +73,12 @@ class Master:
         start_time: float = 0.0,
         stop_time: float = 10.0,
         scheme: str = "gauss-seidel",
+        loop: str | None = None,
     ) -> None:
+        """loop: "python", "compiled" or "auto" (cosim.master.compiled; None: $COSIM_LOOP,
+        else "auto")."""
+        self.loop = loop_choice(loop)
+        self._runner: ChunkRunner | None = None
         if not (step_size > 0.0 and math.isfinite(step_size)):
             raise ValueError(f"step_size = {step_size!r} must be > 0")
         if not (stop_time > start_time):
@@ -192,40 +199,30 @@ class Master:
                   recorder: Recorder, start_values: dict[str, dict[str, float | int | bool]],
                   output_interval: int, progress: Callable[[float, float], None] | None,
                   saving: _Saving | None) -> RunResult:
-        """The run itself (see run): initialization (and the checkpoint's states), the loop."""
-        exchange, observe, steppers = calls
+        """The run itself (see run): initialization (and the checkpoint's states), the loop
+        (in C when _recording made a runner, cosim.master.compiled; else in Python)."""
         resumed = saving.resumed if saving is not None else None
-        result = RunResult(recorder, "ok", order=self.order)
+        result = RunResult(recorder, "ok", order=self.order,
+                           loop="compiled" if self._runner is not None else "python")
         wall = _time.perf_counter()
         k = start = resumed.step if resumed is not None else 0
         t = self.t0 + k * self.h
-        n = self.n_steps
         phase = "initialization"
-        interrupted = INTERRUPTED.is_set
         look = _Looks(wall, progress, saving, start, recorder)
-        next_look = look.next
         try:
             self.initialize(start_values)
             if resumed is not None:
                 phase = "restoring the checkpoint's FMU states"
                 self._restore(resumed)
             phase = "stepping"
-            for k in range(start, n + 1):
-                t = self.t0 + k * self.h
-                exchange()
-                if k % output_interval == 0 or k == n:
-                    observe(t)
-                if k == n:
-                    break
-                if interrupted():
-                    result.status = "interrupted"
-                    result.message = (f"interrupted at t = {t:.6g} s of {self.tf:.6g} s: the rows "
-                                      "up to there are kept")
-                    break
-                for step in steppers:
-                    step(t, self.h)
-                if k == next_look:  # now and then, not every step: the clock, a checkpoint
-                    next_look = look(k, t)
+            k, t, stop = (self._runner.run(start, look, INTERRUPTED.is_set) if self._runner
+                          is not None else self._python_steps(calls, start, output_interval, look))
+            if isinstance(stop, FMICallException):
+                raise stop
+            if stop == "interrupted":
+                result.status = "interrupted"
+                result.message = (f"interrupted at t = {t:.6g} s of {self.tf:.6g} s: the rows "
+                                  "up to there are kept")
             result.steps = k
         except FMICallException as exc:
             logs = "\n".join(m for m in (s.messages() for s in self.slaves.values()) if m)
@@ -237,6 +234,35 @@ class Master:
             recorder.close()
             result.wall_time = _time.perf_counter() - wall
         return result
+
+    def _python_steps(self, calls: tuple[Callable[[], None], Callable[[float], None],
+                                         list[Callable]],
+                      start: int, output_interval: int, look: _Looks
+                      ) -> tuple[int, float, FMICallException | str | None]:
+        """The loop in Python from point `start`: the last point, its time and what stopped
+        it (None: the end, "interrupted", or the failed call's FMICallException)."""
+        exchange, observe, steppers = calls
+        n = self.n_steps
+        interrupted = INTERRUPTED.is_set
+        next_look = look.next
+        k, t = start, self.t0 + start * self.h
+        try:
+            for k in range(start, n + 1):
+                t = self.t0 + k * self.h
+                exchange()
+                if k % output_interval == 0 or k == n:
+                    observe(t)
+                if k == n:
+                    break
+                if interrupted():
+                    return k, t, "interrupted"
+                for step in steppers:
+                    step(t, self.h)
+                if k == next_look:  # now and then, not every step: the clock, a checkpoint
+                    next_look = look(k, t)
+        except FMICallException as exc:
+            return k, t, exc
+        return k, t, None
 
     @staticmethod
     def _pairs(record: Mapping[str, Sequence[str]] | Sequence[tuple[str, str]]
@@ -291,10 +317,13 @@ class Master:
                              f"recorder columns {recorder.columns[1:]}")
         exchange, read_recorded, staging = self._calls(plan)
         steppers = [s.stepper() for s in self.slaves.values()]
+        lib = loop_library(self, INTERRUPTED)  # the C loop's, or None for the Python loop
         record_row = recorder.open(
             [src.kind for src in sources],
             {kind: np.ctypeslib.as_array(buf) for kind, buf in staging.items()},
             [src.index for src in sources], self.recorded_rows(output_interval), resume)
+        self._runner = None if lib is None else ChunkRunner(lib, self, plan, staging, recorder,
+                                                            sources, output_interval)
         if not plan.recording:
             return exchange, record_row, steppers
 

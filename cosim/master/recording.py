@@ -434,13 +434,7 @@ class Recorder:
                 for block, _, _, fields, kind in parts:
                     for col, name in enumerate(fields):
                         chunk[name] = block[:n, col] != 0 if kind == "Boolean" else block[:n, col]
-                for f in self._files:
-                    f.append(chunk)
-                if self._full is not None:
-                    self._full[self._rows:self._rows + n] = chunk
-                self._rows += n
-                for observer in self.observers:
-                    observer(chunk)
+                self._append(chunk)
             last_write = _time.perf_counter()
 
         def record(t: float) -> None:
@@ -461,6 +455,26 @@ class Recorder:
 
         self._finish = finish
         return record
+
+    def _append(self, chunk: np.ndarray) -> None:
+        """Rows to the files, to memory and to the observers."""
+        for f in self._files:
+            f.append(chunk)
+        if self._full is not None:
+            self._full[self._rows:self._rows + len(chunk)] = chunk
+        self._rows += len(chunk)
+        for observer in self.observers:
+            observer(chunk)
+
+    def append_rows(self, chunk: np.ndarray) -> None:
+        """Whole rows of the run's dtype, recorded after the rows buffered (for a loop that
+        fills rows itself: cosim.master.compiled); the chunk is the recorder's from then on."""
+        if self._finish is None or chunk.dtype != self.dtype:
+            raise ValueError(f"rows of dtype {chunk.dtype} for a recorder "
+                             + (f"of rows of dtype {self.dtype}" if self._finish else "not open"))
+        self._finish()
+        if len(chunk):
+            self._append(chunk)
 
     def position(self) -> RecorderPosition:
         """Write the rows still buffered, fsync the files and say where they stand (for a
