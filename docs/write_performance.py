@@ -5,10 +5,11 @@ Run from the project folder, with the project installed:
     python docs/write_performance.py [--build-dir build] [--repeats 5] [--out docs/performance.md]
 
 It builds all eight FMUs (`python build_fmu.py`), runs `cosim bench` on them, holds its
-medians to the targets (`TARGETS`: the bench itself states none), and times the 10 s
-cubic through the master for every FMU pair; the page records the date, the machine (CPU
-model, cores) and the load average before and after, since the machine's other work
-moves every figure.
+medians to the targets (`TARGETS`: the bench itself states none), runs `cosim bench
+--peers` (the pythonfmu pair and both native pairs in the other masters installed, side by
+side with ours), and times the 10 s cubic through the master for every FMU pair; the page
+records the date, the machine (CPU model, cores) and the load average before and after,
+since the machine's other work moves every figure.
 """
 
 from __future__ import annotations
@@ -130,8 +131,20 @@ def run_bench(build: Path, repeats: int) -> tuple[str, dict[str, float]]:
     return text, json.loads(medians_file.read_text())["medians_us"]
 
 
+def run_peers(build: Path, repeats: int = 3) -> tuple[str, str]:
+    """`cosim bench --peers` on the FMUs in build: its table and when it was measured."""
+    when = f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC"
+    out = subprocess.run(
+        ["cosim", "bench", "--peers", "--build-dir", str(build), "--repeats", str(repeats),
+         "--native", str(build / "FingerPlantNative.fmu"),
+         "--native-controller", str(build / "BacksteppingControllerNative.fmu")],
+        capture_output=True, text=True, check=True).stdout
+    text = "\n".join(line for line in out.splitlines() if not line.startswith("building "))
+    return text, when
+
+
 def page(repeats: int, bench: str, medians: dict[str, float], pairs: list[str],
-         load_before: str) -> list[str]:
+         load_before: str, peers: tuple[str, str]) -> list[str]:
     """The lines of docs/performance.md."""
     return [
         "# Performance",
@@ -175,6 +188,18 @@ def page(repeats: int, bench: str, medians: dict[str, float], pairs: list[str],
         "|---|---|---|",
         *pairs,
         "",
+        "## The same loop in other masters",
+        "",
+        f"`cosim bench --peers`, measured {peers[1]}: the pythonfmu pair and the native FMI "
+        "2.0 and 3.0 pairs in our master and in every other master installed here, each "
+        "peer run in a process of its own, the stepping loop alone; `ours / it` above 1 "
+        "means ours is the slower. theta1 at 10 s against our run of the peer's ordering "
+        "shows that each ran the same loop.",
+        "",
+        "```",
+        peers[0],
+        "```",
+        "",
         "Sweeps through Dask (runs per second with 1, 2 and 4 worker processes): "
         "`bash docs/sweep_throughput.sh`, measured in docs/sweeps.md, \"Throughput\".",
         "",
@@ -193,7 +218,9 @@ def main(argv: list[str] | None = None) -> int:
     load_before = load()
     bench, medians = run_bench(build, args.repeats)
     pairs = time_pairs(build, args.repeats)
-    args.out.write_text("\n".join(page(args.repeats, bench, medians, pairs, load_before)))
+    peers = run_peers(build)
+    args.out.write_text("\n".join(page(args.repeats, bench, medians, pairs, load_before,
+                                        peers)))
     print(f"wrote {args.out}")
     return 0
 
