@@ -237,13 +237,45 @@ def test_the_command_at_a_time_on_the_cubic(fmus, tmp_path, capsys):
     assert column_error(np.array(data["A"]), A) < 3e-3
 
 
+@pytest.mark.slow  # compiles the native FMUs
+def test_the_model_exchange_plant_at_a_moving_point_is_its_jacobian(natives, fmus, tmp_path,
+                                                                    capsys):
+    status, out = run_command(["--plant", str(natives["FingerPlantNative"]), "--controller",
+                               str(fmus["controller"]), "--at", "2", "--scenario", "cubic",
+                               "--out", str(tmp_path)], capsys)
+    assert status == 0
+    data = json.loads((tmp_path / "linear.json").read_text())
+    A, B = model_jacobian(tuple(data["point"]["x"]), data["point"]["E"])
+    # the states set on the Model Exchange FMU: its Jacobian there, as at rest (1e-7)
+    assert column_error(np.array(data["A"]), A) < 1e-7
+    assert np.array(data["B"]) == pytest.approx(B, rel=1e-7, abs=1e-9)
+
+
+def test_a_time_after_the_scenario_stopped_is_refused(fmus, tmp_path, capsys):
+    # law 1 at 0.01 s leaves |theta1| <= pi within 0.06 s (docs/model.md)
+    assert main(["linearize", "--build-dir", str(fmus["dir"]), "--at", "0.2", "--law", "1",
+                 "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "--at 0.2: the co-simulated step with law 1 at 0.01 s stopped before it" in err
+    assert "joint limit" in err
+
+
+def test_the_help_names_the_operating_points_and_methods(capsys):
+    with pytest.raises(SystemExit):
+        main(["linearize", "--help"])
+    out = capsys.readouterr().out
+    for word in ("--voltage", "--at T", "--scenario", "--law", "--step-size", "--method",
+                 "step-map", "--probe-step", "--plant", "--out"):
+        assert word in out
+
+
 def test_voltage_and_at_together_are_refused(fmus, tmp_path, capsys):
     assert main(["linearize", "--build-dir", str(fmus["dir"]), "--voltage", "4", "--at", "1",
                  "--out", str(tmp_path)]) == 2
     assert "--voltage and --at" in capsys.readouterr().err
 
 
-@pytest.mark.slow  # compiles the native FMUs; two runs of 20 000 steps
+@pytest.mark.slow  # compiles the native FMUs; three runs of 20 000 steps
 def test_co_simulation_confirms_law_1s_stability_boundary(natives):
     from cosim.api import simulate
 
@@ -252,7 +284,10 @@ def test_co_simulation_confirms_law_1s_stability_boundary(natives):
     K = gain(controller, lin.point, 1)
     h_star = linear.stability_changes(lin, K, 1e-6, 0.02)[0][0]
     steps = 20_000
-    for factor, grows in ((0.9, False), (1.1, True)):
+    window = linear.stability_changes(lin, K, 1e-6, 0.02)[1:3]
+    # and in the window of stability: its geometric middle, 4.83 ms (the run is 97 s)
+    middle = math.sqrt(window[0][0] * window[1][0]) / h_star
+    for factor, grows in ((0.9, False), (1.1, True), (middle, False)):
         h = factor * h_star
         rho = linear.spectral_radius(lin, K, h)
         r = simulate("step", plant, controller, law=1, step_size=h, stop_time=steps * h,
@@ -260,10 +295,13 @@ def test_co_simulation_confirms_law_1s_stability_boundary(natives):
         assert r.status == "ok"
         eta = np.abs(r.data["controller.eta"])
         tenth = len(eta) // 10
-        middle, end = eta[len(eta) // 2:][:tenth].max(), eta[-tenth:].max()
+        if factor == middle:  # |z| = 0.984 per step: eta at rounding long before the end
+            assert eta[-tenth:].max() < 1e-12 * eta[:tenth].max()
+            continue
+        middle_eta, end = eta[len(eta) // 2:][:tenth].max(), eta[-tenth:].max()
         # eta's envelope over the second half, against rho^(steps/2): the same sign of
         # growth, and its rate per step within a factor of 2 (the windows' maxima sample
         # the envelope of a mode mixed with the slower ones)
-        rate = math.log(end / middle) / (len(eta) - len(eta) // 2 - tenth)
-        assert (end > middle) == grows
+        rate = math.log(end / middle_eta) / (len(eta) - len(eta) // 2 - tenth)
+        assert (end > middle_eta) == grows
         assert 0.5 < rate / math.log(rho) < 2.0

@@ -5,8 +5,10 @@ communication step, with the step at which law 1 becomes stable."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -106,6 +108,9 @@ def loop_lines(lin: linear.PlantLinearization, gains: dict[int, linear.Controlle
                          "above it")
         if changes:
             lines.append(f"law 1 becomes stable below h = {changes[0][0]:.6g} s")
+        else:
+            stable = linear.spectral_radius(lin, gains[model.LAW_PAPER], H_MIN) < 1.0
+            lines.append(f"  no crossing: {'stable' if stable else 'unstable'} throughout")
     return lines, summary
 
 
@@ -145,8 +150,9 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     if args.at is not None and args.at < 0.0:
         raise UserError(f"--at = {args.at!r} s must be >= 0")
     check_out(args.out)
-    plant_path, controller_path = ensure_fmus(args.plant, args.controller, args.build_dir,
-                                              args.fmi)
+    with contextlib.redirect_stdout(sys.stderr):  # 'building ...' is not the result
+        plant_path, controller_path = ensure_fmus(args.plant, args.controller, args.build_dir,
+                                                  args.fmi)
     with linear.plant_fmu(plant_path, args.method) as plant:
         point = _point(args, plant, plant_path, controller_path)
         lin = linear.linearize(plant, point, args.method, args.probe_step)
