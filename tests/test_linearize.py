@@ -172,7 +172,7 @@ def test_at_a_small_step_law_1s_sampled_loop_is_its_continuous_one(fmus):
 def test_law_1_becomes_stable_below_a_step_of_about_72_us(fmus):
     lin = linearized(fmus["plant"])
     K = gain(fmus["controller"], lin.point, 1)
-    changes = linear.stability_changes(lin, K, 1e-6, 0.02)
+    changes = linear.stability_changes(lin, K, 1e-6, 1e-3, points=60)
     h_star, stable_above = changes[0]
     assert not stable_above
     # below the forward-Euler bound 2|Re|/|lambda|^2 = 3.1e-5 s a held step is as good as
