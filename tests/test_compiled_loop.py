@@ -46,14 +46,15 @@ DIVERGING = {"E_max": 1e9, "lambda": 1e8}  # the plant discards the step to 0.02
 
 def _master_run(paths: dict, loop_name: str, out: Path, scheme: str = "gauss-seidel",
                 interval: int = 1, stop: float = 0.5, start_time: float = 0.0,
-                step: float = 0.01, connections: list | None = None):
+                step: float = 0.01, connections: list | None = None, start: dict | None = None):
     with loaded(paths, echo=None) as slaves:
         master = Master(slaves, connections or loop_connections({}), step, start_time,
                         start_time + stop, scheme, loop=loop_name)
         columns = [f"{n}.{v}" for n, vs in RECORD.items() for v in vs]
         recorder = Recorder(columns, out / f"{loop_name}.csv", out / f"{loop_name}.npy")
-        result = master.run(RECORD, recorder, START, output_interval=interval)
-        failed = {name: s.failed for name, s in slaves.items()}
+        result = master.run(RECORD, recorder, start or START, output_interval=interval)
+        # each slave's failed mark, and fmi3DoStep's out-arguments kept by an FMI 3.0 slave
+        failed = {name: (s.failed, getattr(s, "last_step", None)) for name, s in slaves.items()}
     return result, failed
 
 
@@ -64,7 +65,7 @@ def _same(a, b) -> None:
     assert a.recorder.data.tobytes() == b.recorder.data.tobytes()
 
 
-@pytest.mark.parametrize("interval", [1, 7])
+@pytest.mark.parametrize("interval", [1, 7, 64])  # 64: only the first and last
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
 @pytest.mark.parametrize("fmu_set", QUICK + SLOW)
 def test_the_c_loop_records_the_python_loops_bytes(fmu_named, tmp_path, fmu_set, scheme,
@@ -77,6 +78,28 @@ def test_the_c_loop_records_the_python_loops_bytes(fmu_named, tmp_path, fmu_set,
     _same(py, c)
     assert len(c.recorder.data) == 50 // interval + 1 + (1 if 50 % interval else 0)
     assert c.recorder.data["plant.theta1"][-1] > 0.0  # the loop moved: a step response
+    for ext in ("csv", "npy"):
+        assert (tmp_path / f"python.{ext}").read_bytes() == (tmp_path / f"compiled.{ext}").read_bytes()
+
+
+def test_a_run_of_many_chunks_and_looks_out_of_memory(fmu_named, tmp_path):
+    """5000 points: chunks end at the looks (every 2000 points) and the rows go to the
+    recorder 700 at a time and back as a map of the .npy (memory_bytes 0), every 3rd
+    recorded: the Python loop's files and rows."""
+    paths = {PLANT: fmu_named("FingerPlant"), CONTROLLER: fmu_named("BacksteppingController")}
+    columns = [f"{n}.{v}" for n, vs in RECORD.items() for v in vs]
+    data = {}
+    for name in ("python", "compiled"):
+        with loaded(paths, echo=None) as slaves:
+            master = Master(slaves, loop_connections({}), 0.01, 0.0, 50.0, loop=name)
+            recorder = Recorder(columns, tmp_path / f"{name}.csv", tmp_path / f"{name}.npy",
+                                memory_bytes=0, chunk_rows=700)
+            result = master.run(RECORD, recorder, START, output_interval=3)
+        assert (result.status, result.loop, result.steps) == ("ok", name, 5000), result.message
+        assert not recorder.in_memory
+        data[name] = result.recorder.data.tobytes()
+    assert data["python"] == data["compiled"]
+    assert len(data["python"]) == (5000 // 3 + 2) * recorder.dtype.itemsize
     for ext in ("csv", "npy"):
         assert (tmp_path / f"python.{ext}").read_bytes() == (tmp_path / f"compiled.{ext}").read_bytes()
 
@@ -141,7 +164,24 @@ def test_a_failing_exchange_call_ends_as_in_the_python_loop(fmu_named, tmp_path,
     c, c_failed = _master_run(paths, "compiled", tmp_path, connections=bad)
     assert py.status == "failed" and "Set" in py.message, py.message
     _same(py, c)
-    assert py_failed == c_failed and any(c_failed.values())
+    assert py_failed == c_failed and any(f for f, _ in c_failed.values())
+
+
+@pytest.mark.parametrize("fmu_set", QUICK + SLOW)
+def test_a_discarded_step_leaves_the_slaves_as_the_python_loop_does(fmu_named, tmp_path,
+                                                                    fmu_set):
+    """The plant discards the step to 0.02 s: the same failure and rows, and the same
+    slaves' state after it: not failed (a discard), and an FMI 3.0 plant's fmi3DoStep
+    out-arguments (event, terminate, early return, last time) as the Python loop kept them."""
+    paths = dict(zip((PLANT, CONTROLLER), map(fmu_named, SETS[fmu_set])))
+    start = {PLANT: {}, CONTROLLER: {"reference": 1, **DIVERGING}}
+    py, py_slaves = _master_run(paths, "python", tmp_path, start=start)
+    c, c_slaves = _master_run(paths, "compiled", tmp_path, start=start)
+    assert py.status == "failed" and "DoStep failed with status 2" in py.message, py.message
+    _same(py, c)
+    assert py_slaves == c_slaves
+    if SETS[fmu_set][0].endswith("3"):
+        assert c_slaves[PLANT][1] is not None
 
 
 @pytest.mark.parametrize("fmu_set", QUICK)
