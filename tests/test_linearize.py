@@ -260,6 +260,18 @@ def test_a_time_after_the_scenario_stopped_is_refused(fmus, tmp_path, capsys):
     assert "joint limit" in err
 
 
+def test_a_voltage_with_no_equilibrium_within_the_joint_limit_is_refused(fmus, tmp_path, capsys):
+    # 40 V holds tau_a = (Kt/Ra) 40 = 0.5 N.m, which springs and gravity balance only
+    # beyond theta1 = pi (G'' + K'' <= 0.056 + 0.097 * 3.14 there), the plant's limit
+    assert REDUCED.equilibrium_torque(math.pi) < PARAMS.Kt / PARAMS.Ra * 40.0
+    assert main(["linearize", "--build-dir", str(fmus["dir"]), "--voltage", "40",
+                 "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "--voltage 40 V: the co-simulation plant held at it stopped at t = " in err
+    assert "joint limit reached" in err
+    assert not (tmp_path / "linear.json").exists()
+
+
 def test_the_help_names_the_operating_points_and_methods(capsys):
     with pytest.raises(SystemExit):
         main(["linearize", "--help"])

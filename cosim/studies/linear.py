@@ -184,13 +184,11 @@ class PlantFmu(FmuValues):
         return dx
 
     def step(self, E: float, h: float) -> np.ndarray:
-        """One doStep of h with E held (co-simulation); the state after it."""
+        """One doStep of h with E held (co-simulation); the state after it. The FMU is told
+        that an earlier state may be set (noSetFMUStatePriorToCurrentPoint false): the step
+        map goes back to the operating point's."""
         self.set([INPUT], [E])
-        fmu = self.slave.fmu
-        if self.fmi3:
-            fmu.doStep(self.t, h)
-        else:
-            fmu.doStep(self.t, h, True)
+        self.slave.fmu.doStep(self.t, h, False)
         self.t += h
         return self.state()
 
@@ -282,7 +280,7 @@ def equilibrium(plant: PlantFmu, E0: float) -> OperatingPoint:
                                   options={"xtol": 1e-14})
         if not sol.success:
             raise UserError(f"--voltage {E0:g} V: no equilibrium found from the start "
-                            f"state ({sol.message})")
+                            f"state ({' '.join(sol.message.split())})")
         x = sol.x
         plant.derivatives(x, E0)
     else:
@@ -293,9 +291,17 @@ def equilibrium(plant: PlantFmu, E0: float) -> OperatingPoint:
 
 
 def _settled(plant: PlantFmu, E0: float) -> np.ndarray:
+    from fmpy.fmi1 import FMICallException
+
     x = plant.state()
     for _ in range(int(SETTLE_TIME / SETTLE_STEP)):
-        nxt = plant.step(E0, SETTLE_STEP)
+        try:
+            nxt = plant.step(E0, SETTLE_STEP)
+        except FMICallException:
+            said = plant.slave.messages(1).splitlines()
+            raise UserError(f"--voltage {E0:g} V: the co-simulation plant held at it stopped "
+                            f"at t = {plant.t:g} s before it came to rest"
+                            + (f" ({said[-1]})" if said else "")) from None
         scale = np.maximum(np.abs(nxt), 1e-3)
         if np.all(np.abs(nxt - x) <= 1e-13 * scale):
             return nxt
@@ -416,7 +422,8 @@ def _step_map(plant: PlantFmu, point: OperatingPoint, probe: float) -> PlantLine
     C = out_markov[:, :n] @ np.linalg.inv(K0)
     A = np.real(scipy.linalg.logm(Phi)) / probe
     B = np.linalg.solve(_hold_integral(A, probe), Gamma)
-    words = (f"step map of the co-simulation FMU (it offers no Model Exchange): FMU state "
+    why = "--method step-map" if plant.slave.md.modelExchange else "it offers no Model Exchange"
+    words = (f"step map of the co-simulation FMU ({why}): FMU state "
              f"get/set at the operating point, n + 1 doSteps of dt = {probe:g} s with E0 +- dE "
              "on the first, Phi from the Markov parameters, A = logm(Phi)/dt, "
              "B = (int_0^dt e^(As) ds)^-1 Gamma; states: its outputs "
