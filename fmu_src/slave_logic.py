@@ -66,7 +66,8 @@ class FMICallRejected(Exception):
 
 def time_matches(current: float, expected: float, step: float) -> bool:
     """True when a communication point equals the slave's time within rounding."""
-    return math.isclose(current, expected, rel_tol=1e-9, abs_tol=1e-9 * max(step, 1e-300))
+    return current == expected or math.isclose(current, expected, rel_tol=1e-9,
+                                               abs_tol=1e-9 * max(step, 1e-300))
 
 
 
@@ -413,10 +414,12 @@ class ContractLogic:
                                     self.fmi.states[self.fmi_state]))
         if kind == "Real":  # the usual call: outputs only, all from one computation
             out_names = self._real_out
-            names = [out_names.get(vr) for vr in vrs]
-            if None not in names:
-                outputs = self.outputs() if names else {}
-                return [outputs[name] for name in names]
+            try:
+                names = [out_names[vr] for vr in vrs]
+            except (KeyError, TypeError):  # not all outputs: one by one
+                return self._any_values(kind, vrs)
+            outputs = self.outputs() if names else {}
+            return [outputs[name] for name in names]
         return self._any_values(kind, vrs)
 
     def _any_values(self, kind: str, vrs: list[int]) -> list:
