@@ -79,8 +79,8 @@ def plant_lines(lin: linear.PlantLinearization) -> list[str]:
 def loop_lines(lin: linear.PlantLinearization, gains: dict[int, linear.ControllerGain],
                h: float) -> tuple[list[str], dict]:
     """The sampled loop of each law at h, and law 1's stability boundary."""
-    lines = [f"sampled closed loop at h = {h:g} s (zero-order hold; reference held at "
-             f"theta1 = {lin.point.reference[0]:.6g} rad):"]
+    lines = [f"sampled closed loop at h = {h:g} s (zero-order hold; the controller's Ts = h; "
+             f"reference held at theta1 = {lin.point.reference[0]:.6g} rad):"]
     summary: dict = {}
     for law, gain in gains.items():
         z = linear.loop_eigenvalues(lin, gain, h)

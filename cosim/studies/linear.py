@@ -5,7 +5,8 @@ The plant's A, B, C, D (states x, input E, every output) come from the FMU itsel
 first of these it offers:
 
 - "directional derivatives": a Model Exchange FMU whose modelDescription declares
-  providesDirectionalDerivative: fmi2GetDirectionalDerivative / fmi3GetDirectionalDerivative
+  providesDirectionalDerivative (FMI 2.0) or providesDirectionalDerivatives (FMI 3.0):
+  fmi2GetDirectionalDerivative / fmi3GetDirectionalDerivative
   of the derivatives and outputs with respect to each state and the input;
 - "central differences of the Model Exchange derivatives": fmi*SetContinuousStates and
   fmi*SetReal/SetFloat64 of the input at x +- dx, then the derivatives and outputs;
