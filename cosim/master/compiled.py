@@ -239,7 +239,9 @@ class ChunkRunner:
             steps[j] = CStep(_address(s, name), s.fmu.component, int(s.fmi[0]))
         self._steps = steps
         self._target = max(1, recorder.chunk_rows)
-        self._rows = np.zeros(self._target + CHUNK_POINTS + 1, recorder.dtype)
+        # rows before a hand-over: fewer than target, plus a chunk's; never more than the run's
+        rows = min(self._target + CHUNK_POINTS + 1, self.n // output_interval + 2)
+        self._rows = np.zeros(rows, recorder.dtype)
         columns = self._columns(recorder, sources)
         loop = CLoop(self.t0, self.h, self.n, output_interval,
                      exchange, len(plan.exchange), recording, len(plan.recording),
