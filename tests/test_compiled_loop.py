@@ -299,3 +299,39 @@ def test_the_library_is_compiled_once_into_the_cache_by_concurrent_users(tmp_pat
         [f"stepping_loop-{compiled._key(compiled.compiler())}.so"]
     monkeypatch.setenv("PATH", str(tmp_path))  # no compiler at all
     assert compiled._load() == (None, "no C compiler (cc or gcc) on PATH")
+
+
+def test_doctor_says_which_loop_runs_and_why(monkeypatch, tmp_path):
+    """cosim doctor's line: Python when asked for, Python without a compiler (saying so),
+    else the compiled library and its compiler."""
+    monkeypatch.setattr(compiled, "_LIBRARY", None)  # this process's library, found again
+    monkeypatch.setenv(compiled.ENV, "python")
+    assert compiled.loop_status() == "stepping loop: Python (COSIM_LOOP=python)"
+    monkeypatch.setenv(compiled.ENV, "auto")
+    monkeypatch.setenv("PATH", str(tmp_path))
+    assert compiled.loop_status() == "stepping loop: Python (no C compiler (cc or gcc) on PATH)"
+    monkeypatch.undo()  # PATH, COSIM_LOOP and the process's library as they were
+    if compiled.compiler() is None:
+        pytest.skip("no C compiler (cc or gcc) on PATH")
+    assert compiled.loop_status().startswith("stepping loop: compiled C for co-simulation FMUs (")
+    assert "stepping_loop-" in compiled.loop_status()
+
+
+@pytest.mark.slow  # builds a wheel: some 20 s
+def test_the_wheel_ships_the_c_source(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+    import zipfile
+
+    root = Path(__file__).parents[1]
+    tree = tmp_path / "tree"
+    skip = shutil.ignore_patterns(".git", "*.egg-info", "__pycache__", ".pytest_cache",
+                                  ".ruff_cache", ".venv", "results")
+    shutil.copytree(root, tree, ignore=lambda d, names: set(skip(d, names)) | (
+        {"build"} & set(names) if Path(d) == root else set()))
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(tree), "-w", str(tmp_path / "w"),
+                    "--no-deps", "-q"], check=True, capture_output=True, timeout=600)
+    (wheel,) = (tmp_path / "w").glob("fingerfmu-*.whl")
+    shipped = zipfile.ZipFile(wheel).read("cosim/master/stepping_loop.c")
+    assert shipped == compiled.SOURCE.read_bytes()
