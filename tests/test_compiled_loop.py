@@ -335,3 +335,18 @@ def test_the_wheel_ships_the_c_source(tmp_path):
     (wheel,) = (tmp_path / "w").glob("fingerfmu-*.whl")
     shipped = zipfile.ZipFile(wheel).read("cosim/master/stepping_loop.c")
     assert shipped == compiled.SOURCE.read_bytes()
+
+
+@pytest.mark.parametrize("fmu_set", ["python3", pytest.param("native3", marks=pytest.mark.slow)])
+def test_an_fmi3_boolean_set_ends_as_in_the_python_loop(fmu_named, tmp_path, fmu_set):
+    """The plant's Boolean parameter start_at_equilibrium wired to itself (Jacobi: the get,
+    then the set, through a buffer of C bools): set while initializing, refused by the
+    stepping's first set; the same failure, rows and marks."""
+    paths = dict(zip((PLANT, CONTROLLER), map(fmu_named, SETS[fmu_set])))
+    bad = [*loop_connections({}), Connection(PLANT, "start_at_equilibrium", PLANT,
+                                             "start_at_equilibrium")]
+    py, py_failed = _master_run(paths, "python", tmp_path, "jacobi", connections=bad)
+    c, c_failed = _master_run(paths, "compiled", tmp_path, "jacobi", connections=bad)
+    assert py.status == "failed" and "fmi3SetBoolean" in py.message, py.message
+    _same(py, c)
+    assert py_failed == c_failed
