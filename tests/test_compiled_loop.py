@@ -350,3 +350,29 @@ def test_an_fmi3_boolean_set_ends_as_in_the_python_loop(fmu_named, tmp_path, fmu
     assert py.status == "failed" and "fmi3SetBoolean" in py.message, py.message
     _same(py, c)
     assert py_failed == c_failed
+
+
+@pytest.mark.parametrize("span, points, seconds, expected", [
+    (1, 1, 0.0001, 2),  # quick: doubled
+    (1024, 1024, 0.001, 2048), (2048, 2048, 0.001, 2048),  # up to CHUNK_POINTS
+    (64, 10, 0.0001, 64),  # a chunk cut short by a look: no evidence, kept
+    (64, 64, 0.03, 64),  # near CHUNK_SECONDS: kept
+    (64, 64, 0.2, 32), (1, 1, 5.0, 1),  # slow: halved, down to one point
+])
+def test_a_chunks_length_follows_the_fmus_speed(span, points, seconds, expected):
+    assert compiled._next_span(span, points, seconds) == expected
+
+
+def test_chunks_of_one_point_record_the_python_loops_bytes(fmu_named, tmp_path, monkeypatch):
+    """An FMU slower than CHUNK_SECONDS per step (made so by CHUNK_SECONDS 0) gets chunks of
+    one point, so that Ctrl-C is looked at after every step: the same rows."""
+    monkeypatch.setattr(compiled, "CHUNK_SECONDS", 0.0)
+    calls = []
+    real = compiled._next_span
+    monkeypatch.setattr(compiled, "_next_span", lambda *a: calls.append(a) or real(*a))
+    paths = dict(zip((PLANT, CONTROLLER), map(fmu_named, SETS["python2"])))
+    py, _ = _master_run(paths, "python", tmp_path, interval=7)
+    c, _ = _master_run(paths, "compiled", tmp_path, interval=7)
+    assert c.loop == "compiled"
+    _same(py, c)
+    assert len(calls) == 50 and all(points == 1 for _, points, _ in calls)  # 50 steps of 0.01 s

@@ -6,7 +6,8 @@ C loop takes the FMUs' function pointers and instances and, for each point, make
 plan's gets and sets on the same staging arrays, writes a recorded point's row straight
 into rows of the recorder's dtype (time t0 + k*h computed as Python computes it), and
 steps every slave with the Python loop's arguments. It returns to Python at the loop's
-next look (progress, checkpoint), at most every CHUNK_POINTS points, where Ctrl-C
+next look (progress, checkpoint), at most every CHUNK_POINTS points and about every
+CHUNK_SECONDS of wall time (the chunk's length follows the FMUs' speed), where Ctrl-C
 (INTERRUPTED) is looked at, and at the first status above a warning, saying which call,
 which point and which status: the slave then raises the Python loop's FMICallException
 itself (Slave.fail), without a second call into the FMU.
@@ -44,6 +45,9 @@ SOURCE = Path(__file__).with_name("stepping_loop.c")
 LOOPS = ("python", "compiled", "auto")
 ENV = "COSIM_LOOP"
 CHUNK_POINTS = 2048  # communication points of one call into C at most
+# wall time of one call into C that the chunk's length is kept near: Ctrl-C is looked at
+# between two calls, so an FMU whose steps are slow gets short chunks (down to one point)
+CHUNK_SECONDS = 0.05
 # as the native FMUs' C_FLAGS (cosim.build.native): no fused multiply-add, so that
 # t0 + k*h is rounded twice, as in Python
 FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-shared", "-fPIC")
@@ -295,6 +299,7 @@ class ChunkRunner:
         head, steps, ref, loop = self._lib.cl_head, self._lib.cl_steps, self._ref, self._loop
         n, t0, h, target = self.n, self.t0, self.h, self._target
         k = start
+        span = 1  # points of the next chunk: doubled or halved to last about CHUNK_SECONDS
         try:
             while True:
                 t = t0 + k * h
@@ -306,12 +311,14 @@ class ChunkRunner:
                     return k, t, None
                 if interrupted():
                     return k, t, "interrupted"
-                last = min(look.next, n - 1, k + CHUNK_POINTS - 1)
+                last = min(look.next, n - 1, k + span - 1)
                 if loop.rows_used >= target or (
                         loop.rows_used and _time.perf_counter() - self._handed > FLUSH_SECONDS):
                     self._hand_over()
+                began = _time.perf_counter()
                 if steps(ref, k, last):
                     return self._failure()
+                span = _next_span(span, last - k + 1, _time.perf_counter() - began)
                 k = last
                 if k == look.next:  # the rows on disk before a checkpoint
                     self._hand_over()
@@ -348,6 +355,17 @@ class ChunkRunner:
         except FMICallException as exc:
             return k, self.t0 + k * self.h, exc
         raise AssertionError(f"{name} of {slave.name}: fail returned")  # not reached
+
+
+def _next_span(span: int, points: int, seconds: float) -> int:
+    """The next chunk's length after one of `points` points that took `seconds`: doubled
+    while a full chunk stays under half of CHUNK_SECONDS, halved when it took more than
+    twice that, within 1 and CHUNK_POINTS."""
+    if seconds > 2 * CHUNK_SECONDS:
+        return max(1, span // 2)
+    if points == span and seconds < CHUNK_SECONDS / 2:
+        return min(CHUNK_POINTS, 2 * span)
+    return span
 
 
 def _address(slave: Slave, name: str) -> int:
