@@ -235,6 +235,8 @@ class ContractLogic:
         self._var_of: dict[int, Var] = {}
         self._set_states: dict[int, frozenset[str]] = {}  # vr -> states Set* may change it
         self._allowed = self.fmi.allowed  # function (no prefix) -> the states it may be called in
+        self._setter_names = {kind: f"{self.fmi.prefix}Set{word}"  # "fmi2SetReal"
+                              for kind, word in self.fmi.types.items()}
         for v in self.variables:
             attr = _attr(v.name)
             if v.start is not None:
@@ -250,6 +252,8 @@ class ContractLogic:
             if v.causality != "output":
                 self._set[v.type][var.value_reference] = var.setter
             self._set_states[var.value_reference] = frozenset(allowed_set_states(v))
+        self._parameter_vrs = frozenset(vr for vr, v in self._var_of.items()
+                                        if v.causality == "parameter")
         # (attribute, name, unit, bound, whether the bound asks only for a finite value)
         self._input_bounds = tuple(
             (_attr(v.name), v.name, f" {v.unit}" if v.unit else "", v.bound,
@@ -443,13 +447,15 @@ class ContractLogic:
         return values
 
     def _set_values(self, kind: str, vrs: list[int], values: list) -> None:
-        function = f"{self.fmi.prefix}Set{self.fmi.types[kind]}"
+        function = self._setter_names[kind]
         fmi_state = self.fmi_state
         if fmi_state not in self._allowed["Set"]:
             self.reject(not_allowed(function, self.fmi.states[fmi_state]))
         setters = self._set[kind]
         set_states = self._set_states
         stepping = fmi_state == STEP_COMPLETE
+        # a tunable parameter set while stepping is checked as it is set
+        checked_now = self._parameter_vrs if stepping else ()
         checked = []
         for vr, value in zip(vrs, values):
             set_value = setters.get(vr)
@@ -463,9 +469,9 @@ class ContractLogic:
                         function=function, name=v.name, state=state, prefix=self.fmi.prefix))
                 self.reject(MESSAGES["not_settable_now"].format(function=function, name=v.name,
                                                                 state=state))
-            if stepping and self._var_of[vr].causality == "parameter":
+            if vr in checked_now:
                 v = self._var_of[vr]
-                problem = validity(v, value)  # a tunable parameter is checked as it is set
+                problem = validity(v, value)
                 if problem is not None:
                     self.reject(MESSAGES["set_parameter"].format(function=function, name=v.name,
                                                                  value=value, problem=problem))
