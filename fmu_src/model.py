@@ -863,9 +863,9 @@ def demanded_voltage(
     bt: BacksteppingTerms, settings: ReferenceSettings, t: float, ref: Reference,
 ) -> float:
     """The voltage [V] law asks for at time t, unlimited (law is a member of Law)."""
-    if law == Law.PAPER:
+    if law == LAW_PAPER:  # the module's names: an enum class attribute is a slow lookup
         return paper_law(model, gains, bt, x)
-    if law == Law.SAMPLED:
+    if law == LAW_SAMPLED:
         return sampled.voltage(x, bt, reference_ahead(settings, t, ref, gains.Ts))
     raise ValueError(f"law = {law!r} " + CHECK_WORDS["unknown_code"].format(codes=describe_codes(Law)))
 

@@ -30,6 +30,7 @@ from .slave_logic import (
 
 _TYPES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
 TIME = "time"  # FMI 3.0's independent variable
+_STEP_OK = Fmi3StepResult(status=Fmi3Status.ok)  # a named tuple: one for every step that went well
 
 
 class _Contract3Slave(ContractLogic, Fmi3Slave):
@@ -84,7 +85,7 @@ class _Contract3Slave(ContractLogic, Fmi3Slave):
             self.error(f"{self.instance_name}: {self.not_allowed('DoStep')}")
             return Fmi3StepResult(status=Fmi3Status.error)
         if super().do_step(current_time, step_size):
-            return Fmi3StepResult(status=Fmi3Status.ok)
+            return _STEP_OK
         # the FMU cannot go on after a discarded step: it asks the host to terminate
         return Fmi3StepResult(status=Fmi3Status.discard, terminateSimulation=True)
 
