@@ -29,7 +29,8 @@ def test_floors_and_peers_in_words():
     peers = against_peers(MEDIANS, {"ecos (ecospy 0.7.2)": (5.0, ""),
                                     "libcosim (libcosimpy 0.0.6)": (None, "did not run the "
                                                                     "package (no FMU)")})
-    assert peers[2:] == ["  ecos (ecospy 0.7.2)              5.0 us per step; ours (e) 10.0 us "
+    assert peers[2:] == ["  ecos (ecospy 0.7.2)                          5.0 us per step; ours (e) "
+                         "10.0 us "
                          "= 2.00 x it",
                          "  libcosim (libcosimpy 0.0.6): did not run the package (no FMU)"]
     assert against_peers(MEDIANS, {})[2] == "  none installed (pip install ecospy libcosimpy)"

@@ -278,7 +278,7 @@ def against_peers(med: dict[str, float], peers: dict[str, tuple[float | None, st
         if us is None:
             lines.append(f"  {label}: {note}")
         else:
-            lines.append(f"  {label:<28} {us:7.1f} us per step; ours (e) "
+            lines.append(f"  {label:<40} {us:7.1f} us per step; ours (e) "
                          f"{med['e']:.1f} us = {med['e'] / us:.2f} x it")
     return lines
 
