@@ -416,7 +416,10 @@ class ReducedModel:
         Motor side of eq. (12): ra*(f1 + f2) = tau_a - (J + m*ra^2)*phi'' - B*phi',
         phi = (r1/ra)*theta1; equal to eq. (8) through the reduced dynamics.
         """
-        acc = self.acceleration(th, w, tau)  # rad/s^2
+        # the acceleration from the state's terms, which the plant's next step starts from
+        # (kept by _terms): the same M'' and Phi as acceleration's
+        M, _, Phi, _, _ = self._terms(th, w)
+        acc = (tau - Phi) / M  # rad/s^2
         motor_side = self.Jm * acc + self.Bm * w  # N.m at the motor shaft
         return (tau - motor_side) / self.p.ra
 
