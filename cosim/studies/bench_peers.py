@@ -283,16 +283,25 @@ class PairRuns:
 def _ours(plant: Path, controller: Path, stop_time: float, scheme: str = "gauss-seidel"
           ) -> tuple[float, float]:
     """(µs per step, theta1 at the stop time) of our master's run of the pair, recording
-    theta1 alone: RunResult.wall_time, which holds initialization too (no loading)."""
+    theta1 alone. RunResult.wall_time holds the initialization too (for the native pair
+    about a tenth of its 1000 steps): a run of one step, timed the same way, is taken off,
+    and the difference divided by the steps after the first."""
     from .scenarios import run_scenario
 
-    run = run_scenario(plant, controller, "cubic", 2, STEP, stop_time, scheme=scheme,
-                       echo=None, record=["plant.theta1"])
-    if run.result.status != "ok":
-        raise RuntimeError(f"our master's run of {plant.name} + {controller.name} ended "
-                           f"{run.result.status}: {run.result.message}")
-    steps = run.result.steps
-    return run.result.wall_time / steps * 1e6, float(run.result.recorder.column("plant.theta1")[-1])
+    def run(stop: float):
+        done = run_scenario(plant, controller, "cubic", 2, STEP, stop, scheme=scheme,
+                            echo=None, record=["plant.theta1"])
+        if done.result.status != "ok":
+            raise RuntimeError(f"our master's run of {plant.name} + {controller.name} ended "
+                               f"{done.result.status}: {done.result.message}")
+        return done.result
+
+    whole = run(stop_time)
+    theta1 = float(whole.recorder.column("plant.theta1")[-1])
+    if whole.steps < 2:
+        return whole.wall_time / whole.steps * 1e6, theta1
+    first = run(STEP)  # initialization and one step
+    return (whole.wall_time - first.wall_time) / (whole.steps - 1) * 1e6, theta1
 
 
 def compare(pairs: dict[str, tuple[Path, Path] | str], tmp: Path, repeats: int = 3,
@@ -340,7 +349,7 @@ def peers_table(runs: list[PairRuns], repeats: int, steps: int) -> list[str]:
     against theirs, and theta1 at the stop time against ours of the same ordering."""
     lines = [f"the same loop in other masters: the cubic, law 2, {steps} steps of {STEP:g} s, "
              f"the stepping loop alone (loading and initialization left out; ours: the "
-             f"master's loop with its initialization), median of {repeats} "
+             f"master's loop less a run of one step), median of {repeats} "
              f"{'run' if repeats == 1 else 'runs'}; theta1 at the stop time against ours of "
              f"the same ordering, within {THETA1_TOLERANCE:g} rad",
              f"{'pair':<26} {'master':<42} {'us per step':>11}  {'ours / it':>9}  "
