@@ -842,7 +842,8 @@ class ControllerLogic(ContractLogic):
         }
 
     def step(self, current_time: float, step_size: float) -> bool:
-        if not self._warned_step and not math.isclose(step_size, self.Ts, rel_tol=1e-9):
+        if not (self._warned_step or step_size == self.Ts
+                or math.isclose(step_size, self.Ts, rel_tol=1e-9)):
             self.log(f"{self.instance_name}: " + MESSAGES["step_not_Ts"].format(h=step_size,
                                                                                  Ts=self.Ts),
                      self.status.warning)
