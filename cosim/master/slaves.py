@@ -6,8 +6,11 @@ anything is unzipped.
 
 from __future__ import annotations
 
+import hashlib
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 from .fmi2 import Slave
 from .fmi3 import Slave3
@@ -18,8 +21,30 @@ __all__ = ["SlaveCache", "check_fmu", "fmi_version", "loaded", "open_slave", "re
 
 def fmi_version(filename: str, role: str | None = None) -> str:
     """The fmiVersion of an FMU ("2.0", "3.0"); UserError naming the file (and its role)
-    when it is not an FMU."""
-    return read_description(filename, role).fmiVersion
+    when it is not an FMU. Remembered by the SHA-256 of the file's bytes (the checked read
+    of the modelDescription costs milliseconds, hashing the file a fraction of one): a file
+    changed in place is read and checked again; a file refused is refused every time."""
+    try:
+        data = Path(filename).read_bytes()
+    except OSError:
+        data = None  # read_description says what is wrong with the path
+    key = hashlib.sha256(data).digest() if data is not None else None
+    version = _VERSIONS.get(key) if key is not None else None
+    if version is None:
+        version = read_description(filename, role).fmiVersion
+        if key is not None:
+            with _VERSIONS_LOCK:
+                if len(_VERSIONS) >= _VERSIONS_KEPT:
+                    _VERSIONS.clear()
+                _VERSIONS[key] = version
+    return version
+
+
+# fmi_version's answers by the digest of the FMU's bytes (a few FMUs in a process; at
+# most _VERSIONS_KEPT, then forgotten all at once)
+_VERSIONS: dict[bytes, str] = {}
+_VERSIONS_KEPT = 64
+_VERSIONS_LOCK = threading.Lock()
 
 
 def open_slave(filename: str, instance_name: str, echo: Callable[[str], None] | None = print,

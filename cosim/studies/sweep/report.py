@@ -15,18 +15,46 @@ from .oat import plot_tornado
 from .specs import FIELDS, MISMATCH, NOT_RUN
 
 
-def write_rows(rows: list[dict], path: Path) -> None:
+def write_rows(rows: list[dict], path: Path, lines: RowLines | None = None) -> None:
     """CSV with the sweep's varied parameters first, then the figures; every number as
     `cell` writes it. Written atomically (a temporary file renamed over the CSV): a process
-    killed meanwhile leaves the CSV that was there, whole."""
+    killed meanwhile leaves the CSV that was there, whole. `lines`: the rows' lines as
+    formatted for an earlier write, reused where a row and the header are the same (the
+    journal writes the CSV again and again as rows arrive)."""
     params = sorted({k for r in rows for k in r} - set(FIELDS))
     path.parent.mkdir(parents=True, exist_ok=True)
+    names = ("run", *params, *FIELDS[1:])
+    lines = lines if lines is not None else RowLines()
+    text = "".join([_csv_line(names), *(lines.line(r, names) for r in rows)])
+    write_atomically(path, text.encode("utf-8"))
+
+
+def _csv_line(cells) -> str:
+    """One CSV line as csv.writer writes it (what csv.DictWriter writes for a row)."""
     text = io.StringIO(newline="")
-    w = csv.DictWriter(text, fieldnames=["run", *params, *FIELDS[1:]])
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: cell(r.get(k)) for k in w.fieldnames})
-    write_atomically(path, text.getvalue().encode("utf-8"))
+    csv.writer(text).writerow(cells)
+    return text.getvalue()
+
+
+class RowLines:
+    """The CSV line of each row, formatted once for a header: a row (by its run) equal to
+    the one formatted before, under the same header, gets the same line again."""
+
+    def __init__(self) -> None:
+        self._names: tuple[str, ...] = ()
+        self._lines: dict[object, tuple[dict, str]] = {}
+
+    def line(self, row: dict, names: tuple[str, ...]) -> str:
+        """The row's line under the header `names`."""
+        if names != self._names:
+            self._names, self._lines = names, {}
+        run = row.get("run")
+        kept = self._lines.get(run)
+        if kept is not None and kept[0] == row:
+            return kept[1]
+        text = _csv_line([cell(row.get(k)) for k in names])
+        self._lines[run] = (dict(row), text)  # a copy: a row changed in place is formatted again
+        return text
 
 
 def cell(value: object) -> str:
@@ -36,6 +64,8 @@ def cell(value: object) -> str:
     a text as it is; nothing (None) as an empty cell."""
     if value is None:
         return ""
+    if type(value) is float:  # the common case first: what the checks below give it
+        return repr(value)
     if isinstance(value, (bool, str)):
         return str(value)
     if isinstance(value, numbers.Integral):

@@ -25,7 +25,7 @@ from cosim.master.checkpoint import write_atomically
 from cosim.master.errors import UserError
 from cosim.master.fmu_files import read_description
 
-from .report import write_rows
+from .report import RowLines, write_rows
 from .specs import FIELDS, NOT_RUN, RunSpec
 from .worker import FmuFile
 
@@ -212,6 +212,7 @@ class RowJournal:
         self.prologue = prologue
         self.written = -math.inf
         self.dirty = False
+        self.lines = RowLines()  # each row formatted once, not at every write
 
     def add(self, rows: Sequence[dict]) -> None:
         """Rows that arrived; the CSV written if the last write is JOURNAL_SECONDS old."""
@@ -227,7 +228,7 @@ class RowJournal:
         if self.prologue is not None:
             self.prologue()
             self.prologue = None
-        write_rows([self.rows[k] for k in sorted(self.rows)], self.path)
+        write_rows([self.rows[k] for k in sorted(self.rows)], self.path, self.lines)
         self.written = time.monotonic()
         self.dirty = False
 

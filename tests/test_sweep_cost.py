@@ -1,0 +1,128 @@
+"""What a sweep's run costs besides its steps, made cheaper without changing an answer: the
+FMI version of an FMU remembered by the digest of its bytes (a file changed in place is read
+again), and the sweep's CSV, written again and again as rows arrive, with each row formatted
+once (the same bytes as formatting every row each time).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+import shutil
+import zipfile
+
+import numpy as np
+import pytest
+
+from cosim.master.errors import UserError
+from cosim.master.slaves import fmi_version, open_slave
+from cosim.studies.sweep.report import RowLines, write_rows
+from cosim.studies.sweep.resume import RowJournal
+
+
+def _declared_version(path) -> str:
+    """The fmiVersion attribute of the FMU's modelDescription.xml, read with zipfile and a
+    regular expression (not with the master's reader)."""
+    with zipfile.ZipFile(path) as zf:
+        text = zf.read("modelDescription.xml").decode("utf-8")
+    return re.search(r'fmiVersion="([^"]+)"', text).group(1)
+
+
+def test_an_fmu_changed_in_place_is_read_again(native, native3, tmp_path):
+    """The same path holding an FMI 2.0 FMU, then an FMI 3.0 one, then a file that is no
+    FMU, then the FMI 2.0 one again: each time the version of the bytes there now (and a
+    Slave3 for the 3.0 one), the broken file refused every time, not only the first."""
+    path = tmp_path / "Plant.fmu"
+    assert _declared_version(native) == "2.0" and _declared_version(native3) == "3.0"
+    shutil.copyfile(native, path)
+    assert fmi_version(str(path), "plant") == "2.0"
+    assert fmi_version(str(path), "plant") == "2.0"  # the second answer from the digest
+    shutil.copyfile(native3, path)  # the same path, other bytes
+    assert fmi_version(str(path), "plant") == "3.0"
+    slave = open_slave(str(path), "plant", echo=None)
+    try:
+        assert type(slave).__name__ == "Slave3"
+    finally:
+        slave.close()
+    path.write_bytes(b"not a zip")
+    for _ in range(2):
+        with pytest.raises(UserError, match="is not an FMU: it is not a zip file"):
+            fmi_version(str(path), "plant")
+    path.unlink()
+    with pytest.raises(UserError, match="does not exist"):
+        fmi_version(str(path), "plant")
+    shutil.copyfile(native, path)
+    assert fmi_version(str(path), "plant") == "2.0"
+
+
+def _reference_csv(rows: list[dict]) -> bytes:
+    """The CSV as write_rows wrote it before its lines were kept: csv.DictWriter over every
+    row, each cell as report.cell writes it."""
+    from cosim.studies.sweep.report import cell
+    from cosim.studies.sweep.specs import FIELDS
+
+    params = sorted({k for r in rows for k in r} - set(FIELDS))
+    text = io.StringIO(newline="")
+    w = csv.DictWriter(text, fieldnames=["run", *params, *FIELDS[1:]])
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: cell(r.get(k)) for k in w.fieldnames})
+    return text.getvalue().encode("utf-8")
+
+
+def _rows(n: int, params: tuple[str, ...] = ("J", "k1")) -> list[dict]:
+    """Rows with every kind of cell: floats of every size, nan and inf, numpy numbers,
+    integers, None, texts with commas, quotes and line breaks."""
+    rng = np.random.default_rng(3)
+    out = []
+    for i in range(n):
+        row = {"run": i, **{p: float(rng.uniform(0.8, 1.2)) * 10.0 ** (i % 7 - 3) for p in params}}
+        row.update(status="ok" if i % 3 else "failed", settling_time_s=None if i % 4 else 0.83,
+                   overshoot_deg=np.float64(i / 7), max_error_deg=[math.nan, math.inf, 1e-300][i % 3],
+                   peak_voltage_V=np.int64(i) if i % 5 == 0 else 24.0,
+                   message='' if i % 3 else f'[DISCARD] plant: "theta1", at t = {i}\nnext, line')
+        out.append(row)
+    return out
+
+
+def test_rows_formatted_once_give_the_bytes_of_formatting_each_time(tmp_path):
+    """write_rows with kept lines, again and again as rows arrive (in any order), a row
+    changed in place, a row replaced by an equal copy and a new parameter column (another
+    header): each CSV byte for byte the one csv.DictWriter writes of the same rows."""
+    path = tmp_path / "sweep.csv"
+    rows = _rows(40)
+    lines = RowLines()
+    for upto in (1, 7, 40, 40):
+        part = sorted(rows[:upto][::-1], key=lambda r: r["run"])
+        write_rows(part, path, lines)
+        assert path.read_bytes() == _reference_csv(part)
+    rows[5]["max_error_deg"] = 2.5  # changed in place after it was written
+    rows[6] = dict(rows[6])
+    write_rows(rows, path, lines)
+    assert path.read_bytes() == _reference_csv(rows)
+    assert b"2.5," in path.read_bytes()
+    wider = rows + [{**_rows(41, ("J", "k1", "lambda"))[40]}]
+    write_rows(wider, path, lines)
+    assert path.read_bytes() == _reference_csv(wider)
+    write_rows(rows, path)  # without kept lines, as before
+    assert path.read_bytes() == _reference_csv(rows)
+
+
+def test_the_journal_writes_the_csv_of_every_row_so_far(tmp_path):
+    """RowJournal (written at every add here: seconds=0) keeps each row's line: after each
+    batch, and after the sweep's last rows replace them, the CSV is the reference CSV of
+    the rows kept from before and those that arrived."""
+    path = tmp_path / "sweep.csv"
+    rows = _rows(30)
+    journal = RowJournal(path, rows[:4], seconds=0.0)
+    for batch in (rows[10:14], rows[4:10], rows[20:30], rows[14:20]):
+        journal.add(batch)
+        have = sorted(journal.rows.values(), key=lambda r: r["run"])
+        assert path.read_bytes() == _reference_csv(have)
+    assert path.read_bytes() == _reference_csv(rows)
+    last = [dict(r, status="error", message="lost the scheduler") if r["run"] % 9 == 0 else r
+            for r in rows]
+    journal.replace(last)
+    assert path.read_bytes() == _reference_csv(last)
