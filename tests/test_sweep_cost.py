@@ -126,3 +126,30 @@ def test_the_journal_writes_the_csv_of_every_row_so_far(tmp_path):
             for r in rows]
     journal.replace(last)
     assert path.read_bytes() == _reference_csv(last)
+
+
+def _profiler_state(dask_worker) -> tuple[bool, bool]:
+    """(Dask's profiler configured on, its periodic callback there) on a worker."""
+    import dask
+
+    return (dask.config.get("distributed.worker.profile.enabled"),
+            "profile" in dask_worker.periodic_callbacks)
+
+
+@pytest.mark.slow  # starts a local cluster
+def test_a_local_clusters_workers_run_without_dasks_profiler():
+    """The sweep's local cluster starts its worker processes without Dask's sampling
+    profiler (its stack looks every 10 ms serve a dashboard the cluster does not have),
+    and leaves this process's Dask configuration as it was."""
+    import dask
+
+    from cosim.studies.sweep.run import _close, _connect
+
+    before = dask.config.get("distributed.worker.profile.enabled")
+    client, cluster, _ = _connect(None, 1, 10.0)
+    try:
+        states = client.run(_profiler_state)
+    finally:
+        _close(client, cluster, 10.0)
+    assert list(states.values()) == [(False, False)], states
+    assert dask.config.get("distributed.worker.profile.enabled") == before

@@ -123,16 +123,26 @@ def _close(client, cluster, connect_timeout: float) -> None:
             pass  # its worker processes are this process's children: they end with it
 
 
+# The Dask configuration of a local cluster's workers (its nannies hand it to the worker
+# processes they start): no sampling profiler, which looks at the running task's stack
+# every 10 ms for the dashboard's profile page (the local cluster has no dashboard), a
+# few percent of a core taken from the runs
+LOCAL_WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
 def _connect(scheduler: str | None, workers: int, connect_timeout: float):
     """(client, local cluster or None, where: the cluster in words)."""
+    import dask
     from dask.distributed import Client, LocalCluster
 
     if scheduler is None:
         # no dashboard, and the scheduler's HTTP server on a free port (its default,
-        # 8787, in use by another cluster, would be warned about)
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None,
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+        # 8787, in use by another cluster, would be warned about); its workers without
+        # Dask's sampling profiler (LOCAL_WORKER_CONFIG)
+        with dask.config.set(LOCAL_WORKER_CONFIG):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None,
+                                   scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
         return Client(cluster), cluster, f"the local cluster at {cluster.scheduler_address}"
     where = f"the Dask scheduler at {scheduler}"
     try:
