@@ -99,8 +99,9 @@ def test_the_model_exchange_plant_gives_the_models_A_and_B(natives, name):
 @pytest.mark.parametrize("name", ["FingerPlantNative", "FingerPlantNative3"])
 def test_directional_derivatives_agree_with_differences(natives, name):
     path = natives[name]
-    if not linear.declares_directional(path, me=True, fmi3=name.endswith("3")):
-        pytest.skip(f"{name} does not declare directional derivatives")
+    with linear.plant_fmu(path) as plant:
+        if not plant.directional:
+            pytest.skip(f"{name} does not declare directional derivatives")
     exact = linearized(path, "directional")
     diff = linearized(path, "differences")
     assert exact.method.startswith("directional derivatives")

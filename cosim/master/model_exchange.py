@@ -24,9 +24,15 @@ import os
 from collections.abc import Callable
 from ctypes import CFUNCTYPE, POINTER, c_double, c_int, c_void_p
 from pathlib import Path
+from typing import TYPE_CHECKING
 from xml.etree import ElementTree
 
 from fmpy.fmi1 import FMICallException
+
+if TYPE_CHECKING:
+    from fmpy.fmi2 import FMU2Model
+    from fmpy.fmi3 import FMU3Model
+    from fmpy.model_description import ModelDescription
 
 # Relative tolerance of the integration between communication points: the Model Exchange
 # plant then stays within 1e-7 rad of the co-simulation plant over the 10 s cubic (tests)
@@ -34,10 +40,12 @@ RELATIVE_TOLERANCE = 1e-10
 JACOBIAN_ENV = "COSIM_ME_JACOBIAN"  # "0": CVode differences the derivatives itself
 
 
-def offers_directional_derivatives(fmu, model_description) -> bool:
+def offers_directional_derivatives(fmu: FMU2Model | FMU3Model,
+                                   model_description: ModelDescription) -> bool:
     """The Model Exchange interface's providesDirectionalDerivative (FMI 2.0) or
     providesDirectionalDerivatives (FMI 3.0: fmpy 0.3.32 does not read this one, so it is
-    read from the unzipped modelDescription.xml)."""
+    read from the unzipped modelDescription.xml), "true" or "1" (xs:boolean); False for an
+    FMU without Model Exchange."""
     me = model_description.modelExchange
     if me is None:
         return False

@@ -43,13 +43,14 @@ import scipy.linalg
 import scipy.optimize
 
 from cosim.master.errors import UserError
+from cosim.master.model_exchange import offers_directional_derivatives
 from cosim.master.slaves import open_slave
+from fmu_src import model
 
 STATE_OUTPUTS = ("theta1", "omega1", "tau_a")  # a co-simulation plant's outputs taken as x
 INPUT = "E"  # the plant's input, V
 CONTROLLER_INPUTS = STATE_OUTPUTS  # what the controller reads from the plant
 REFERENCE_INPUTS = ("theta1_ref", "dtheta1_ref", "ddtheta1_ref", "dddtheta1_ref")
-EXTERNAL_REFERENCE = 0  # the controller's code of parameter `reference` for its inputs
 UNLIMITED = 1e9  # V, E_max while the controller is differenced: the limit not active
 PROBE_STEP = 1e-3  # s, default probe step of a co-simulation plant's step map
 SETTLE_STEP = 0.01  # s, steps of a co-simulation plant held at E0 to reach equilibrium
@@ -150,11 +151,9 @@ class PlantFmu(FmuValues):
 
     @property
     def directional(self) -> bool:
-        """Whether the modelDescription offers directional derivatives for this interface:
-        providesDirectionalDerivative (FMI 2.0) or providesDirectionalDerivatives (FMI 3.0,
-        read from the XML: fmpy 0.3 reads only the FMI 2.0 spelling)."""
-        return declares_directional(self.slave.filename, self.me, self.fmi3)
-
+        """Whether the FMU is run by Model Exchange and its modelDescription offers
+        directional derivatives there (cosim.master.model_exchange's reading)."""
+        return self.me and offers_directional_derivatives(self.slave.fmu, self.slave.md)
 
     def initialize(self) -> None:
         """Setup, initialization mode and out of it; Model Exchange: continuous time."""
@@ -202,19 +201,6 @@ class PlantFmu(FmuValues):
         fmu = self.slave.fmu
         (fmu.setFMUState if self.fmi3 else fmu.setFMUstate)(saved[0])
         self.t = saved[1]
-
-
-def declares_directional(filename: str | Path, me: bool, fmi3: bool) -> bool:
-    """Whether the FMU's modelDescription.xml sets its interface's directional-derivative
-    attribute to true."""
-    import xml.etree.ElementTree as ET
-    import zipfile
-
-    with zipfile.ZipFile(filename) as zf:
-        root = ET.fromstring(zf.read("modelDescription.xml"))
-    spec = root.find("ModelExchange" if me else "CoSimulation")
-    word = "providesDirectionalDerivatives" if fmi3 else "providesDirectionalDerivative"
-    return spec is not None and spec.get(word, "false") == "true"
 
 
 def _real_pointer():
@@ -473,7 +459,7 @@ def controller_gain(path: str | Path, point: OperatingPoint, law: int, h: float
     slave = open_slave(str(path), "controller", None, "cs")
     try:
         c = FmuValues(slave)
-        slave.set_start_values({"law": law, "reference": EXTERNAL_REFERENCE, "Ts": h,
+        slave.set_start_values({"law": law, "reference": model.REFERENCE_EXTERNAL, "Ts": h,
                                 "E_max": UNLIMITED})
         slave.setup_experiment(0.0, None)
         slave.enter_initialization_mode()
@@ -568,7 +554,6 @@ def scenario_point(plant: str | Path, controller: str | Path, scenario: str, law
     with no voltage limit, as `cosim run`) reaches at time T, the voltage held from T, the
     reference at T, and the voltages held over the steps before T (for `place`)."""
     from cosim.studies.scenarios import reference_settings, run_scenario
-    from fmu_src import model
 
     columns = [f"plant.{n}" for n in (*STATE_OUTPUTS, INPUT)]
     run = run_scenario(plant, controller, scenario, law, h, T, None, echo=None,
