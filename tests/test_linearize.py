@@ -318,3 +318,18 @@ def test_co_simulation_confirms_law_1s_stability_boundary(natives):
         rate = math.log(end / middle_eta) / (len(eta) - len(eta) // 2 - tenth)
         assert (end > middle_eta) == grows
         assert 0.5 < rate / math.log(rho) < 2.0
+
+
+@pytest.mark.parametrize("fmi3, word", [(False, "providesDirectionalDerivative"),
+                                        (True, "providesDirectionalDerivatives")])
+def test_method_directional_without_them_names_the_versions_attribute(fmi3, word):
+    from types import SimpleNamespace
+
+    # a Model Exchange plant that declares no directional derivatives (none of this
+    # project's does so: a stand-in with the attributes linearize reads)
+    plant = SimpleNamespace(me=True, directional=False, fmi3=fmi3,
+                            slave=SimpleNamespace(filename="Plant.fmu"))
+    point = linear.OperatingPoint((0.0, 0.0, 0.0), 0.0, (0.0, 0.0, 0.0, 0.0), "here")
+    with pytest.raises(linear.UserError) as caught:
+        linear.linearize(plant, point, "directional")
+    assert str(caught.value).endswith(f"does not declare {word}")

@@ -331,8 +331,9 @@ def linearize(plant: PlantFmu, point: OperatingPoint, method: str = "auto",
         words = ("directional derivatives of the Model Exchange FMU "
                  f"(fmi{3 if plant.fmi3 else 2}GetDirectionalDerivative)")
     elif method == "directional":
+        word = "providesDirectionalDerivatives" if plant.fmi3 else "providesDirectionalDerivative"
         raise UserError(f"{plant.slave.filename}: method directional: the modelDescription "
-                        "does not declare providesDirectionalDerivative")
+                        f"does not declare {word}")
     elif plant.me:
         A, B, C, D = _differences(plant, point)
         words = ("central differences of the Model Exchange FMU's derivatives "
