@@ -196,6 +196,7 @@ def _reference_lines(variables: tuple[Var, ...], model_exchange: bool) -> list[s
     lines = [f"#define VR_{_c_ident(v.name)} {contract.value_reference(i)}"
              for i, v in enumerate(variables)]
     ders = [v for v in variables if v.derivative_of is not None]
+    lines.append(f"#define N_OUTPUTS {sum(v.causality == 'output' for v in variables)}")
     lines.append(f"#define HAS_MODEL_EXCHANGE {1 if model_exchange else 0}")
     lines.append(f"#define N_STATES {len(ders)}")
     if ders:

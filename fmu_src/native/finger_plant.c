@@ -141,6 +141,10 @@ Status model_do_step(ModelInstance *inst, double t, double h) {
 
 /* ---- partial derivatives (model.h): finger_jacobian mapped onto the value references ------ */
 
+/* g_rows below names every output of the contract (model_jacobian writes every output's row):
+ * a compile-time check (C99) that the contract's outputs are FINGER_OUTPUTS in number */
+typedef char finger_outputs_are_the_contracts[(N_OUTPUTS == FINGER_OUTPUTS) ? 1 : -1];
+
 Status model_jacobian(ModelInstance *inst, double jac[N_VARS][MODEL_N_KNOWNS]) {
     static const int f_rows[3] = {VR_der_theta1, VR_der_omega1, VR_der_tau_a};
     static const int g_rows[FINGER_OUTPUTS] = {VR_theta1, VR_omega1, VR_tau_a, VR_theta2,

@@ -902,6 +902,9 @@ Status partial_derivatives(ModelInstance *inst, const char *function, int adjoin
         return Error;
     }
     if (check_partials(inst, function, unknowns, nu, knowns, nk)) return Error;
+    /* NaN, not zero, in a row the model did not write: a wrong derivative that shows */
+    for (int vr = 0; vr < N_VARS; vr++)
+        for (int k = 0; k < MODEL_N_KNOWNS; k++) jac[vr][k] = NAN;
     Status status = model_jacobian(inst, jac);
     for (size_t j = 0; j < nsens; j++) sens[j] = 0.0;
     for (size_t i = 0; i < nu; i++)
