@@ -43,6 +43,8 @@ def linearized(path: Path) -> linear.PlantLinearization:
 
 
 def eigen_table(lin: linear.PlantLinearization) -> list[str]:
+    """The plant's eigenvalues as a Markdown table: one row per real eigenvalue or complex
+    pair, with its natural frequency and damping ratio."""
     rows = ["| eigenvalue [1/s] | f_n [Hz] | ζ |", "|---|---|---|"]
     for lam in lin.eigenvalues():
         if lam.imag < 0:
@@ -55,6 +57,8 @@ def eigen_table(lin: linear.PlantLinearization) -> list[str]:
 
 def loop_table(lin: linear.PlantLinearization, gains: dict[int, linear.ControllerGain]
                ) -> list[str]:
+    """The sampled loop of each law at H as a Markdown table: the controller's gain K,
+    the loop's eigenvalues z (a complex pair once) and its spectral radius."""
     rows = ["| law | K = ∂E/∂(θ1, ω1, τa) [V/rad, V·s/rad, V/(N·m)] | eigenvalues z at 0.01 s "
             "| spectral radius |", "|---|---|---|---|"]
     for law, gain in gains.items():

@@ -37,6 +37,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg
@@ -46,6 +47,9 @@ from cosim.master.errors import UserError
 from cosim.master.model_exchange import offers_directional_derivatives
 from cosim.master.slaves import open_slave
 from fmu_src import model
+
+if TYPE_CHECKING:
+    from cosim.master.fmi2 import Slave  # and its FMI 3.0 subclass Slave3
 
 STATE_OUTPUTS = ("theta1", "omega1", "tau_a")  # a co-simulation plant's outputs taken as x
 INPUT = "E"  # the plant's input, V
@@ -108,7 +112,7 @@ def natural_frequency(lam: complex) -> tuple[float, float]:
 class FmuValues:
     """Real values of a slave by name, for both FMI versions."""
 
-    def __init__(self, slave) -> None:
+    def __init__(self, slave: Slave) -> None:
         self.slave = slave
         self.fmi3 = slave.md.fmiVersion.startswith("3")
 
@@ -132,7 +136,7 @@ class PlantFmu(FmuValues):
     offers it (states and derivatives from its modelDescription), else co-simulation
     (states: STATE_OUTPUTS)."""
 
-    def __init__(self, slave) -> None:
+    def __init__(self, slave: Slave) -> None:
         super().__init__(slave)
         self.me = slave.interface == "me"
         md = slave.md
@@ -198,12 +202,14 @@ class PlantFmu(FmuValues):
         return (fmu.getFMUState() if self.fmi3 else fmu.getFMUstate()), self.t
 
     def restore(self, saved: tuple[object, float]) -> None:
+        """Set the FMU state and the time that `saved` returned (co-simulation)."""
         fmu = self.slave.fmu
         (fmu.setFMUState if self.fmi3 else fmu.setFMUstate)(saved[0])
         self.t = saved[1]
 
 
-def _real_pointer():
+def _real_pointer() -> type:
+    """ctypes' double*, for fmpy's array arguments."""
     import ctypes
 
     return ctypes.POINTER(ctypes.c_double)
