@@ -333,3 +333,16 @@ def test_method_directional_without_them_names_the_versions_attribute(fmi3, word
     with pytest.raises(linear.UserError) as caught:
         linear.linearize(plant, point, "directional")
     assert str(caught.value).endswith(f"does not declare {word}")
+
+
+def test_the_words_of_law_1s_first_stability_boundary():
+    from cosim.cli.linearize import boundary_words
+
+    # unstable above the first crossing: stable below it
+    assert boundary_words([(7.21e-5, False), (2.9e-3, True)], 1e-6) \
+        == "law 1 becomes stable below h = 7.21e-05 s"
+    # stable above the first crossing: unstable below it, down to the smallest step
+    assert boundary_words([(3e-4, True)], 1e-6) \
+        == "law 1 is unstable at h = 1e-06 s; stable above h = 0.0003 s"
+    with pytest.raises(ValueError, match=r"changes = \[\]"):
+        boundary_words([], 1e-6)

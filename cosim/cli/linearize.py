@@ -107,11 +107,23 @@ def loop_lines(lin: linear.PlantLinearization, gains: dict[int, linear.Controlle
             lines.append(f"  h = {hc:.6g} s: {'stable' if stable_above else 'unstable'} "
                          "above it")
         if changes:
-            lines.append(f"law 1 becomes stable below h = {changes[0][0]:.6g} s")
+            lines.append(boundary_words(changes, H_MIN))
         else:
             stable = linear.spectral_radius(lin, gains[model.LAW_PAPER], H_MIN) < 1.0
             lines.append(f"  no crossing: {'stable' if stable else 'unstable'} throughout")
     return lines, summary
+
+
+def boundary_words(changes: list[tuple[float, bool]], h_min: float) -> str:
+    """Law 1's stability at the smallest steps, from its first crossing (h, stable above
+    it) of spectral radius 1 over [h_min, ...]: "becomes stable below h" only when the loop
+    is unstable above that crossing (stable below it)."""
+    if not changes:
+        raise ValueError("changes = [] has no first crossing to name")
+    h, stable_above = changes[0]
+    if not stable_above:
+        return f"law 1 becomes stable below h = {h:.6g} s"
+    return f"law 1 is unstable at h = {h_min:g} s; stable above h = {h:.6g} s"
 
 
 def plot_bode(lin: linear.PlantLinearization, path: Path, output: str = "theta1") -> Path:
