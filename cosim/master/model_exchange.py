@@ -75,7 +75,7 @@ def _jacobian_binding():
 class ModelExchangeStepper:
     """fmi2DoStep for a Model Exchange FMU: CVode over [t, t + h] with the inputs held."""
 
-    def __init__(self, fmu, model_description, name: str,
+    def __init__(self, fmu: FMU2Model | FMU3Model, model_description: ModelDescription, name: str,
                  relative_tolerance: float | None = None, jacobian: bool | None = None) -> None:
         """fmu: fmpy's FMU2Model or FMU3Model, instantiated, of model_description.
         jacobian: CVode's Jacobian from the FMU's directional derivatives; None: where the
@@ -97,6 +97,7 @@ class ModelExchangeStepper:
         self.jacobian = jacobian
         self.rhs_calls = 0  # fmi*GetDerivatives calls of the integrator
         self.jacobian_calls = 0  # Jacobians taken from the directional derivatives
+        self.jacobian_error: Exception | None = None  # raised in the callback, step() raises it
         if model_description.numberOfEventIndicators:
             raise ValueError(f"{name}: the Model Exchange FMU has event indicators, which the "
                              "master does not handle")
@@ -151,14 +152,16 @@ class ModelExchangeStepper:
                     column = fmu.getDirectionalDerivative(ders, [known], [1.0])
                     for i in range(nx):
                         data[j * nx + i] = column[i]
-            except FMICallException:
-                return -1  # unrecoverable: CVode stops, step() raises
+            except Exception as exc:  # noqa: BLE001 (no exception can cross into C: kept, step() raises it)
+                self.jacobian_error = exc
+                return -1  # unrecoverable: CVode stops
             self.jacobian_calls += 1
             return 0
 
         self._jac = jac_fn(jac)  # kept: CVode holds the pointer
-        if set_jac(solver.cvode_mem, self._jac) != 0:
-            raise RuntimeError(f"{self.name}: CVodeSetJacFn failed")
+        flag = set_jac(solver.cvode_mem, self._jac)
+        if flag != 0:
+            raise RuntimeError(f"{self.name}: CVodeSetJacFn failed: return code {flag}")
 
     def stepper(self) -> Callable[[float, float], None]:
         """A call that integrates from t to t + h (the states and time end at t + h)."""
@@ -171,7 +174,9 @@ class ModelExchangeStepper:
             try:
                 _, _, reached = solver.step(t, t + h)
             except RuntimeError as exc:  # CVode failed (e.g. a diverging state)
+                self._raise_jacobian_error()  # CVode stopped because the Jacobian call raised
                 raise FMICallException(function="CVode", status=2) from exc
+            self._raise_jacobian_error()
             fmu.setTime(reached)
             step_event, terminate = fmu.completedIntegratorStep()
             if terminate:
@@ -181,6 +186,12 @@ class ModelExchangeStepper:
                                  f"t = {reached!r}, which the master does not handle")
 
         return step
+
+    def _raise_jacobian_error(self) -> None:
+        """Raise (once) what the Jacobian callback caught, with its own traceback."""
+        error, self.jacobian_error = self.jacobian_error, None
+        if error is not None:
+            raise error
 
 
 class _HeldInputs:
