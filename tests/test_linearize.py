@@ -346,3 +346,73 @@ def test_the_words_of_law_1s_first_stability_boundary():
         == "law 1 is unstable at h = 1e-06 s; stable above h = 0.0003 s"
     with pytest.raises(ValueError, match=r"changes = \[\]"):
         boundary_words([], 1e-6)
+
+
+def model_rest_angle(E: float) -> float:
+    """theta1 [rad] where G'' + K'' = (Kt/Ra) E, by brentq on fmu_src.model apart from the
+    FMUs (G'' + K'' rises monotonically over [-pi, pi] with these parameters)."""
+    from scipy.optimize import brentq
+
+    return brentq(lambda th: REDUCED.equilibrium_torque(th) - PARAMS.Kt / PARAMS.Ra * E,
+                  -math.pi, math.pi, xtol=1e-15)
+
+
+@pytest.mark.slow  # compiles the native FMUs
+@pytest.mark.parametrize("E", [6.0, -10.0, -20.0, 22.28])  # V; 22.28: 1e-3 rad below pi
+def test_model_exchange_and_co_simulation_find_the_same_equilibrium(natives, fmus, E):
+    with linear.plant_fmu(natives["FingerPlantNative"]) as plant:
+        assert plant.me
+        me = linear.equilibrium(plant, E)
+        dx = plant.derivatives(me.x, E)  # the plant was left at the equilibrium
+    with linear.plant_fmu(fmus["plant"]) as plant:
+        assert not plant.me
+        cs = linear.equilibrium(plant, E)
+    # The co-simulation path stops when a 0.01 s step moves theta1 by less than 1e-13 rad
+    # (its scale ~ 1), which leaves it 1e-13 / (|lambda| 0.01 s) from rest, below 1e-10 rad
+    # for the slowest mode's |lambda| >= 0.1 1/s; measured 7e-14 rad at most
+    assert me.x[0] == pytest.approx(cs.x[0], abs=1e-10)
+    assert me.x[1] == 0.0 and abs(cs.x[1]) < 1e-9
+    assert me.x[2] == pytest.approx(PARAMS.Kt / PARAMS.Ra * E, rel=1e-14)  # (c/a) E
+    assert me.x[2] == pytest.approx(cs.x[2], rel=1e-12)
+    # and both against the model's own rest angle (brentq to 1e-15, rounding ~1e-14)
+    assert me.x[0] == pytest.approx(model_rest_angle(E), abs=1e-12)
+    assert abs(me.x[0]) < math.pi
+    assert np.max(np.abs(dx)) < linear.RESIDUAL_TOLERANCE
+
+
+JOINT_LIMIT_WORDS = ("joint limit reached", "theta1_limit = 3.141592653589793 rad")
+
+
+@pytest.mark.slow  # compiles the native FMUs
+@pytest.mark.parametrize("E", ["25", "22.3", "-26.5"])  # V, just beyond pi for 22.3, -26.5
+def test_the_model_exchange_plant_refuses_an_equilibrium_beyond_the_joint_limit(
+        natives, fmus, tmp_path, capsys, E):
+    # the rest angle at 22.3 V and -26.5 V lies beyond +-pi (the model's torque at +-pi)
+    assert abs(float(E)) * PARAMS.Kt / PARAMS.Ra > min(REDUCED.equilibrium_torque(math.pi),
+                                                       -REDUCED.equilibrium_torque(-math.pi))
+    assert main(["linearize", "--plant", str(natives["FingerPlantNative"]), "--controller",
+                 str(fmus["controller"]), "--voltage", E, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"--voltage {E} V: the plant held at it comes to rest at no theta1 within" in err
+    for words in JOINT_LIMIT_WORDS:  # the words of the co-simulation plant's refusal
+        assert words in err
+    assert not (tmp_path / "linear.json").exists()
+
+
+def test_the_co_simulation_plant_refuses_just_beyond_the_limit_in_the_same_words(fmus):
+    with linear.plant_fmu(fmus["plant"]) as plant:
+        with pytest.raises(linear.UserError) as caught:
+            linear.equilibrium(plant, 22.3)
+    said = str(caught.value)
+    assert said.startswith("E = 22.3 V: the co-simulation plant held at it stopped")
+    for words in JOINT_LIMIT_WORDS:
+        assert words in said
+
+
+@pytest.mark.slow  # compiles the native FMUs
+def test_an_equilibrium_refused_without_voltage_does_not_name_the_option(natives):
+    with linear.plant_fmu(natives["FingerPlantNative3"]) as plant:
+        with pytest.raises(linear.UserError) as caught:
+            linear.equilibrium(plant, 25.0)
+    assert str(caught.value).startswith("E = 25 V: the plant held at it comes to rest")
+    assert "--voltage" not in str(caught.value)

@@ -45,9 +45,12 @@ def _eigen_lines(lam: np.ndarray) -> list[str]:
 def _point(args: argparse.Namespace, plant: linear.PlantFmu, plant_path: Path,
            controller_path: Path) -> linear.OperatingPoint:
     """The operating point the options ask for, the plant left in its state."""
+    if args.at is None and args.voltage is not None:
+        return linear.equilibrium(plant, args.voltage, f"--voltage {args.voltage:g} V")
     if args.at is None:
-        E0 = args.voltage if args.voltage is not None else linear.holding_voltage(plant)
-        return linear.equilibrium(plant, E0)
+        E0 = linear.holding_voltage(plant)
+        return linear.equilibrium(plant, E0, f"the voltage that holds the start state, "
+                                  f"E = {E0:.6g} V")
     if plant.me and plant.states != linear.STATE_OUTPUTS:
         raise UserError(f"--at: the plant's states {', '.join(plant.states)} are not its "
                         f"outputs {', '.join(linear.STATE_OUTPUTS)}")

@@ -59,6 +59,12 @@ UNLIMITED = 1e9  # V, E_max while the controller is differenced: the limit not a
 PROBE_STEP = 1e-3  # s, default probe step of a co-simulation plant's step map
 SETTLE_STEP = 0.01  # s, steps of a co-simulation plant held at E0 to reach equilibrium
 SETTLE_TIME = 200.0  # s, the longest it is held
+SCAN_CELL = 2e-3  # rad, the cells in theta1 a Model Exchange plant's equilibrium is sought in
+UNBOUNDED_REACH = 100.0  # rad, how far it is sought for a plant with no finite theta1_limit
+# 1/s, the largest |dx/dt| / max(|x|, 1) of an equilibrium: rounding leaves ~1e-13 (the
+# 4000 1/s electrical rate times eps of tau_a; 1/M'' = 1470 times eps of the torques),
+# while theta1 1e-11 rad off the root leaves 142 1/s^2 * 1e-11 = 1.4e-9
+RESIDUAL_TOLERANCE = 1e-9
 METHODS = ("auto", "directional", "differences", "step-map")
 
 
@@ -261,29 +267,93 @@ def holding_voltage(plant: PlantFmu) -> float:
     return E
 
 
-def equilibrium(plant: PlantFmu, E0: float) -> OperatingPoint:
-    """The state where dx/dt = 0 with E0 held, the plant left there. Model Exchange:
-    scipy.optimize.root of the FMU's derivatives from its start state. Co-simulation: the
-    plant held at E0 in doSteps of SETTLE_STEP until a step moves no state by more than
-    1e-13 of its scale (a stable equilibrium; UserError when none is reached within
-    SETTLE_TIME)."""
-    x0 = plant.state()
-    if plant.me:
-        sol = scipy.optimize.root(lambda x: plant.derivatives(x, E0), x0, method="hybr",
-                                  options={"xtol": 1e-14})
-        if not sol.success:
-            raise UserError(f"--voltage {E0:g} V: no equilibrium found from the start "
-                            f"state ({' '.join(sol.message.split())})")
-        x = sol.x
-        plant.derivatives(x, E0)
-    else:
-        x = _settled(plant, E0)
+def equilibrium(plant: PlantFmu, E0: float, what: str | None = None) -> OperatingPoint:
+    """The state where dx/dt = 0 with E0 held, the plant left there; `what` names the
+    voltage in messages (default "E = E0 V"). Model Exchange: the rest state theta1 where
+    the net torque balances (`rest_state`). Co-simulation: the plant held at E0 in doSteps
+    of SETTLE_STEP until a step moves no state by more than 1e-13 of its scale (a stable
+    equilibrium; UserError when none is reached within SETTLE_TIME, or when the plant
+    stops, as at its joint limit)."""
+    what = what if what is not None else f"E = {E0:g} V"
+    x = rest_state(plant, E0, what) if plant.me else _settled(plant, E0, what)
     words = f"equilibrium at E = {E0:.6g} V"
     return OperatingPoint(tuple(float(v) for v in x), E0, (float(x[0]), 0.0, 0.0, 0.0),
                           words, plant.t)
 
 
-def _settled(plant: PlantFmu, E0: float) -> np.ndarray:
+def rest_state(plant: PlantFmu, E0: float, what: str) -> np.ndarray:
+    """The Model Exchange plant's equilibrium with E0 held, the plant left there.
+
+    At rest omega1 = 0, and tau_a' = -a tau_a - b omega1 + c E0 = 0 gives tau_a = (c/a) E0
+    (read from the FMU: tau_a' is affine in tau_a); what is left is the one equation
+    omega1' = (tau_a - Phi(theta1, 0))/M'' = 0 in theta1, within |theta1| <= theta1_limit.
+    The root taken is the first one in the direction the net torque drives the finger from
+    its start state, found by scanning theta1 in cells of SCAN_CELL from the start to the
+    limit for a change of sign, then brentq in that cell. That is the one the plant held at
+    E0 comes to rest at: from rest, the torque accelerates it toward that root and, past
+    it, back (the root is stable: the net torque changes sign there), and the finger's
+    motion is overdamped (real mechanical eigenvalues, the motor's back-EMF), so it creeps
+    in rather than overshoots into the next well; the co-simulation path, which integrates
+    it, settles there (tests). Success is judged by the FMU's own derivatives: max over
+    the states of |dx/dt| / max(|x|, 1) <= RESIDUAL_TOLERANCE. UserError when the net
+    torque keeps its sign up to the limit, in the joint-limit words of the plant."""
+    if plant.states != STATE_OUTPUTS:
+        raise UserError(f"{plant.slave.filename}: the equilibrium of a Model Exchange plant "
+                        f"is sought at rest in theta1; its states {', '.join(plant.states)} "
+                        f"are not {', '.join(STATE_OUTPUTS)}")
+    theta0 = float(plant.state()[0])
+    limit = (float(plant.get(["theta1_limit"])[0]) if "theta1_limit" in plant.slave.vars
+             else math.inf)
+    rate = [plant.derivatives((theta0, 0.0, tau), E0)[2] for tau in (0.0, 1.0)]
+    tau = -rate[0] / (rate[1] - rate[0])  # N.m, where tau_a' = 0
+
+    def net(theta: float) -> float:  # rad/s^2, omega1' at rest with tau_a held
+        return float(plant.derivatives((theta, 0.0, tau), E0)[1])
+
+    theta = _first_root(net, theta0, limit)
+    if theta is None:
+        reach = limit if math.isfinite(limit) else UNBOUNDED_REACH
+        raise UserError(f"{what}: the plant held at it comes to rest at no theta1 within "
+                        f"the joint limit: at rest with tau_a = {tau:.6g} N.m the net "
+                        f"torque drives theta1 from {theta0:g} rad to "
+                        f"{math.copysign(reach, net(theta0)):.6g} rad without changing sign "
+                        f"(joint limit reached: |theta1| beyond theta1_limit = {limit!r} rad, "
+                        f"E = {E0!r} V)")
+    x = np.array([theta, 0.0, tau])
+    dx = plant.derivatives(x, E0)
+    residual = float(np.max(np.abs(dx) / np.maximum(np.abs(x), 1.0)))
+    if not residual <= RESIDUAL_TOLERANCE:
+        raise UserError(f"{what}: no equilibrium: at theta1 = {theta!r} rad, tau_a = "
+                        f"{tau!r} N.m the FMU's derivatives are {dx.tolist()} (max |dx/dt| / "
+                        f"max(|x|, 1) = {residual:.3g} 1/s > {RESIDUAL_TOLERANCE:g})")
+    return x
+
+
+def _first_root(f: Callable[[float], float], start: float, limit: float) -> float | None:
+    """The first root of f from `start` in the direction of f(start)'s sign, within
+    [-limit, limit] (UNBOUNDED_REACH for an infinite limit): a change of sign over a cell
+    of SCAN_CELL, then brentq there; None when f keeps its sign to the end."""
+    f0 = f(start)
+    if f0 == 0.0:
+        return start
+    reach = limit if math.isfinite(limit) else UNBOUNDED_REACH
+    end = math.copysign(reach, f0)
+    cells = max(1, math.ceil(abs(end - start) / SCAN_CELL))
+    a, fa = start, f0
+    for b in np.linspace(start, end, cells + 1)[1:]:
+        fb = f(float(b))
+        if fb == 0.0:
+            return float(b)
+        if (fb < 0.0) != (fa < 0.0):
+            # xtol far below a float's spacing: rtol (4 eps, scipy's least) decides, and
+            # a root at 0 is found to 1e-20 rad
+            return float(scipy.optimize.brentq(f, min(a, b), max(a, b), xtol=1e-20,
+                                               rtol=4.0 * np.finfo(float).eps, maxiter=400))
+        a, fa = float(b), fb
+    return None
+
+
+def _settled(plant: PlantFmu, E0: float, what: str) -> np.ndarray:
     from fmpy.fmi1 import FMICallException
 
     x = plant.state()
@@ -292,7 +362,7 @@ def _settled(plant: PlantFmu, E0: float) -> np.ndarray:
             nxt = plant.step(E0, SETTLE_STEP)
         except FMICallException:
             said = plant.slave.messages(1).splitlines()
-            raise UserError(f"--voltage {E0:g} V: the co-simulation plant held at it stopped "
+            raise UserError(f"{what}: the co-simulation plant held at it stopped "
                             f"at t = {plant.t:g} s before it came to rest"
                             + (f" ({said[-1]})" if said else "")) from None
         scale = np.maximum(np.abs(nxt), 1e-3)
@@ -301,7 +371,7 @@ def _settled(plant: PlantFmu, E0: float) -> np.ndarray:
         if not np.all(np.isfinite(nxt)):
             break
         x = nxt
-    raise UserError(f"--voltage {E0:g} V: the co-simulation plant held at it did not come "
+    raise UserError(f"{what}: the co-simulation plant held at it did not come "
                     f"to rest within {SETTLE_TIME:g} s (no stable equilibrium there)")
 
 
