@@ -27,6 +27,7 @@ from cosim.api import simulate
 from cosim.build.everything import build_everything
 from cosim.cli.linearize import plot_bode
 from cosim.studies import linear
+from fmu_src import model
 
 BEGIN = "<!-- BEGIN linear analysis: written by docs/write_linear.py -->"
 END = "<!-- END linear analysis -->"
@@ -122,6 +123,10 @@ def section(build: Path) -> list[str]:
     changes = linear.stability_changes(native_lin, gains[1], 1e-6, 2 * H)
     pair = np.linalg.eigvals(native_lin.A + np.outer(native_lin.B, gains[1].K @ native_lin.C[:3]))
     omega = float(np.max(pair.imag))  # rad/s, law 1's continuous (s, eta) pair
+    gains2 = model.ControllerGains()  # the controller FMU's defaults: law 2's design
+    decays = [math.exp(-rate * H) for rate in (gains2.k1, gains2.lam)]  # per step
+    # 1/s, d(tau_a')/d(tau_a) = -Ra/L, with the page's minus sign
+    electrical = f"{float(native_lin.A[2, 2]):.6g}".replace("-", "−")
     plot_bode(native_lin, Path("docs/linear_bode.png"))
     when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     err = float(np.max(np.abs(python_lin.A - native_lin.A) / np.maximum(np.abs(native_lin.A), 1)))
@@ -141,15 +146,16 @@ def section(build: Path) -> list[str]:
              "    B = " + np.array2string(native_lin.B, precision=7, separator=", "), "",
              *eigen_table(native_lin), "",
              "The two slow eigenvalues are the finger on its springs and gravity, damped by the motor's "
-             "back-EMF; the fast one is the electrical mode, −Ra/L = −4000 1/s moved by the "
-             "back-EMF coupling. θ1/E:", "",
+             f"back-EMF; the fast one is the electrical mode, −Ra/L = {electrical} 1/s "
+             "moved by the back-EMF coupling. θ1/E:", "",
              "![Bode plot of theta1/E at rest at theta1 = 0](linear_bode.png)", "",
              "**The sampled loop** at h = 0.01 s, zero-order hold (Φ = e^(Ah), Γ = ∫e^(As)ds·B), "
              "the controller FMU's E differenced in its inputs, the reference held at 0:", "",
              *loop_table(native_lin, gains), "",
-             "Law 2's eigenvalues are its design, e^(−k1·h) = 0.7558 and e^(−λ·h) = 0.9666. "
-             "Law 1's largest is real and negative: the (s, η) pair at ±1470 rad/s "
-             "(234 Hz) aliased onto the Nyquist frequency and pumped by the hold. Where its "
+             f"Law 2's eigenvalues are its design, e^(−k1·h) = {decays[0]:.4g} and "
+             f"e^(−λ·h) = {decays[1]:.4g}. Law 1's largest is real and negative: the (s, η) "
+             f"pair at ±{omega:.4g} rad/s ({omega / (2 * math.pi):.3g} Hz) aliased onto the "
+             "Nyquist frequency and pumped by the hold. Where its "
              "spectral radius crosses 1 (bisection on h; law 1's gain does not depend on h):",
              "", *[f"- h = {hc:.4g} s: {'stable' if up else 'unstable'} above it"
                    for hc, up in changes], "",
