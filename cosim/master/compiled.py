@@ -30,6 +30,7 @@ import tempfile
 import time as _time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from fmpy.fmi1 import FMICallException
@@ -207,7 +208,20 @@ def loop_status(loop: str | None = None) -> str:
     return f"stepping loop: compiled C for co-simulation FMUs ({words}); Model Exchange in Python"
 
 
-def loop_library(master, flag: object = INTERRUPTED) -> ctypes.CDLL | None:
+class SteppedRun(Protocol):
+    """What the C loop reads of a run's master (cosim.master.loop.Master, which imports this
+    module: hence a protocol, not that class)."""
+
+    loop: str  # "python", "compiled" or "auto"
+    t0: float  # start time [s]
+    h: float  # communication step [s]
+    n_steps: int
+
+    @property
+    def slaves(self) -> Mapping[str, Slave]: ...
+
+
+def loop_library(master: SteppedRun, flag: object = INTERRUPTED) -> ctypes.CDLL | None:
     """The C loop's library for a run of `master` (a cosim.master.loop.Master), or None for
     the Python loop, as master.loop asks (UserError when "compiled" cannot be had). `flag`:
     the interrupt flag the master reads; the C loop knows the process's one (INTERRUPTED),
@@ -226,13 +240,13 @@ def loop_library(master, flag: object = INTERRUPTED) -> ctypes.CDLL | None:
 class ChunkRunner:
     """One run's loop in C (see the module's docstring); `run` stands for the Python loop."""
 
-    def __init__(self, lib: ctypes.CDLL, master, plan: CallPlan,
+    def __init__(self, lib: ctypes.CDLL, master: SteppedRun, plan: CallPlan,
                  staging: Mapping[str, ctypes.Array], recorder: Recorder,
                  sources: Sequence[Source], output_interval: int) -> None:
         self._lib, self._recorder = lib, recorder
         self.t0, self.h, self.n = master.t0, master.h, master.n_steps
         slaves = master.slaves
-        self._keep: list[object] = []  # what the C structs point into
+        self._keep: list[object] = list(staging.values())  # what the C structs point into
         self._named = ([], [])  # per exchange and recording call: (slave, function name)
         exchange = self._calls(slaves, plan.exchange, staging, self._named[0])
         recording = self._calls(slaves, plan.recording, staging, self._named[1])

@@ -231,6 +231,7 @@ class Master:
             result.message = (f"{logs}\n" if logs else "") + f"({phase} stopped at t = {t:.6g} s: {exc})"
             result.steps = k
         finally:
+            self._runner = None  # it holds the row buffer and the recorder: not past the run
             recorder.close()
             result.wall_time = _time.perf_counter() - wall
         return result
