@@ -3,7 +3,9 @@ of fmu_src.model's reduced right-hand side in plain Python and against the entri
 equations give in closed form; the eigenvalues against what the model gives analytically
 (the electrical mode near -Ra/L, law 1's continuous (s, eta) pair, law 2's designed decay
 rates); the command's output for the default plant and for a plant given by path; law 1's
-stability boundary in h confirmed by co-simulation on both sides of it."""
+stability boundary in h confirmed by co-simulation on both sides of it; the equilibria of
+the Model Exchange and co-simulation paths against each other and the model's rest angle,
+and both refused beyond the joint limit in the same words."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
+from cosim.master.errors import UserError
 from cosim.studies import linear
 from fmu_src import model
 
@@ -330,7 +333,7 @@ def test_method_directional_without_them_names_the_versions_attribute(fmi3, word
     plant = SimpleNamespace(me=True, directional=False, fmi3=fmi3,
                             slave=SimpleNamespace(filename="Plant.fmu"))
     point = linear.OperatingPoint((0.0, 0.0, 0.0), 0.0, (0.0, 0.0, 0.0, 0.0), "here")
-    with pytest.raises(linear.UserError) as caught:
+    with pytest.raises(UserError) as caught:
         linear.linearize(plant, point, "directional")
     assert str(caught.value).endswith(f"does not declare {word}")
 
@@ -401,7 +404,7 @@ def test_the_model_exchange_plant_refuses_an_equilibrium_beyond_the_joint_limit(
 
 def test_the_co_simulation_plant_refuses_just_beyond_the_limit_in_the_same_words(fmus):
     with linear.plant_fmu(fmus["plant"]) as plant:
-        with pytest.raises(linear.UserError) as caught:
+        with pytest.raises(UserError) as caught:
             linear.equilibrium(plant, 22.3)
     said = str(caught.value)
     assert said.startswith("E = 22.3 V: the co-simulation plant held at it stopped")
@@ -412,7 +415,7 @@ def test_the_co_simulation_plant_refuses_just_beyond_the_limit_in_the_same_words
 @pytest.mark.slow  # compiles the native FMUs
 def test_an_equilibrium_refused_without_voltage_does_not_name_the_option(natives):
     with linear.plant_fmu(natives["FingerPlantNative3"]) as plant:
-        with pytest.raises(linear.UserError) as caught:
+        with pytest.raises(UserError) as caught:
             linear.equilibrium(plant, 25.0)
     assert str(caught.value).startswith("E = 25 V: the plant held at it comes to rest")
     assert "--voltage" not in str(caught.value)
