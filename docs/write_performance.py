@@ -143,9 +143,8 @@ def run_peers(build: Path, repeats: int = 3) -> tuple[str, str]:
     return text, when
 
 
-def page(repeats: int, bench: str, medians: dict[str, float], pairs: list[str],
-         load_before: str, peers: tuple[str, str]) -> list[str]:
-    """The lines of docs/performance.md."""
+def _head(repeats: int, load_before: str) -> list[str]:
+    """The title of docs/performance.md, and when, where and on what it was measured."""
     return [
         "# Performance",
         "",
@@ -158,6 +157,14 @@ def page(repeats: int, bench: str, medians: dict[str, float], pairs: list[str],
         f"- Python {platform.python_version()}",
         f"- load average (1, 5, 15 min): {load_before} before, {load()} after",
         "",
+    ]
+
+
+def page(repeats: int, bench: str, medians: dict[str, float], pairs: list[str],
+         load_before: str, peers: tuple[str, str]) -> list[str]:
+    """The lines of docs/performance.md."""
+    return [
+        *_head(repeats, load_before),
         "## `cosim bench`",
         "",
         "The 10 s cubic (1000 steps of 0.01 s); the cases are those of `cosim bench --help` "
