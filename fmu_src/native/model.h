@@ -120,7 +120,8 @@ Status model_completed_integrator_step(ModelInstance *inst);
  * and fmi3GetAdjointDerivative ----------------------------------------------------------- */
 /* jac[vr][k] = d(variable vr)/d(known k) at the current state and inputs (in initialization
  * mode: at the start state), for every output and state derivative vr; other rows are not
- * written. OK, or Warning (logged, every value NaN) when a parameter is invalid. */
+ * written (the glue fills jac with NaN first). OK, or Warning (logged, every value NaN) when
+ * a parameter is invalid. */
 Status model_jacobian(ModelInstance *inst, double jac[N_VARS][MODEL_N_KNOWNS]);
 #endif
 
