@@ -1,7 +1,9 @@
 """What a sweep's run costs besides its steps, made cheaper without changing an answer: the
-FMI version of an FMU remembered by the digest of its bytes (a file changed in place is read
-again), and the sweep's CSV, written again and again as rows arrive, with each row formatted
-once (the same bytes as formatting every row each time).
+FMUs of a run that stopped at a discarded step kept for the next run (which then gives the
+rows of freshly loaded FMUs, bit for bit), the FMI version of an FMU remembered by the
+digest of its bytes (a file changed in place is read again), and the sweep's CSV, written
+again and again as rows arrive, with each row formatted once (the same bytes as formatting
+every row each time).
 """
 
 from __future__ import annotations
@@ -15,9 +17,11 @@ import zipfile
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 
 from cosim.master.errors import UserError
-from cosim.master.slaves import fmi_version, open_slave
+from cosim.master.slaves import SlaveCache, fmi_version, open_slave
+from cosim.studies.scenarios import run_scenario
 from cosim.studies.sweep.report import RowLines, write_rows
 from cosim.studies.sweep.resume import RowJournal
 
@@ -153,3 +157,103 @@ def test_a_local_clusters_workers_run_without_dasks_profiler():
         _close(client, cluster, 10.0)
     assert list(states.values()) == [(False, False)], states
     assert dask.config.get("distributed.worker.profile.enabled") == before
+
+
+MISMATCH = {"controller": {"J": 3e-4, "k1": 20.0, "m1": 0.055}}
+
+
+def _diverging(pair, **kw):
+    """The paper's law 1 held over 0.01 s, without a voltage limit: the plant discards the
+    step at its joint limit at t = 0.05 s."""
+    return run_scenario(pair[0], pair[1], "step", 1, stop_time=0.3, echo=None, e_max=1e9, **kw)
+
+
+def _mismatched(pair, **kw):
+    """A run that ends well, with controller values other than the start values."""
+    return run_scenario(pair[0], pair[1], "step", 2, stop_time=0.3, echo=None,
+                        extra_start_values=MISMATCH, **kw)
+
+
+def _outcome(run) -> tuple:
+    return (run.result.status, run.result.message, run.result.recorder.data.tobytes(),
+            run.metrics)
+
+
+@pytest.fixture(params=["native", "native3", "pythonfmu"])
+def pair(request):
+    """(plant, controller): the native FMI 2.0 and FMI 3.0 pairs and the pythonfmu pair."""
+    if request.param == "native":
+        return request.getfixturevalue("native"), request.getfixturevalue("native_controller")
+    if request.param == "native3":
+        return request.getfixturevalue("native3"), request.getfixturevalue("native_controller3")
+    fmus = request.getfixturevalue("fmus")
+    return fmus["plant"], fmus["controller"]
+
+
+def test_fmus_kept_after_a_discarded_step_give_the_runs_of_fresh_ones(pair):
+    """With after_discard, the FMUs of a run that stopped at a discarded step are kept and
+    reset for the next run, which gives the rows, status, words and metrics of the same run
+    on freshly loaded FMUs, bit for bit, and so does a discard after it; a cache without
+    after_discard frees them, as it always has."""
+    fresh_failed, fresh_ok = _outcome(_diverging(pair)), _outcome(_mismatched(pair))
+    assert fresh_failed[0] == "failed" and "(discard)" in fresh_failed[1], fresh_failed[1]
+    assert fresh_ok[0] == "ok"
+    plain = SlaveCache()
+    try:
+        assert _outcome(_diverging(pair, cache=plain)) == fresh_failed
+        assert plain._kept == {}
+    finally:
+        plain.close()
+    cache = SlaveCache(after_discard=True)
+    try:
+        assert _outcome(_diverging(pair, cache=cache)) == fresh_failed
+        (kept,) = cache._kept.values()
+        assert _outcome(_mismatched(pair, cache=cache)) == fresh_ok
+        (again,) = cache._kept.values()
+        assert all(again[role] is kept[role] for role in kept)  # the same instances, reset
+        assert _outcome(_diverging(pair, cache=cache)) == fresh_failed
+        assert _outcome(_mismatched(pair, cache=cache)) == fresh_ok
+    finally:
+        cache.close()
+
+
+def test_fmus_failed_with_an_error_are_freed(native, native_controller):
+    """A run whose plant refused a start value with an error (fmi2Error: the slave failed)
+    frees its FMUs even with after_discard; the next run loads them again and ends well."""
+    cache = SlaveCache(after_discard=True)
+    try:
+        bad = run_scenario(native, native_controller, "step", 2, stop_time=0.3, echo=None,
+                           extra_start_values={"plant": {"m1": -1.0}}, cache=cache)
+        assert bad.result.status == "failed" and "m1 = -1.0 must be > 0" in bad.result.message
+        assert cache._kept == {}
+        assert _outcome(_mismatched((native, native_controller), cache=cache)) == \
+            _outcome(_mismatched((native, native_controller)))
+    finally:
+        cache.close()
+
+
+def test_a_reset_refused_after_a_discard_loads_the_fmus_again(native, native_controller):
+    """Kept after a discarded step, FMUs whose reset is refused are freed and the run gets
+    freshly loaded ones (the rows of fresh FMUs); kept after a run that ended well, a
+    refused reset fails the run, as before."""
+    pair = (native, native_controller)
+    fresh_ok = _outcome(_mismatched(pair))
+
+    def refuse(echo=None):
+        raise FMICallException(function="fmi2Reset", status=3)
+
+    cache = SlaveCache(after_discard=True)
+    try:
+        _diverging(pair, cache=cache)
+        (kept,) = cache._kept.values()
+        kept["plant"].reset = refuse
+        assert _outcome(_mismatched(pair, cache=cache)) == fresh_ok
+        assert not kept["plant"]._alive and not kept["controller"]._alive  # freed
+        (now,) = cache._kept.values()
+        assert now["plant"] is not kept["plant"]
+        now["plant"].reset = refuse  # kept after a run that ended well
+        with pytest.raises(FMICallException):
+            _mismatched(pair, cache=cache)
+        assert cache._kept == {}
+    finally:
+        cache.close()

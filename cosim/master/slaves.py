@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import hashlib
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+from fmpy.fmi1 import FMICallException
 
 from .fmi2 import Slave
 from .fmi3 import Slave3
@@ -70,15 +72,29 @@ def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print, pre
 class SlaveCache:
     """Slaves kept loaded between runs of the same FMUs: the next run of those FMUs resets
     them (fmi2Reset) instead of unzipping and instantiating again. Only slaves whose run
-    ended well are kept; the rest are freed as `loaded` frees them. One cache serves one
-    thread (runs in other threads need caches of their own)."""
+    ended well are kept (`keeps`); the rest are freed as `loaded` frees them. With
+    `after_discard`, also the slaves of a run that stopped at a call the FMU discarded
+    (fmi2Discard: a step it could not complete, which FMI allows to reset) while no slave
+    had failed with an error: should their reset be refused, the next run gets freshly
+    loaded FMUs. One cache serves one thread (runs in other threads need caches of their
+    own)."""
 
-    def __init__(self) -> None:
+    def __init__(self, after_discard: bool = False) -> None:
         self._kept: dict[tuple, dict[str, Slave]] = {}
+        self.after_discard = after_discard
+        self._discarded: set[tuple] = set()  # keys of slaves kept after a discarded call
 
     @staticmethod
     def _key(fmus: dict[str, str], prefer: str = "cs") -> tuple:
         return (*sorted((name, str(path)) for name, path in fmus.items()), prefer)
+
+    def keeps(self, status: str, slaves: Iterable[Slave]) -> bool:
+        """Whether the slaves of a run that ended with `status` (RunResult.status) are to
+        be kept: "ok"; with after_discard also "failed" when no slave failed with an
+        error or a fatal (Slave.failed: the run stopped at a discarded call)."""
+        if status == "ok":
+            return True
+        return self.after_discard and status == "failed" and not any(s.failed for s in slaves)
 
     @contextmanager
     def loaded(self, fmus: dict[str, str], echo: Callable[[str], None] | None = print,
@@ -87,18 +103,20 @@ class SlaveCache:
         block holds them for the next run instead of freeing them."""
         key = self._key(fmus, prefer)
         slaves = self._kept.pop(key, None)
+        after_discard = key in self._discarded
+        self._discarded.discard(key)
         try:
+            if slaves is not None and not self._reset(slaves, echo, after_discard):
+                slaves = None  # a reset refused after a discarded call: freed, loaded again
             if slaves is None:
                 slaves = {}
 
                 for name, path in fmus.items():
                     slaves[name] = open_slave(str(path), name, echo, prefer)
-            else:
-                for s in slaves.values():
-                    s.reset(echo)
             yield slaves
         except BaseException:
             self._kept.pop(key, None)
+            self._discarded.discard(key)
             raise
         finally:
             kept = self._kept.get(key, {})
@@ -106,10 +124,31 @@ class SlaveCache:
                 if kept.get(name) is not s:
                     s.close()
 
-    def keep(self, slaves: dict[str, Slave], prefer: str = "cs") -> None:
-        """Hold these slaves (after a run that ended well) for the next run."""
+    @staticmethod
+    def _reset(slaves: dict[str, Slave], echo: Callable[[str], None] | None,
+               after_discard: bool) -> bool:
+        """Reset every kept slave (True). A reset refused after a discarded call frees them
+        all (False); refused after a run that ended well, it raises, as it always has."""
+        try:
+            for s in slaves.values():
+                s.reset(echo)
+        except FMICallException:
+            if not after_discard:
+                raise
+            for s in slaves.values():
+                s.close()
+            return False
+        return True
+
+    def keep(self, slaves: dict[str, Slave], prefer: str = "cs", discarded: bool = False) -> None:
+        """Hold these slaves (after a run that ended well, or with `discarded` after one
+        that stopped at a discarded call: see `keeps`) for the next run."""
         key = self._key({name: s.filename for name, s in slaves.items()}, prefer)
         self._kept[key] = dict(slaves)
+        if discarded:
+            self._discarded.add(key)
+        else:
+            self._discarded.discard(key)
 
     def close(self) -> None:
         """Free every kept slave."""

@@ -189,8 +189,10 @@ def run_scenario(
     announced (print) before the run. Metrics are computed as the rows come, when
     plant.theta1 and plant.E are recorded (theta1_d from controller.theta1_d if recorded,
     else from the scenario's reference). With a cache, the FMUs of a run that ended
-    well stay loaded for the next run. `interface` ("cs" or "me"): what an FMU that offers
-    both co-simulation and Model Exchange is run as (the master integrates it for "me").
+    well stay loaded for the next run (and, as the cache says, those of a run that stopped
+    at a discarded step: SlaveCache.keeps). `interface` ("cs" or "me"): what an FMU that
+    offers both co-simulation and Model Exchange is run as (the master integrates it for
+    "me").
     `checkpoint_every`, `resume`, `options`: checkpoints and resuming (_checkpointing)."""
     source = None if isinstance(name_map, dict) else name_map
     nm = name_map if isinstance(name_map, dict) else load_name_map(name_map)
@@ -217,8 +219,8 @@ def run_scenario(
                                 {"project version": project_version(), "scenario": scenario,
                                  "law": law, "name map": nm}, echo)
         result = master.run(chosen, recorder, values, output_interval, progress, saving)
-        if cache is not None and result.status == "ok":
-            cache.keep(slaves, interface)
+        if cache is not None and cache.keeps(result.status, slaves.values()):
+            cache.keep(slaves, interface, discarded=result.status != "ok")
     rec = result.recorder
     metrics = tracker.result(rec.chunks) if tracker is not None and len(rec) else None
     return ScenarioRun(scenario, law, result, metrics, rec.csv, rec.npy)

@@ -167,10 +167,14 @@ class FmuPlugin(WorkerPlugin):
         self.fmus = ()  # the files hold them now
 
     def cache(self) -> SlaveCache:
-        """The calling thread's cache of loaded FMUs (one per thread, see SlaveCache)."""
+        """The calling thread's cache of loaded FMUs (one per thread, see SlaveCache),
+        which keeps them after a run that stopped at a discarded step too (after_discard:
+        the next run resets them as after a run that ended well, instead of loading them
+        again, which costs many runs' steps)."""
         assert self._lock is not None, "FmuPlugin.setup has not run"
         with self._lock:
-            return self._caches.setdefault(threading.get_ident(), SlaveCache())
+            return self._caches.setdefault(threading.get_ident(),
+                                           SlaveCache(after_discard=True))
 
     def teardown(self, worker) -> None:
         """Free the kept FMUs and remove the folder."""
