@@ -188,11 +188,9 @@ def run_scenario(
     every `output_interval`-th step and at the last; a result above `warn_bytes` is
     announced (print) before the run. Metrics are computed as the rows come, when
     plant.theta1 and plant.E are recorded (theta1_d from controller.theta1_d if recorded,
-    else from the scenario's reference). With a cache, the FMUs of a run that ended
-    well stay loaded for the next run (and, as the cache says, those of a run that stopped
-    at a discarded step: SlaveCache.keeps). `interface` ("cs" or "me"): what an FMU that
-    offers both co-simulation and Model Exchange is run as (the master integrates it for
-    "me").
+    else from the scenario's reference). With a cache, the FMUs stay loaded for the next
+    run as its `keeps` says. `interface` ("cs" or "me"): what an FMU that offers
+    both co-simulation and Model Exchange is run as (the master integrates it for "me").
     `checkpoint_every`, `resume`, `options`: checkpoints and resuming (_checkpointing)."""
     source = None if isinstance(name_map, dict) else name_map
     nm = name_map if isinstance(name_map, dict) else load_name_map(name_map)
