@@ -37,33 +37,73 @@ PAIRS = (
 )
 STEPS = 1000  # communication steps of the 10 s cubic at 0.01 s
 
-# What the bench's medians are held to: (target, its figure from the medians [µs per step]
-# or None when a case did not run, the comparison, the bound). `cosim bench` prints the
-# figures; whether they meet these is said here only.
+# What the measurements are held to: (target, its figure from the measures [µs per step,
+# ratios, runs/s] or None when it did not run, the comparison, the bound, the command that
+# measures it). `cosim bench` prints the figures; whether they meet these is said here only.
+BENCH = "cosim bench"
+PEERS = "cosim bench --peers"
+SWEEP = "cosim sweep --runs 2000 --workers 2 --plant FingerPlantNative.fmu --controller ..."
+
+
+def _ratio(m: dict, pair: str, master: str) -> float | None:
+    """Ours against `master` on `pair` in `cosim bench --peers` (None: not measured)."""
+    return m.get("peers", {}).get((pair, master))
+
+
 TARGETS = (
     ("(a)/(c): the pythonfmu pair against its FMI call floor",
-     lambda m: m["a"] / m["c"], "<=", 5.0),
+     lambda m: m["a"] / m["c"], "<=", 3.0, BENCH),
     ("(d)/(a): plain Python with solve_ivp per step against the pythonfmu pair",
-     lambda m: m["d"] / m["a"], ">=", 10.0),
-    ("(a): µs per step, the pythonfmu pair", lambda m: m["a"], "<=", 100.0),
+     lambda m: m["d"] / m["a"], ">=", 10.0, BENCH),
+    ("(a): µs per step, the pythonfmu pair", lambda m: m["a"], "<=", 100.0, BENCH),
     ("(b): µs per step, the native plant with the pythonfmu controller",
-     lambda m: m.get("b"), "<=", 30.0),
-    ("(e): µs per step, the native pair", lambda m: m.get("e"), "<=", 10.0),
+     lambda m: m.get("b"), "<=", 30.0, BENCH),
+    ("(e): µs per step, the native pair", lambda m: m.get("e"), "<=", 10.0, BENCH),
     ("(e)/(e0): the native pair against its FMI call floor",
-     lambda m: m["e"] / m["e0"] if "e" in m and "e0" in m else None, "<=", 1.5),
+     lambda m: m["e"] / m["e0"] if "e" in m and "e0" in m else None, "<=", 1.5, BENCH),
+    ("(e0): µs per step, the stepping loop's own floor (two trivial native FMUs)",
+     lambda m: m.get("e0"), "<=", 2.0, BENCH),
+    ("native pair (FMI 2.0): ours / ecos", lambda m: _ratio(m, "native pair (FMI 2.0)", "ecos"),
+     "<=", 0.8, PEERS),
+    ("native pair (FMI 2.0): ours / OMSimulator",
+     lambda m: _ratio(m, "native pair (FMI 2.0)", "OMSimulator"), "<=", 0.6, PEERS),
+    ("native pair (FMI 3.0): ours / ecos", lambda m: _ratio(m, "native pair (FMI 3.0)", "ecos"),
+     "<=", 0.8, PEERS),
+    ("native pair (FMI 3.0): ours / OMSimulator",
+     lambda m: _ratio(m, "native pair (FMI 3.0)", "OMSimulator"), "<=", 0.6, PEERS),
+    ("pythonfmu pair (FMI 2.0): ours / OMSimulator",
+     lambda m: _ratio(m, "pythonfmu pair (FMI 2.0)", "OMSimulator"), "<=", 0.9, PEERS),
+    ("runs per second, a sweep of the native pair (10 s cubic each) on 2 local workers",
+     lambda m: m.get("sweep"), ">=", 400.0, SWEEP),
 )
 
+# Why a target is not met, where the reason is known (said on the page only when it is not)
+WHY_NOT = {
+    TARGETS[0][0]: "the C stepping loop cut the floor (c) to a few µs, the pythonfmu "
+    "wrappers' own cost; (a) - (c) is the two Python models' arithmetic (the ETDRK4 matrix "
+    "functions, the reduced model's terms, law 2's two predictions), about 40 µs per step in "
+    "CPython, which fewer operations would cut only by changing the outputs' bits",
+    TARGETS[3][0]: "law 2's two predictions of the plant in the Python controller cost about "
+    "17 µs per step on their own",
+    TARGETS[5][0]: "a bound set when the floor was the Python loop's 8 µs: the C loop's floor "
+    "(e0) is a fraction of a µs, and (e) - (e0) is the two C models' own work (the plant's "
+    "integrator, the law), about 1 µs per step",
+}
 
-def target_rows(medians: dict[str, float]) -> list[str]:
-    """Markdown rows: each target, the figure measured, whether it is met."""
+
+def target_rows(measures: dict) -> list[str]:
+    """Markdown rows: each target, its command, the figure measured, whether it is met."""
     rows = []
-    for what, figure, op, bound in TARGETS:
-        value = figure(medians)
+    for what, figure, op, bound, command in TARGETS:
+        value = figure(measures)
         if value is None:
-            rows.append(f"| {what} | {op} {bound:g} | not measured | - |")
+            rows.append(f"| {what} | `{command}` | {op} {bound:g} | not measured | - |")
             continue
         met = value <= bound if op == "<=" else value >= bound
-        rows.append(f"| {what} | {op} {bound:g} | {value:.2f} | {'yes' if met else 'no'} |")
+        margin = value / bound
+        verdict = (f"yes ({margin:.2f} of the bound)" if met else
+                   f"no ({margin:.2f} of the bound){': ' + WHY_NOT[what] if what in WHY_NOT else ''}")
+        rows.append(f"| {what} | `{command}` | {op} {bound:g} | {value:.2f} | {verdict} |")
     return rows
 
 
@@ -131,16 +171,40 @@ def run_bench(build: Path, repeats: int) -> tuple[str, dict[str, float]]:
     return text, json.loads(medians_file.read_text())["medians_us"]
 
 
-def run_peers(build: Path, repeats: int = 3) -> tuple[str, str]:
-    """`cosim bench --peers` on the FMUs in build: its table and when it was measured."""
+def run_peers(build: Path, repeats: int = 3) -> tuple[str, str, dict]:
+    """`cosim bench --peers` on the FMUs in build: its table, when it was measured, and ours
+    against each master ({(pair, master): ratio})."""
     when = f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC"
+    answers = build / "bench_peers.json"
     out = subprocess.run(
         ["cosim", "bench", "--peers", "--build-dir", str(build), "--repeats", str(repeats),
          "--native", str(build / "FingerPlantNative.fmu"),
-         "--native-controller", str(build / "BacksteppingControllerNative.fmu")],
+         "--native-controller", str(build / "BacksteppingControllerNative.fmu"),
+         "--json", str(answers)],
         capture_output=True, text=True, check=True).stdout
     text = "\n".join(line for line in out.splitlines() if not line.startswith("building "))
-    return text, when
+    ratios = {}
+    for pair in json.loads(answers.read_text())["peers"]:
+        for master, run in pair["masters"].items():
+            if pair["ours_us"] and run["us"]:
+                ratios[(pair["pair"], master)] = pair["ours_us"] / run["us"]
+    return text, when, ratios
+
+
+def run_sweep(build: Path, runs: int = 2000) -> tuple[float, str]:
+    """Runs per second of a `cosim sweep` of the native pair on 2 local workers, and the
+    line that says so."""
+    import re
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="sweep_rate_") as out:
+        done = subprocess.run(
+            ["cosim", "sweep", "--runs", str(runs), "--workers", "2", "--plant",
+             str(build / "FingerPlantNative.fmu"), "--controller",
+             str(build / "BacksteppingControllerNative.fmu"), "--out", out],
+            capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    line = next(ln for ln in done.stdout.splitlines() if "runs/s" in ln)
+    return float(re.search(r"([0-9.]+) runs/s", line)[1]), line.split("; wrote")[0]
 
 
 def _head(repeats: int, load_before: str) -> list[str]:
@@ -160,8 +224,8 @@ def _head(repeats: int, load_before: str) -> list[str]:
     ]
 
 
-def page(repeats: int, bench: str, medians: dict[str, float], pairs: list[str],
-         load_before: str, peers: tuple[str, str]) -> list[str]:
+def page(repeats: int, bench: str, measures: dict, pairs: list[str],
+         load_before: str, peers: tuple[str, str], sweep: str) -> list[str]:
     """The lines of docs/performance.md."""
     return [
         *_head(repeats, load_before),
@@ -177,12 +241,14 @@ def page(repeats: int, bench: str, medians: dict[str, float], pairs: list[str],
         "",
         "## Targets",
         "",
-        "What the bench's medians above are held to (`TARGETS` in docs/write_performance.py; "
-        "`cosim bench` itself prints the figures and their ratios, not these):",
+        "What the measurements on this page are held to (`TARGETS` in "
+        "docs/write_performance.py; the commands print the figures and their ratios, not "
+        "these), each with the command that measures it; a ratio's margin is the figure "
+        "over the bound:",
         "",
-        "| target | bound | measured | met |",
-        "|---|---|---|---|",
-        *target_rows(medians),
+        "| target | command | bound | measured | met |",
+        "|---|---|---|---|---|",
+        *target_rows(measures),
         "",
         "## Every pair through the master",
         "",
@@ -207,8 +273,12 @@ def page(repeats: int, bench: str, medians: dict[str, float], pairs: list[str],
         peers[0],
         "```",
         "",
-        "Sweeps through Dask (runs per second with 1, 2 and 4 worker processes): "
-        "`bash docs/sweep_throughput.sh`, measured in docs/sweeps.md, \"Throughput\".",
+        "## A sweep",
+        "",
+        f"`{SWEEP.replace('...', 'BacksteppingControllerNative.fmu')}` (the mismatch "
+        f"study, each run the 10 s cubic): {sweep}. Through a scheduler started apart, "
+        "with 1, 2 and 4 worker processes: `bash docs/sweep_throughput.sh`, measured in "
+        "docs/sweeps.md, \"Throughput\".",
         "",
     ]
 
@@ -225,9 +295,11 @@ def main(argv: list[str] | None = None) -> int:
     load_before = load()
     bench, medians = run_bench(build, args.repeats)
     pairs = time_pairs(build, args.repeats)
-    peers = run_peers(build)
-    args.out.write_text("\n".join(page(args.repeats, bench, medians, pairs, load_before,
-                                        peers)))
+    text, when, ratios = run_peers(build)
+    rate, sweep = run_sweep(build)
+    measures = {**medians, "peers": ratios, "sweep": rate}
+    args.out.write_text("\n".join(page(args.repeats, bench, measures, pairs, load_before,
+                                        (text, when), sweep)))
     print(f"wrote {args.out}")
     return 0
 
