@@ -257,3 +257,26 @@ def test_a_reset_refused_after_a_discard_loads_the_fmus_again(native, native_con
         assert cache._kept == {}
     finally:
         cache.close()
+
+
+def test_an_fmu_replaced_at_the_same_path_is_not_served_by_the_kept_slaves(native, native3,
+                                                                          native_controller,
+                                                                          tmp_path):
+    """A cache that keeps the slaves of a run, then the plant's file replaced by another FMU
+    at the same path (FMI 2.0, then 3.0): the next run loads the file there now, and the
+    slaves of the file before are freed, not kept for ever."""
+    plant = tmp_path / "plant.fmu"
+    shutil.copy(native, plant)
+    cache = SlaveCache()
+    first = run_scenario(plant, native_controller, "cubic", 2, stop_time=0.1, echo=None,
+                         cache=cache)
+    assert first.result.status == "ok"
+    with cache.loaded({"plant": str(plant), "controller": str(native_controller)}, None) as s:
+        assert s["plant"].md.fmiVersion == "2.0"
+        kept = s["plant"]
+        cache.keep(s)
+    shutil.copy(native3, plant)  # another file, another size: FMI 3.0
+    with cache.loaded({"plant": str(plant), "controller": str(native_controller)}, None) as s:
+        assert s["plant"] is not kept and s["plant"].md.fmiVersion == "3.0"
+    assert len(cache._kept) == 0  # the FMI 2.0 slaves were freed with their key
+    cache.close()

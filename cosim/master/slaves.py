@@ -7,6 +7,7 @@ anything is unzipped.
 from __future__ import annotations
 
 import hashlib
+import os
 import threading
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
@@ -59,6 +60,20 @@ def open_slave(filename: str, instance_name: str, echo: Callable[[str], None] | 
 
 
 
+def _identity(path: str | Path) -> tuple[int, int, int, int] | None:
+    """The file at path now: device, inode, size, modification time (None: no file)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns
+
+
+def _paths(key: tuple) -> tuple:
+    """A SlaveCache key's names, paths and interface, without the files' identities."""
+    return (*((name, path) for name, path, _ in key[:-1]), key[-1])
+
+
 @contextmanager
 def loaded(fmus: dict[str, str], echo: Callable[[str], None] | None = print, prefer: str = "cs"
            ) -> Iterator[dict[str, Slave]]:
@@ -83,10 +98,15 @@ class SlaveCache:
         self._kept: dict[tuple, dict[str, Slave]] = {}
         self.after_discard = after_discard
         self._discarded: set[tuple] = set()  # keys of slaves kept after a discarded call
+        self._open: dict[int, tuple] = {}  # id of the slaves `loaded` yields -> their key
 
     @staticmethod
     def _key(fmus: dict[str, str], prefer: str = "cs") -> tuple:
-        return (*sorted((name, str(path)) for name, path in fmus.items()), prefer)
+        """The slaves' key: each name, path and the file there now (device, inode, size,
+        modification time), so that an FMU rebuilt or replaced at the same path is loaded
+        afresh, never served by the slaves of the file that was there before."""
+        return (*sorted((name, str(path), _identity(path)) for name, path in fmus.items()),
+                prefer)
 
     def keeps(self, status: str, slaves: Iterable[Slave]) -> bool:
         """Whether the slaves of a run that ended with `status` (RunResult.status) are to
@@ -102,6 +122,10 @@ class SlaveCache:
         """Like `loaded`, from the kept slaves when there are some; `keep` inside the
         block holds them for the next run instead of freeing them."""
         key = self._key(fmus, prefer)
+        for stale in [k for k in self._kept if _paths(k) == _paths(key) and k != key]:
+            for s in self._kept.pop(stale).values():  # of a file no longer there
+                s.close()
+            self._discarded.discard(stale)
         slaves = self._kept.pop(key, None)
         after_discard = key in self._discarded
         self._discarded.discard(key)
@@ -113,12 +137,14 @@ class SlaveCache:
 
                 for name, path in fmus.items():
                     slaves[name] = open_slave(str(path), name, echo, prefer)
+            self._open[id(slaves)] = key
             yield slaves
         except BaseException:
             self._kept.pop(key, None)
             self._discarded.discard(key)
             raise
         finally:
+            self._open.pop(id(slaves), None)
             kept = self._kept.get(key, {})
             for name, s in slaves.items():
                 if kept.get(name) is not s:
@@ -143,7 +169,9 @@ class SlaveCache:
     def keep(self, slaves: dict[str, Slave], prefer: str = "cs", discarded: bool = False) -> None:
         """Hold these slaves (after a run that ended well, or with `discarded` after one
         that stopped at a discarded call: see `keeps`) for the next run."""
-        key = self._key({name: s.filename for name, s in slaves.items()}, prefer)
+        key = self._open.get(id(slaves))  # the key of the files as they were loaded
+        if key is None:
+            key = self._key({name: s.filename for name, s in slaves.items()}, prefer)
         self._kept[key] = dict(slaves)
         if discarded:
             self._discarded.add(key)
