@@ -73,10 +73,21 @@ def test_the_targets_live_in_the_performance_page_script():
     spec = importlib.util.spec_from_file_location("write_performance", path)
     page = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(page)
-    rows = page.target_rows(MEDIANS)
-    assert rows[0] == "| (a)/(c): the pythonfmu pair against its FMI call floor | <= 5 | 4.00 | yes |"
-    assert rows[2] == "| (a): µs per step, the pythonfmu pair | <= 100 | 100.00 | yes |"
-    assert rows[3].endswith("| <= 30 | 60.00 | no |")
-    assert rows[5].endswith("| <= 1.5 | 1.25 | yes |")
+    peers = {("native pair (FMI 2.0)", "ecos"): 0.4, ("native pair (FMI 2.0)", "OMSimulator"): 0.75,
+             ("pythonfmu pair (FMI 2.0)", "OMSimulator"): 0.9}
+    rows = page.target_rows({**MEDIANS, "peers": peers, "sweep": 500.0})
+    assert rows[0].startswith("| (a)/(c): the pythonfmu pair against its FMI call floor | "
+                              "`cosim bench` | <= 3 | 4.00 | no (1.33 of the bound): ")
+    assert rows[2] == ("| (a): µs per step, the pythonfmu pair | `cosim bench` | <= 100 | 100.00 "
+                       "| yes (1.00 of the bound) |")
+    assert "| <= 30 | 60.00 | no (2.00 of the bound): " in rows[3]
+    assert rows[5].endswith("| <= 1.5 | 1.25 | yes (0.83 of the bound) |")
+    assert rows[6].endswith("| <= 2 | 8.00 | no (4.00 of the bound) |")  # no reason known
+    assert rows[7].endswith("| `cosim bench --peers` | <= 0.8 | 0.40 | yes (0.50 of the bound) |")
+    assert rows[8].endswith("| <= 0.6 | 0.75 | no (1.25 of the bound) |")
+    assert rows[9].endswith("| <= 0.8 | not measured | - |")  # no FMI 3.0 answer given
+    assert rows[11].endswith("| <= 0.9 | 0.90 | yes (1.00 of the bound) |")
+    assert rows[12].endswith("| >= 400 | 500.00 | yes (1.25 of the bound) |")
     without_native = page.target_rows({k: MEDIANS[k] for k in ("a", "c", "d")})
     assert without_native[4].endswith("| <= 10 | not measured | - |")
+    assert without_native[12].endswith("| >= 400 | not measured | - |")
