@@ -383,5 +383,11 @@ def _next_span(span: int, points: int, seconds: float) -> int:
 
 
 def _address(slave: Slave, name: str) -> int:
-    """The address of the FMU library's function `name`."""
-    return ctypes.cast(getattr(slave.fmu.dll, name), ctypes.c_void_p).value
+    """The address of the FMU library's function `name`, looked up once per loaded FMU
+    (kept in the slave's memo, which its close clears)."""
+    addresses = slave.memo.setdefault("addresses", {})
+    address = addresses.get(name)
+    if address is None:
+        address = addresses[name] = ctypes.cast(getattr(slave.fmu.dll, name),
+                                                ctypes.c_void_p).value
+    return address

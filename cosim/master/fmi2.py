@@ -110,6 +110,9 @@ class Slave:
         self._alive = True
         self.initialized = False  # fmi2ExitInitializationMode returned OK
         self.failed = False  # a call returned fmi2Error or fmi2Fatal: no fmi2Terminate
+        # what the master derives from this loaded FMU's modelDescription (alone, or with
+        # the other slaves of a run, which the key then holds): kept until close
+        self.memo: dict[object, object] = {}
 
     def _load(self, instance_name: str) -> None:
         """Load the FMU's binary and instantiate it; UserError naming the file when the
@@ -381,6 +384,7 @@ class Slave:
             release_embedded_python(self.fmu.dll)
             self.fmu.freeLibrary()
             shutil.rmtree(self._dir, ignore_errors=True)
+            self.memo.clear()
 
 
 

@@ -42,7 +42,7 @@ from .compiled import ChunkRunner, loop_choice, loop_library
 from .connections import Connection, evaluation_order
 from .fmi2 import Slave, claim_fmi2_logger
 from .interrupt import INTERRUPTED
-from .plan import CallPlan, Get, Set, plan_calls
+from .plan import CallPlan, Get, Set, VarInfo, plan_calls
 from .recording import Recorder, RecorderPosition
 
 PROGRESS_STEPS = 2000  # communication steps between two looks at the clock
@@ -97,18 +97,20 @@ class Master:
                 f"step_size = {step_size!r}"
             )
         self.n_steps = n
-        for c in connections:
-            slaves[c.src].vr(c.src_var)
-            slaves[c.dst].vr(c.dst_var)
-        self._vars = {name: {v: s.variable(v) for v in s.vars} for name, s in slaves.items()}
-        self._feed = {name: s.feedthrough() for name, s in slaves.items()}
-        self.order = evaluation_order(connections, self._feed) if scheme == "gauss-seidel" \
-            else list(connections)
-        self._exchange = self._calls(self.plan({}))[0]  # also checks the connections' types
+        self._layout = _layout(slaves, connections, scheme)
+        self._vars, self._feed = self._layout.variables, self._layout.feedthrough
+        self.order = list(self._layout.order)
+        self._exchange = self._calls(self.plan({}))[0]
 
     def plan(self, record: Mapping[str, Sequence[str]]) -> CallPlan:
-        """The call plan of a communication point recording `record` (see plan_calls)."""
-        return plan_calls(self._vars, self._feed, self.order, record, self.scheme)
+        """The call plan of a communication point recording `record` (see plan_calls),
+        made once per layout (_Layout) and record."""
+        key = tuple((s, tuple(vs)) for s, vs in record.items())
+        plan = self._layout.plans.get(key)
+        if plan is None:
+            plan = plan_calls(self._vars, self._feed, self._layout.order, record, self.scheme)
+            self._layout.plans[key] = plan
+        return plan
 
     def _calls(self, plan: CallPlan
                ) -> tuple[Callable[[], None], Callable[[], None], dict[str, ctypes.Array]]:
@@ -338,6 +340,51 @@ class Master:
         """Close every slave."""
         for s in self.slaves.values():
             s.close()
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """What a run derives from its slaves' modelDescriptions, connections and scheme alone:
+    every variable's VarInfo, the feedthrough, the evaluation order, and the call plan of
+    each record asked for (filled as they are asked: Master.plan)."""
+
+    variables: dict[str, dict[str, VarInfo]]
+    feedthrough: dict[str, dict[str, set[str]]]
+    order: tuple[Connection, ...]
+    plans: dict[tuple, CallPlan] = field(default_factory=dict)
+
+
+LAYOUTS_KEPT = 8  # layouts a slave keeps (memo["layouts"]), then all forgotten at once
+
+
+def _layout(slaves: Mapping[str, Slave], connections: Sequence[Connection],
+            scheme: str) -> _Layout:
+    """The run's _Layout, made once for the same slave objects (by identity: the key holds
+    them), connections and scheme, and kept in the first slave's memo, which its close
+    clears (a slave loaded again is another object: nothing of the old one is served).
+    KeyError naming a connected variable a slave lacks; VariableTypeError for a connection
+    between types the master cannot exchange (both raised each time: nothing kept)."""
+    key = (tuple(slaves.items()), tuple(connections), scheme)
+    memo = getattr(next(iter(slaves.values()), None), "memo", None)
+    kept = memo.setdefault("layouts", {}) if memo is not None else None
+    layout = kept.get(key) if kept is not None else None
+    if layout is not None:
+        return layout
+    for c in connections:
+        slaves[c.src].vr(c.src_var)
+        slaves[c.dst].vr(c.dst_var)
+    variables = {name: {v: s.variable(v) for v in s.vars} for name, s in slaves.items()}
+    feed = {name: s.feedthrough() for name, s in slaves.items()}
+    order = evaluation_order(list(connections), feed) if scheme == "gauss-seidel" \
+        else list(connections)
+    layout = _Layout(variables, feed, tuple(order))
+    # the exchange's plan, which checks the connections' types, before the layout is kept
+    layout.plans[()] = plan_calls(variables, feed, order, {}, scheme)
+    if kept is not None:
+        if len(kept) >= LAYOUTS_KEPT:
+            kept.clear()
+        kept[key] = layout
+    return layout
 
 
 class _Saving:
