@@ -112,12 +112,15 @@ class Master:
             self._layout.plans[key] = plan
         return plan
 
-    def _calls(self, plan: CallPlan
+    def _calls(self, plan: CallPlan, python: bool = True
                ) -> tuple[Callable[[], None], Callable[[], None], dict[str, ctypes.Array]]:
         """The plan's calls on staging arrays made once: the exchange, the extra gets of
-        a recorded point, and the staging arrays by kind."""
+        a recorded point, and the staging arrays by kind (`python` False: the staging
+        arrays only, for the C loop, which makes the calls itself; the calls do nothing)."""
         ctype = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
         staging = {kind: (ctype[kind] * n)() for kind, n in plan.sizes if n}
+        if not python:
+            return _nothing, _nothing, staging
 
         def view(kind: str, offset: int, n: int) -> ctypes.Array:
             return (ctype[kind] * n).from_buffer(staging[kind], offset * ctypes.sizeof(ctype[kind]))
@@ -305,8 +308,10 @@ class Master:
                    resume: RecorderPosition | None = None
                    ) -> tuple[Callable[[], None], Callable[[float], None], list[Callable]]:
         """The exchange of a communication point; observe(t), which records one row (after
-        the extra gets the plan makes at recorded points); the slaves' steppers. The
-        recorder is opened last, once every call is made (at `resume`'s position if given)."""
+        the extra gets the plan makes at recorded points); the slaves' steppers (with the
+        loop in C, self._runner, which makes the calls itself: calls that do nothing, no
+        steppers). The recorder is opened last, once every call is made (at `resume`'s
+        position if given)."""
         grouped: dict[str, list[str]] = {}
         for s, v in pairs:
             if s not in self.slaves:
@@ -318,9 +323,9 @@ class Master:
         if len(sources) != len(recorder.columns) - 1:
             raise ValueError(f"{len(sources)} recorded variables for {len(recorder.columns) - 1} "
                              f"recorder columns {recorder.columns[1:]}")
-        exchange, read_recorded, staging = self._calls(plan)
-        steppers = [s.stepper() for s in self.slaves.values()]
         lib = loop_library(self, INTERRUPTED)  # the C loop's, or None for the Python loop
+        exchange, read_recorded, staging = self._calls(plan, python=lib is None)
+        steppers = [s.stepper() for s in self.slaves.values()] if lib is None else []
         record_row = recorder.open(
             [src.kind for src in sources],
             {kind: np.ctypeslib.as_array(buf) for kind, buf in staging.items()},
@@ -340,6 +345,10 @@ class Master:
         """Close every slave."""
         for s in self.slaves.values():
             s.close()
+
+
+def _nothing() -> None:
+    """The Python calls of a run whose loop is in C (Master._calls): none."""
 
 
 @dataclass(frozen=True)
