@@ -187,7 +187,8 @@ def run_peers(build: Path, repeats: int = 3) -> tuple[str, str, dict]:
     for pair in json.loads(answers.read_text())["peers"]:
         for master, run in pair["masters"].items():
             if pair["ours_us"] and run["us"]:
-                ratios[(pair["pair"], master)] = pair["ours_us"] / run["us"]
+                # "OMSimulator (OMSimulator 3.0.0.post110)": the master's name before its package
+                ratios[(pair["pair"], master.split(" (")[0])] = pair["ours_us"] / run["us"]
     return text, when, ratios
 
 
