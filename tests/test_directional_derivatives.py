@@ -12,7 +12,6 @@ no unknown or no known are refused with words that name them.
 from __future__ import annotations
 
 import math
-import shutil
 import zipfile
 from ctypes import c_double
 from pathlib import Path
@@ -21,12 +20,9 @@ from xml.etree import ElementTree
 import numpy as np
 import pytest
 import sympy as sp
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Model, FMU2Slave
-from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
-from hosts_support.fmi2_log import Fmi2Log
+from hosts_support.raw_instance import RawInstance
 
 pytestmark = pytest.mark.slow  # every test runs a native FMU (natives: tests/conftest.py)
 
@@ -88,42 +84,25 @@ def symbolic(params: dict[str, float], x: list[float]) -> np.ndarray:
 
 # ---- instances -------------------------------------------------------------------------------
 
-class Plant:
+class Plant(RawInstance):
     """One native plant instance (FMI 2.0 or 3.0, ME or CS), with its log."""
 
     def __init__(self, fmu: Path, me: bool, params: dict[str, float] | None = None) -> None:
-        self.md = md = read_model_description(str(fmu))
-        self.fmi3 = md.fmiVersion.startswith("3")
-        self.me = me
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.params = {v.name: float(v.start) for v in md.modelVariables if v.name in PARAMETERS}
+        super().__init__(fmu, "p", me=me)
+        self.params = {v.name: float(v.start) for v in self.md.modelVariables
+                       if v.name in PARAMETERS}
         self.params.update(params or {})
-        self.log: list[tuple[int, str, str]] = []
-        self.dir = extract(str(fmu))
-        spec = md.modelExchange if me else md.coSimulation
-        cls = {(False, False): FMU2Slave, (False, True): FMU2Model, (True, False): FMU3Slave,
-               (True, True): FMU3Model}[(self.fmi3, me)]
-        self.fmu = cls(guid=md.instantiationToken if self.fmi3 else md.guid, unzipDirectory=self.dir,
-                       modelIdentifier=spec.modelIdentifier, instanceName="p")
-        if self.fmi3:
-            self.fmu.instantiate(logMessage=self._log3)
-        else:
-            self._log2 = Fmi2Log(self.log)
-            self.fmu.instantiate(callbacks=self._log2.callbacks)
         for k, value in (params or {}).items():
             self.set(k, value)
 
-    def _log3(self, env, status, category, message) -> None:
-        self.log.append((status, (category or b"").decode(), (message or b"").decode()))
-
     def errors(self) -> str:
-        return " | ".join(m for s, _, m in self.log if s == 3)
+        return " | ".join(self.messages(3))
 
     def set(self, name: str, value: float) -> None:
-        (self.fmu.setFloat64 if self.fmi3 else self.fmu.setReal)([self.vr[name]], [value])
+        self.set_real(name, value)
 
     def get(self, names) -> list[float]:
-        return (self.fmu.getFloat64 if self.fmi3 else self.fmu.getReal)([self.vr[n] for n in names])
+        return self.get_reals(self.vr[n] for n in names)
 
     def enter_initialization(self) -> None:
         if self.fmi3:
@@ -156,13 +135,6 @@ class Plant:
         """d(UNKNOWNS)/d(KNOWNS), a column per call (seed 1)."""
         return np.column_stack([self.directional(UNKNOWNS, [k], [1.0]) for k in KNOWNS])
 
-    def close(self) -> None:
-        try:
-            self.fmu.freeInstance()
-        finally:
-            if not self.fmi3:
-                self._log2.forget()
-            shutil.rmtree(self.dir, ignore_errors=True)
 
 
 @pytest.fixture(params=["2", "3"])

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import math
-import shutil
 import struct
 import subprocess
 import sys
@@ -19,11 +18,8 @@ from ctypes import POINTER, byref, c_char, c_size_t, c_ubyte, c_void_p, cast
 from pathlib import Path
 
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Model, FMU2Slave
-from fmpy.fmi3 import FMU3Model, FMU3Slave
-from hosts_support.fmi2_log import Fmi2Log
+from hosts_support.raw_instance import RawInstance
 
 from cosim.build.description import fmi3_name
 from cosim.build.native import NATIVE_CONTROLLER_NAME, NATIVE_NAME
@@ -36,43 +32,15 @@ OTHER = {PLANT2: CONTROLLER2, CONTROLLER2: PLANT2, PLANT3: CONTROLLER3, CONTROLL
 H = 0.01
 
 
-class Inst:
+class Inst(RawInstance):
     """One instance of a native FMU with its log: [(status, category, message)]."""
 
     def __init__(self, fmu: Path, instance: str = "a", logging_on: bool = False, me: bool = False):
-        self.md = md = read_model_description(str(fmu))
-        self.fmi3 = md.fmiVersion.startswith("3")
-        self.me = me
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        super().__init__(fmu, instance, logging_on, me)
+        md = self.md
         self.reals = [v.valueReference for v in md.modelVariables
                       if v.causality == "output" and v.type in ("Real", "Float64")]
         self.inputs = [v.name for v in md.modelVariables if v.causality == "input"]
-        self.log: list[tuple[int, str, str]] = []
-        self.dir = extract(str(fmu))
-        spec = md.modelExchange if me else md.coSimulation
-        cls = {(False, False): FMU2Slave, (False, True): FMU2Model, (True, False): FMU3Slave,
-               (True, True): FMU3Model}[(self.fmi3, me)]
-        self.fmu = cls(guid=md.instantiationToken if self.fmi3 else md.guid, unzipDirectory=self.dir,
-                       modelIdentifier=spec.modelIdentifier, instanceName=instance)
-        if self.fmi3:
-            self.fmu.instantiate(loggingOn=logging_on, logMessage=self._log3)
-        else:
-            # fmpy's FMI 2.0 proxy has one logger per process: routed by instance
-            self._log2 = Fmi2Log(self.log)
-            self.fmu.instantiate(callbacks=self._log2.callbacks, loggingOn=logging_on)
-
-    def _log3(self, env, status, category, message):
-        self.log.append((status, (category or b"").decode(), (message or b"").decode()))
-
-    def messages(self, status: int | None = None) -> list[str]:
-        return [m for s, _, m in self.log if status is None or s == status]
-
-    # --- calls of both versions ---------------------------------------------------------------
-    def set_real(self, name: str, value: float) -> None:
-        (self.fmu.setFloat64 if self.fmi3 else self.fmu.setReal)([self.vr[name]], [value])
-
-    def get_reals(self, vrs) -> list[float]:
-        return (self.fmu.getFloat64 if self.fmi3 else self.fmu.getReal)(list(vrs))
 
     def initialize(self, start: float = 0.0) -> None:
         if self.fmi3:
@@ -93,13 +61,6 @@ class Inst:
             out += self.get_reals(self.reals)
         return struct.pack(f"{len(out)}d", *out)
 
-    def close(self) -> None:
-        try:
-            self.fmu.freeInstance()
-        finally:
-            if not self.fmi3:
-                self._log2.forget()
-            shutil.rmtree(self.dir, ignore_errors=True)
 
 
 def _status(call) -> int:
