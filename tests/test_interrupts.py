@@ -153,29 +153,34 @@ def test_ctrl_c_in_the_cosimulation_keeps_rows_table_and_figure(fmus, tmp_path):
     assert "interrupted: step: cosim gauss-seidel 0.01s, law 2: interrupted at t = " in stdout
 
 
-@pytest.mark.slow  # a child cosim run, interrupted in the ZOH reference's first 5 s
+@pytest.mark.slow  # a child cosim run, interrupted at the ZOH reference's first progress line
 def test_ctrl_c_in_the_zoh_reference_keeps_its_rows_and_never_caches_them(fmus, tmp_path):
-    child = Child(["--scenario", "step", "--stop-time", "60", *_fmu_args(fmus, tmp_path)],
+    # 300 s: the ZOH reference takes some 0.07 s per simulated second on a quiet machine,
+    # about 20 s in all, so its first progress line (after 5 s of wall time) comes well
+    # before its end on any machine this runs on (60 s had ended in 4.4 s, unannounced)
+    child = Child(["--scenario", "step", "--stop-time", "300", *_fmu_args(fmus, tmp_path)],
                   tmp_path)
     child.wait_for(r"^step reference: monolithic ZOH 0.01s, law 2")
-    line = child.wait_for(r"^  t = .* s of 60 s")  # the reference's own progress line
+    line = child.wait_for(r"^  t = .* s of 300 s")  # the reference's own progress line
     child.interrupt()
     rc, stdout, stderr, took = child.finish()
     _check_words(rc, stderr, took, EXIT_BOUND)
     assert _table(stdout) == {"step: cosim gauss-seidel 0.01s, law 2": "ok",
                               "step: monolithic ZOH 0.01s, law 2": "interrupted"}
     out = tmp_path / "out"
-    assert len(np.load(out / "step_law2.npy")) == 6001  # the co-simulation ran whole
+    assert len(np.load(out / "step_law2.npy")) == 30001  # the co-simulation ran whole
     reached = float(line.split()[2])
-    assert reached / 0.01 < _csv_rows(out / "step_monolithic_ZOH_0p01s_law2.csv") < 6001
+    assert reached / 0.01 < _csv_rows(out / "step_monolithic_ZOH_0p01s_law2.csv") < 30001
     assert not (out / "step_monolithic_continuous_law1.csv").exists()
     assert (out / "step_law2.png").stat().st_size > 10_000
     assert not list((tmp_path / "build" / "reference-cache").glob("*.npz"))
 
 
-@pytest.mark.slow  # a child cosim run to its continuous reference (the ZOH first: ~3 s)
+@pytest.mark.slow  # a child cosim run to its continuous reference (the ZOH first: ~1.5 s)
 def test_ctrl_c_in_the_continuous_reference_keeps_the_rest(fmus, tmp_path):
-    child = Child(["--scenario", "step", "--stop-time", "5", *_fmu_args(fmus, tmp_path)],
+    # 20 s: the continuous reference takes about 0.5 s on a quiet machine, ten times the
+    # moment between its first line and the signal
+    child = Child(["--scenario", "step", "--stop-time", "20", *_fmu_args(fmus, tmp_path)],
                   tmp_path)
     child.wait_for(r"^step reference: monolithic continuous, law 1")
     child.interrupt()  # in the Radau integration: it stops after the step under way
@@ -185,8 +190,8 @@ def test_ctrl_c_in_the_continuous_reference_keeps_the_rest(fmus, tmp_path):
                               "step: monolithic ZOH 0.01s, law 2": "ok",
                               "step: monolithic continuous, law 1": "interrupted"}
     out = tmp_path / "out"
-    assert _csv_rows(out / "step_monolithic_ZOH_0p01s_law2.csv") == 501
-    assert 1 <= _csv_rows(out / "step_monolithic_continuous_law1.csv") < 501
+    assert _csv_rows(out / "step_monolithic_ZOH_0p01s_law2.csv") == 2001
+    assert 1 <= _csv_rows(out / "step_monolithic_continuous_law1.csv") < 2001
     assert (out / "step_law2.png").stat().st_size > 10_000
     cache = sorted(p.name for p in (tmp_path / "build" / "reference-cache").glob("*.npz"))
     assert len(cache) == 1 and cache[0].startswith("sampled_")  # the whole ZOH only
