@@ -3,7 +3,7 @@ the whole process group, the command and its Dask worker processes alike. The co
 exits 130 with one line of words, no traceback and no Dask log line; the rows done are
 the rows of a quiet sweep of the same runs, the others are marked "not run"; a Ctrl-C
 while the cluster starts stops the sweep once it has started; a second Ctrl-C ends the
-command at once. The native pair keeps the runs short (about 10 ms each)."""
+command at once. The native pair keeps the runs short (the 60 s step, about 18 ms each)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,11 @@ from cosim.studies.sweep.collect import GRACE_SECONDS, NOT_RUN_WORDS
 
 pytestmark = pytest.mark.slow  # each test starts a local Dask cluster, some two
 
-RUNS = 600  # native runs: about 10 s on 2 workers, far longer than any test waits
+RUNS = 600  # native runs: about 5 s on 2 workers, far longer than any test waits
+# each run the 60 s step (6000 steps, some 18 ms; a batch of 32 about 0.5 s): the sweep
+# sends its tasks one by one before it looks at Ctrl-C's flag, and the 10 s cubic's batches
+# (about 0.1 s) could end while the others are being sent
+RUN_OPTIONS = ("--scenario", "step", "--stop-time", "60")
 SEED = 3
 # The command's start (imports, the cluster's two worker processes) on a loaded 2-core
 # machine: 3-10 s; the margin for what follows a Ctrl-C besides GRACE_SECONDS (closing
@@ -39,10 +43,11 @@ class Sweep:
     """`cosim sweep` of RUNS mismatch runs of the native pair, in a session of its own
     (its process group holds it and its workers); stderr is read as it comes."""
 
-    def __init__(self, native: Path, native_controller: Path, out: Path, runs: int = RUNS):
+    def __init__(self, native: Path, native_controller: Path, out: Path, runs: int = RUNS,
+                 options: tuple[str, ...] = RUN_OPTIONS):
         cmd = [sys.executable, "-m", "cosim.cli", "sweep", "--runs", str(runs), "--seed",
                str(SEED), "--workers", "2", "--plant", str(native), "--controller",
-               str(native_controller), "--out", str(out)]
+               str(native_controller), "--out", str(out), *options]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      stdin=subprocess.DEVNULL, text=True,
                                      start_new_session=True)
@@ -173,7 +178,7 @@ def test_ctrl_c_mid_sweep_keeps_the_rows_done_as_a_quiet_sweep_has_them(native,
     quiet = subprocess.run(
         [sys.executable, "-m", "cosim.cli", "sweep", "--runs", str(last + 1), "--seed",
          str(SEED), "--workers", "2", "--plant", str(native), "--controller",
-         str(native_controller), "--out", str(tmp_path / "quiet")],
+         str(native_controller), "--out", str(tmp_path / "quiet"), *RUN_OPTIONS],
         capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
     assert quiet.returncode in (0, 1), quiet.stderr  # 1: some drawn mismatch fails a run
     by_run = {r["run"]: r for r in _rows(tmp_path / "quiet" / "sweep_mismatch.csv")}
