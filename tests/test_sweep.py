@@ -685,7 +685,8 @@ def test_no_worker_left_fails_the_runs_not_done_and_no_worker_stops_a_sweep(fmus
         # it again), so at least one, not all three, is certain to be kept
         assert ok and gone and len(ok) + len(gone) == len(LONG_SPECS)
         assert all(r["status"] == "error" for r in gone)
-        assert elapsed < 2 + 10  # the timeout, plus 1 s polling and a busy machine's margin
+        # the timeout, plus 1 s polling and a busy machine's margin (12.6 s was seen once)
+        assert elapsed < 2 + 20
         t0 = time.monotonic()
         with pytest.raises(SweepError, match=f"no worker joined the Dask scheduler at "
                                              f"{cluster.address} within 2 s"):
