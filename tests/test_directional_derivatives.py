@@ -104,13 +104,6 @@ class Plant(RawInstance):
     def get(self, names) -> list[float]:
         return self.get_reals(self.vr[n] for n in names)
 
-    def enter_initialization(self) -> None:
-        if self.fmi3:
-            self.fmu.enterInitializationMode(startTime=0.0)
-        else:
-            self.fmu.setupExperiment(startTime=0.0)
-            self.fmu.enterInitializationMode()
-
     def start(self) -> None:
         """Initialized: ME in continuous-time mode, CS in step mode."""
         self.enter_initialization()

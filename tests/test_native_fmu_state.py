@@ -43,11 +43,7 @@ class Inst(RawInstance):
         self.inputs = [v.name for v in md.modelVariables if v.causality == "input"]
 
     def initialize(self, start: float = 0.0) -> None:
-        if self.fmi3:
-            self.fmu.enterInitializationMode(startTime=start)
-        else:
-            self.fmu.setupExperiment(startTime=start)
-            self.fmu.enterInitializationMode()
+        self.enter_initialization(start)
         self.fmu.exitInitializationMode()
 
     def run(self, t0: float, n: int) -> bytes:

@@ -45,6 +45,14 @@ class RawInstance:
         """The logged messages (of one status, if given)."""
         return [m for s, _, m in self.log if status is None or s == status]
 
+    def enter_initialization(self, start: float = 0.0) -> None:
+        """Into initialization mode at `start` (FMI 2.0: after fmi2SetupExperiment)."""
+        if self.fmi3:
+            self.fmu.enterInitializationMode(startTime=start)
+        else:
+            self.fmu.setupExperiment(startTime=start)
+            self.fmu.enterInitializationMode()
+
     def set_real(self, name: str, value: float) -> None:
         (self.fmu.setFloat64 if self.fmi3 else self.fmu.setReal)([self.vr[name]], [value])
 
