@@ -685,8 +685,12 @@ def test_no_worker_left_fails_the_runs_not_done_and_no_worker_stops_a_sweep(fmus
         # it again), so at least one, not all three, is certain to be kept
         assert ok and gone and len(ok) + len(gone) == len(LONG_SPECS)
         assert all(r["status"] == "error" for r in gone)
-        # the timeout, plus 1 s polling and a busy machine's margin (12.6 s was seen once)
-        assert elapsed < 2 + 20
+        # the timeout on one clock for every run not done, 1 s of polling, one wait for a
+        # result that went with the worker (when the row was taken before Dask marked it
+        # lost) and a busy machine's margin. (12.6 s was seen once when the collection
+        # waited for each lost result in turn, 5 s apiece.)
+        print(f"no worker left: the sweep ended {elapsed:.2f} s after the kill")
+        assert elapsed < 2 + 2 * collecting.POLL_SECONDS + collecting.FETCH_SECONDS + 5
         t0 = time.monotonic()
         with pytest.raises(SweepError, match=f"no worker joined the Dask scheduler at "
                                              f"{cluster.address} within 2 s"):
@@ -752,38 +756,43 @@ def test_a_worker_joining_mid_sweep_unfit_for_it(fmus, local_rows, tmp_path, kin
 
 class FakeFuture:
     """A Dask future as collect uses it: status, key, result(timeout), add_done_callback
-    (called at once when the future is no longer pending, as Dask does)."""
+    (called at once when the future is done, as Dask does). A "lost" one had finished (its
+    first callback is called) and then lost its result with its worker: later callbacks
+    wait for it to be computed again, and result() waits its timeout, as Dask's do."""
 
     def __init__(self, key: str, status: str, value=None) -> None:
         self.key, self.status, self.value = key, status, value
         self.callbacks: list = []
+        self.called = False
 
     def add_done_callback(self, fn) -> None:
-        if self.status == "pending":
+        if self.status == "pending" or (self.status == "lost" and self.called):
             self.callbacks.append(fn)
         else:
+            self.called = True
             fn(self)
 
     def result(self, timeout: float | None = None):
         if self.status == "finished":
             return self.value
-        # "lost": Dask's wait for a result that does not come ends with its timeout
+        time.sleep(timeout)  # Dask's wait for a result that does not come
         raise TimeoutError(f"timed out after {timeout} s.")
 
 
 class FakeClient:
     """The client's calls collect makes: status, nthreads, processing, cancel; `hang`:
-    nthreads never returns (a scheduler that stopped answering)."""
+    nthreads never returns (a scheduler that stopped answering); `workers`: how many."""
 
-    def __init__(self, hang: bool = False) -> None:
+    def __init__(self, hang: bool = False, workers: int = 1) -> None:
         self.status = "running"
         self.hang = hang
+        self.workers = workers
         self.cancelled: list = []
 
     def nthreads(self) -> dict:
         if self.hang:
             threading.Event().wait()
-        return {"tcp://127.0.0.1:1": 1}
+        return {f"tcp://127.0.0.1:{i + 1}": 1 for i in range(self.workers)}
 
     def processing(self) -> dict:
         return {"tcp://127.0.0.1:1": []}  # the worker is idle
@@ -834,6 +843,25 @@ def test_a_result_lost_with_its_worker_and_never_computed_again_is_run_again():
                            False, 60.0, resubmit)
     assert sorted(rows, key=lambda r: r["run"]) == [_row(s) for s in specs]
     assert sent == [specs[1]] and client.cancelled == [lost]
+
+
+def test_results_lost_with_the_only_worker_fail_together_after_worker_timeout():
+    """Ten tasks had finished on the only worker, which died before their rows were
+    fetched: Dask marks them lost, and no worker is left to compute them again. They wait
+    for a worker on one clock: after worker_timeout (1 s here) with none, all ten are
+    failed rows at once. (Waiting for each lost result in turn, as the collection once
+    did, took 5 s apiece: 50 s here, a minute apiece with the default worker_timeout.)"""
+    specs = [RunSpec(i, ()) for i in range(10)]
+    futures = {FakeFuture(f"k{i}", "lost"): [spec] for i, spec in enumerate(specs)}
+    client = FakeClient(workers=0)
+    t0 = time.monotonic()
+    rows = _collect_within(30, client, futures, "the cluster", False, 1.0, lambda spec: None)
+    elapsed = time.monotonic() - t0
+    assert [(r["run"], r["status"], r["message"]) for r in sorted(rows, key=lambda r: r["run"])] \
+        == [(i, "error", "no worker on the cluster for 1 s") for i in range(10)]
+    assert set(client.cancelled) == set(futures)
+    # worker_timeout after the first look, at most two 0.5 s polls (a busy machine: 3 s more)
+    assert 1.0 <= elapsed < 1.0 + 2 * collecting.POLL_SECONDS + 3
 
 
 def test_tasks_pending_with_every_worker_idle_are_run_again_after_worker_timeout():

@@ -38,6 +38,9 @@ NOT_RUN_WORDS = "not run: the sweep was interrupted (Ctrl-C) before this run fin
 # an answer: it takes milliseconds, seconds on a busy machine; one that never comes (a
 # scheduler or a worker stuck or half gone) must not hold the sweep for ever
 ANSWER_SECONDS = 30.0
+# The longest wait for the rows of a task that has finished: they come in milliseconds,
+# unless the worker holding them died meanwhile
+FETCH_SECONDS = 5.0
 
 T = TypeVar("T")
 
@@ -110,15 +113,20 @@ class _Collection:
         self.progress_at = time.monotonic()  # when rows last came (or runs were sent again)
 
     def run(self) -> list[dict]:
+        looked_at = time.monotonic()
         while self.pending:
             if INTERRUPTED.is_set():  # Ctrl-C: keep what is done, cancel the rest
                 raise self.interrupted()
             try:
                 fut = self.finished.get(timeout=POLL_SECONDS)
             except queue.Empty:
+                fut = None
+            # the cluster is looked at every POLL_SECONDS even while futures keep coming
+            # (futures of runs that go again, say), so that its deadlines hold all the same
+            if fut is None or time.monotonic() - looked_at >= POLL_SECONDS:
                 self.look_at_workers()
-                continue
-            if fut in self.pending:
+                looked_at = time.monotonic()
+            if fut is not None and fut in self.pending:
                 self.take(fut)
         return self.rows
 
@@ -205,10 +213,12 @@ class _Collection:
         it runs again (its worker died: on another worker, or split into its runs)."""
         from distributed.scheduler import KilledWorker
 
+        if fut.status in ("lost", "pending"):  # done once, its result gone with its worker since
+            return self.orphaned(fut)
         try:
-            # a row held by a worker that died since is computed again, which never
-            # ends with no worker left: wait for it as long as for a worker
-            done = fut.result(timeout=max(5.0, self.worker_timeout))
+            # rows take milliseconds to fetch; one held by a worker that died since does
+            # not come, and the wait must not add up over many such futures
+            done = fut.result(timeout=FETCH_SECONDS)
             return done if isinstance(done, list) else [done]
         except TIMEOUTS:
             return self.orphaned(fut)
@@ -227,20 +237,17 @@ class _Collection:
             why = str(exc) if isinstance(exc, UnfitWorker) else f"{type(exc).__name__}: {exc}"
             raise self.lost(f"the sweep stopped: {why}", SweepError) from exc
 
-    def orphaned(self, fut) -> list[dict] | None:
-        """A future done whose result did not come within the wait (its worker died with
-        it): while workers are there, its runs go again as new tasks, since Dask need not
-        ever compute the old one again (waiting for it could last for ever); failed rows
-        when no worker is."""
-        alive = self.workers_now()
-        if alive and self.resubmit is not None:
+    def orphaned(self, fut) -> None:
+        """A future done whose result went with its worker (Dask has marked it lost, or
+        the result did not come within FETCH_SECONDS): while workers are there, its runs go
+        again as new tasks, since Dask need not ever compute the old one again (waiting for
+        it could last for ever). Otherwise it is waited for as any run not done: Dask
+        computes it again once a worker is there, and with no worker for worker_timeout
+        look_at_workers fails it with the rest, on one clock for all of them."""
+        if self.resubmit is not None and self.workers_now():
             self.again(fut)
-            return None
-        if alive:  # nothing to send again with: wait for it as for any run
-            fut.add_done_callback(self.finished.put)
-            return None
-        # its result went with its worker, and no worker is left to compute it
-        return failed_rows(self.futures[fut], f"no worker on {self.where} for {self.worker_timeout:g} s")
+            return
+        fut.add_done_callback(self.finished.put)
 
     def killed(self, fut, exc: BaseException) -> list[dict] | None:
         """A task whose workers died: a batch runs again as its runs, one task each, so
