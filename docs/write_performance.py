@@ -4,8 +4,8 @@ Run from the project folder, with the project installed:
 
     python docs/write_performance.py [--build-dir build] [--repeats 5] [--out docs/performance.md]
 
-It builds all eight FMUs (`python build_fmu.py`), runs `cosim bench` on them, holds its
-medians to the targets (`TARGETS`: the bench itself states none), runs `cosim bench
+It builds all eight FMUs (`python build_fmu.py`), runs `cosim bench --profile` on them,
+holds its medians to the targets (`TARGETS`: the bench itself states none), runs `cosim bench
 --peers` (the pythonfmu pair and both native pairs in the other masters installed, side by
 side with ours), and times the 10 s cubic through the master for every FMU pair; the page
 records the date, the machine (CPU model, cores) and the load average before and after,
@@ -79,10 +79,14 @@ TARGETS = (
 
 # Why a target is not met, where the reason is known (said on the page only when it is not)
 WHY_NOT = {
-    TARGETS[0][0]: "the C stepping loop cut the floor (c) to a few µs, the pythonfmu "
-    "wrappers' own cost; (a) - (c) is the two Python models' arithmetic (the ETDRK4 matrix "
-    "functions, the reduced model's terms, law 2's two predictions), about 40 µs per step in "
-    "CPython, which fewer operations would cut only by changing the outputs' bits",
+    TARGETS[0][0]: "(c) is pythonfmu's bare FMI calls, a few µs since the C stepping loop; "
+    "(a) - (c) is what our two Python FMUs do on top: the models' arithmetic (the plant's "
+    "ETDRK4 step, law 2 with its two predictions of the plant) and the slaves' checks of "
+    "every call, spread over many small functions with no one of them holding most of the "
+    "time (\"where a step of (a) goes\", in the bench output above). Three times (c) would "
+    "leave that code a third of its time now; CPython runs each of its floating-point "
+    "operations as bytecode, fewer operations would change the outputs' bits, and moving "
+    "the model's terms into the stepping code would give its equations a second home",
     TARGETS[3][0]: "law 2's two predictions of the plant in the Python controller cost about "
     "17 µs per step on their own",
     TARGETS[5][0]: "a bound set when the floor was the Python loop's 8 µs: the C loop's floor "
@@ -165,7 +169,7 @@ def run_bench(build: Path, repeats: int) -> tuple[str, dict[str, float]]:
         ["cosim", "bench", "--build-dir", str(build), "--repeats", str(repeats),
          "--native", str(build / "FingerPlantNative.fmu"),
          "--native-controller", str(build / "BacksteppingControllerNative.fmu"),
-         "--json", str(medians_file)],
+         "--json", str(medians_file), "--profile"],
         capture_output=True, text=True, check=True).stdout
     text = "\n".join(line for line in out.splitlines() if not line.startswith("building "))
     return text, json.loads(medians_file.read_text())["medians_us"]
@@ -233,8 +237,10 @@ def page(repeats: int, bench: str, measures: dict, pairs: list[str],
         "## `cosim bench`",
         "",
         "The 10 s cubic (1000 steps of 0.01 s); the cases are those of `cosim bench --help` "
-        "and docs/cosimulation.md, \"Bench\": each against its floor, and the native pair "
-        "in the other masters installed here.",
+        "and docs/cosimulation.md, \"Bench\": each against its floor, the native pair "
+        "in the other masters installed here, and where a step of (a) goes (cProfile's own "
+        "time of one run, by group, scaled to (a)'s median: cProfile's cost per call "
+        "inflates the groups of many small calls).",
         "",
         "```",
         bench,
