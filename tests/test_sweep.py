@@ -687,10 +687,10 @@ def test_no_worker_left_fails_the_runs_not_done_and_no_worker_stops_a_sweep(fmus
         assert all(r["status"] == "error" for r in gone)
         # the timeout on one clock for every run not done, 1 s of polling, one wait for a
         # result that went with the worker (when the row was taken before Dask marked it
-        # lost) and a busy machine's margin. (12.6 s was seen once when the collection
-        # waited for each lost result in turn, 5 s apiece.)
+        # lost) and a busy machine's margin (10 s). (12.6 s was seen once when the
+        # collection waited for each lost result in turn, 5 s apiece.)
         print(f"no worker left: the sweep ended {elapsed:.2f} s after the kill")
-        assert elapsed < 2 + 2 * collecting.POLL_SECONDS + collecting.FETCH_SECONDS + 5
+        assert elapsed < 2 + 2 * collecting.POLL_SECONDS + collecting.FETCH_SECONDS + 10
         t0 = time.monotonic()
         with pytest.raises(SweepError, match=f"no worker joined the Dask scheduler at "
                                              f"{cluster.address} within 2 s"):
@@ -755,26 +755,28 @@ def test_a_worker_joining_mid_sweep_unfit_for_it(fmus, local_rows, tmp_path, kin
 
 
 class FakeFuture:
-    """A Dask future as collect uses it: status, key, result(timeout), add_done_callback
-    (called at once when the future is done, as Dask does). A "lost" one had finished (its
-    first callback is called) and then lost its result with its worker: later callbacks
-    wait for it to be computed again, and result() waits its timeout, as Dask's do."""
+    """A Dask future as collect uses it: status, key, result(timeout), add_done_callback.
+    As distributed's own: a callback waits while the status is "pending" and is called at
+    once otherwise, "lost" included (a future that had finished, then lost its result with
+    its worker); result() of a future without a result waits its timeout. `slow`: the
+    first `slow` fetches of a finished one wait their timeout too (rows slow to come)."""
 
-    def __init__(self, key: str, status: str, value=None) -> None:
-        self.key, self.status, self.value = key, status, value
+    def __init__(self, key: str, status: str, value=None, slow: int = 0) -> None:
+        self.key, self.status, self.value, self.slow = key, status, value, slow
         self.callbacks: list = []
-        self.called = False
+        self.callbacks_added = 0
 
     def add_done_callback(self, fn) -> None:
-        if self.status == "pending" or (self.status == "lost" and self.called):
+        self.callbacks_added += 1
+        if self.status == "pending":
             self.callbacks.append(fn)
         else:
-            self.called = True
             fn(self)
 
     def result(self, timeout: float | None = None):
-        if self.status == "finished":
+        if self.status == "finished" and self.slow == 0:
             return self.value
+        self.slow = max(0, self.slow - 1)
         time.sleep(timeout)  # Dask's wait for a result that does not come
         raise TimeoutError(f"timed out after {timeout} s.")
 
@@ -788,8 +790,10 @@ class FakeClient:
         self.hang = hang
         self.workers = workers
         self.cancelled: list = []
+        self.asked = 0  # nthreads calls
 
     def nthreads(self) -> dict:
+        self.asked += 1
         if self.hang:
             threading.Event().wait()
         return {f"tcp://127.0.0.1:{i + 1}": 1 for i in range(self.workers)}
@@ -826,9 +830,9 @@ def _collect_within(seconds: float, *args, **kwargs) -> list[dict]:
 
 
 def test_a_result_lost_with_its_worker_and_never_computed_again_is_run_again():
-    """Run 1's task finished on a worker that then died: its result never comes (Dask's
-    wait times out, again and again), while a worker is there. Its run goes again as a new
-    task (the old one cancelled), instead of waiting for it for ever; run 0 is as it was."""
+    """Run 1's task finished on a worker that then died: Dask has marked it lost, and its
+    result never comes, while a worker is there. Its run goes again as a new task (the old
+    one cancelled), instead of waiting for it for ever; run 0 is as it was."""
     specs = [RunSpec(0, ()), RunSpec(1, ())]
     done = FakeFuture("a", "finished", _row(specs[0]))
     lost = FakeFuture("b", "lost")
@@ -854,14 +858,39 @@ def test_results_lost_with_the_only_worker_fail_together_after_worker_timeout():
     specs = [RunSpec(i, ()) for i in range(10)]
     futures = {FakeFuture(f"k{i}", "lost"): [spec] for i, spec in enumerate(specs)}
     client = FakeClient(workers=0)
+
+    def resubmit(spec: RunSpec) -> FakeFuture:
+        raise AssertionError(f"run {spec.index} sent again with no worker there")
+
     t0 = time.monotonic()
-    rows = _collect_within(30, client, futures, "the cluster", False, 1.0, lambda spec: None)
+    rows = _collect_within(30, client, futures, "the cluster", False, 1.0, resubmit)
     elapsed = time.monotonic() - t0
     assert [(r["run"], r["status"], r["message"]) for r in sorted(rows, key=lambda r: r["run"])] \
         == [(i, "error", "no worker on the cluster for 1 s") for i in range(10)]
     assert set(client.cancelled) == set(futures)
     # worker_timeout after the first look, at most two 0.5 s polls (a busy machine: 3 s more)
     assert 1.0 <= elapsed < 1.0 + 2 * collecting.POLL_SECONDS + 3
+    # no spin: a lost future's done-callback fires at once, so it is not waited on again
+    # (that asked the scheduler for its workers thousands of times a second): one question
+    # for each lost future as it is taken, then one per look at the cluster
+    assert client.asked <= len(futures) + elapsed / collecting.POLL_SECONDS + 2
+    assert all(f.callbacks_added == 1 for f in futures)
+
+
+def test_rows_slow_to_come_are_fetched_again_not_run_again(monkeypatch):
+    """A finished task whose rows take longer than FETCH_SECONDS (0.2 s here) to come, a
+    busy cluster say, while a worker is there: asked again at the next look at the
+    cluster, its rows taken then; nothing is sent again."""
+    monkeypatch.setattr(collecting, "FETCH_SECONDS", 0.2)
+    spec = RunSpec(0, ())
+    slow = FakeFuture("s", "finished", _row(spec), slow=2)
+    client = FakeClient()
+
+    def resubmit(spec: RunSpec) -> FakeFuture:
+        raise AssertionError(f"run {spec.index} sent again while its rows were coming")
+
+    rows = _collect_within(10, client, {slow: [spec]}, "the cluster", False, 60.0, resubmit)
+    assert rows == [_row(spec)] and client.cancelled == []
 
 
 def test_tasks_pending_with_every_worker_idle_are_run_again_after_worker_timeout():

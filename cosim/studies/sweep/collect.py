@@ -29,7 +29,7 @@ from .specs import (
 
 # Dask's timeouts: asyncio.TimeoutError, which is TimeoutError only from Python 3.11 on
 TIMEOUTS = (TimeoutError, asyncio.TimeoutError)
-POLL_SECONDS = 0.5  # between two looks at the cluster while no task completes
+POLL_SECONDS = 0.5  # between two looks at the cluster (also while futures keep coming)
 # After Ctrl-C, the time the tasks running on workers get to finish (a batch of 32 runs
 # of the native pair takes about 0.3 s, one run of the Python pair 0.1 s)
 GRACE_SECONDS = 3.0
@@ -41,6 +41,8 @@ ANSWER_SECONDS = 30.0
 # The longest wait for the rows of a task that has finished: they come in milliseconds,
 # unless the worker holding them died meanwhile
 FETCH_SECONDS = 5.0
+# After Ctrl-C, the least time a fetch of rows is given once the grace is over
+FINAL_FETCH_SECONDS = 0.1
 
 T = TypeVar("T")
 
@@ -109,6 +111,10 @@ class _Collection:
             fut.add_done_callback(self.finished.put)
         self.rows: list[dict] = []
         self.pending = set(futures)
+        # pending futures to take again at the next look at the cluster: those whose result
+        # went with their worker (Dask's done-callback of a "lost" future fires at once, so
+        # waiting on one again would spin) and those whose rows were slow to come
+        self.parked: set = set()
         self.alone_since: float | None = None
         self.progress_at = time.monotonic()  # when rows last came (or runs were sent again)
 
@@ -121,13 +127,13 @@ class _Collection:
                 fut = self.finished.get(timeout=POLL_SECONDS)
             except queue.Empty:
                 fut = None
-            # the cluster is looked at every POLL_SECONDS even while futures keep coming
-            # (futures of runs that go again, say), so that its deadlines hold all the same
-            if fut is None or time.monotonic() - looked_at >= POLL_SECONDS:
-                self.look_at_workers()
-                looked_at = time.monotonic()
             if fut is not None and fut in self.pending:
                 self.take(fut)
+            # the cluster is looked at every POLL_SECONDS even while futures keep coming,
+            # so that its deadlines hold all the same
+            if self.pending and (fut is None or time.monotonic() - looked_at >= POLL_SECONDS):
+                self.look_at_workers()
+                looked_at = time.monotonic()
         return self.rows
 
     def lost(self, reason: str, kind: type[SweepError] = SchedulerLost,
@@ -140,11 +146,11 @@ class _Collection:
         """Ctrl-C: the tasks not started are cancelled, those running on a worker get
         GRACE_SECONDS to finish (their rows are kept), then the rest is cancelled; every
         run not done is a NOT_RUN row."""
-        self.take_finished()
+        deadline = time.monotonic() + GRACE_SECONDS
+        self.take_finished(deadline)
         running = self.running_keys()
         waiting = {f for f in self.pending if f.key in running}
         self.cancel(self.pending - waiting)
-        deadline = time.monotonic() + GRACE_SECONDS
         while waiting and time.monotonic() < deadline:
             try:
                 fut = self.finished.get(timeout=max(0.0, deadline - time.monotonic()))
@@ -152,11 +158,11 @@ class _Collection:
                 break
             if fut in waiting and fut.status in ("finished", "error"):
                 waiting.discard(fut)
-                done = self.outcome(fut)
-                if done is not None:  # None: it would run again; it stays not run
+                done = self.outcome(fut, deadline)
+                if done is not None:  # None: its rows did not come; it stays not run
                     self.pending.discard(fut)
                     self.add(done)
-        self.take_finished()
+        self.take_finished(deadline)
         self.cancel(self.pending)
         total = len(self.rows) + sum(len(self.futures[f]) for f in self.pending)
         left = [r for f in self.pending for r in not_run_rows(self.futures[f], NOT_RUN_WORDS)]
@@ -164,10 +170,11 @@ class _Collection:
                                 f"done, {len(left)} not run",
                                 sorted(self.rows + left, key=lambda r: r["run"]))
 
-    def take_finished(self) -> None:
-        """The rows of the pending futures that have finished (and not been taken yet)."""
+    def take_finished(self, deadline: float) -> None:
+        """After Ctrl-C: the rows of the pending futures that have finished (and not been
+        taken yet), each fetch given until deadline (at least FINAL_FETCH_SECONDS)."""
         for fut in [f for f in self.pending if f.status == "finished"]:
-            done = self.outcome(fut)
+            done = self.outcome(fut, deadline)
             if done is not None:
                 self.pending.discard(fut)
                 self.add(done)
@@ -208,19 +215,29 @@ class _Collection:
         self.add(done)
         self.alone_since = None
 
-    def outcome(self, fut) -> list[dict] | None:
-        """The rows of a future that is done: its own, or failed rows saying why; None when
-        it runs again (its worker died: on another worker, or split into its runs)."""
+    def outcome(self, fut, deadline: float | None = None) -> list[dict] | None:
+        """The rows of a future that has been done (since then Dask may have marked it lost
+        or pending again): its own, or failed rows saying why; None when it is not done
+        after all (see orphaned) or runs again (its worker died: on another worker, or
+        split into its runs). deadline (after Ctrl-C): the rows' fetch is given until then
+        (at least FINAL_FETCH_SECONDS), and a future without rows is None, never sent again."""
         from distributed.scheduler import KilledWorker
 
-        if fut.status in ("lost", "pending"):  # done once, its result gone with its worker since
-            return self.orphaned(fut)
+        if fut.status in ("lost", "pending"):  # its result gone with its worker since
+            return self.orphaned(fut) if deadline is None else None
+        # rows take milliseconds to fetch; a wait for rows that do not come (their worker
+        # died) must not add up over many futures
+        wait = FETCH_SECONDS if deadline is None else \
+            max(FINAL_FETCH_SECONDS, deadline - time.monotonic())
         try:
-            # rows take milliseconds to fetch; one held by a worker that died since does
-            # not come, and the wait must not add up over many such futures
-            done = fut.result(timeout=FETCH_SECONDS)
+            done = fut.result(timeout=wait)
             return done if isinstance(done, list) else [done]
         except TIMEOUTS:
+            if deadline is not None:
+                return None
+            if fut.status == "finished":  # slow to come, not gone: asked again later
+                self.parked.add(fut)
+                return None
             return self.orphaned(fut)
         except CancelledError as exc:
             if self.client.status != "running":
@@ -238,16 +255,19 @@ class _Collection:
             raise self.lost(f"the sweep stopped: {why}", SweepError) from exc
 
     def orphaned(self, fut) -> None:
-        """A future done whose result went with its worker (Dask has marked it lost, or
-        the result did not come within FETCH_SECONDS): while workers are there, its runs go
-        again as new tasks, since Dask need not ever compute the old one again (waiting for
-        it could last for ever). Otherwise it is waited for as any run not done: Dask
-        computes it again once a worker is there, and with no worker for worker_timeout
-        look_at_workers fails it with the rest, on one clock for all of them."""
+        """A future that was done but whose result went with its worker (Dask has marked
+        it lost, or reset it while its rows were fetched): while workers are there, its runs
+        go again as new tasks, since Dask need not ever compute the old one again (waiting
+        for it could last for ever). Otherwise it stays pending: a "pending" one is waited
+        for as any run (Dask's done-callback waits), a "lost" one is parked and looked at
+        again with the cluster, every POLL_SECONDS (its callback would fire at once); with no
+        worker for worker_timeout, look_at_workers fails it with the rest, on one clock."""
         if self.resubmit is not None and self.workers_now():
             self.again(fut)
-            return
-        fut.add_done_callback(self.finished.put)
+        elif fut.status == "pending":
+            fut.add_done_callback(self.finished.put)
+        else:
+            self.parked.add(fut)
 
     def killed(self, fut, exc: BaseException) -> list[dict] | None:
         """A task whose workers died: a batch runs again as its runs, one task each, so
@@ -262,6 +282,7 @@ class _Collection:
         """The runs of a pending future sent again, one new task each (resubmit), and the
         future itself cancelled and no longer waited for."""
         self.pending.discard(fut)
+        self.parked.discard(fut)
         self.cancel([fut])
         for spec in self.futures[fut]:
             one = self.resubmit(spec)
@@ -294,13 +315,17 @@ class _Collection:
         self.progress_at = time.monotonic()
 
     def look_at_workers(self) -> None:
-        """While nothing completes: a lost client stops the sweep; no worker for
-        worker_timeout s fails the runs not done; tasks that stalled go again."""
+        """Every POLL_SECONDS: a lost client stops the sweep; no worker for worker_timeout
+        s fails the runs not done; with workers there, the parked futures are taken again
+        and tasks that stalled go again."""
         if self.client.status != "running":
             raise self.lost(f"lost {self.where} (client {self.client.status})")
         n = self.workers_now()
         if n:
             self.alone_since = None
+            for fut in self.parked & self.pending:
+                self.finished.put(fut)
+            self.parked = set()
             self.stalled()
         elif self.alone_since is None:
             self.alone_since = time.monotonic()
@@ -309,3 +334,4 @@ class _Collection:
             self.add([r for f in self.pending for r in failed_rows(self.futures[f], reason)])
             self.client.cancel(list(self.pending))
             self.pending = set()
+            self.parked = set()
