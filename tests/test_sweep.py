@@ -765,6 +765,7 @@ class FakeFuture:
         self.key, self.status, self.value, self.slow = key, status, value, slow
         self.callbacks: list = []
         self.callbacks_added = 0
+        self.fetches = 0
 
     def add_done_callback(self, fn) -> None:
         self.callbacks_added += 1
@@ -774,6 +775,7 @@ class FakeFuture:
             fn(self)
 
     def result(self, timeout: float | None = None):
+        self.fetches += 1
         if self.status == "finished" and self.slow == 0:
             return self.value
         self.slow = max(0, self.slow - 1)
@@ -891,6 +893,44 @@ def test_rows_slow_to_come_are_fetched_again_not_run_again(monkeypatch):
 
     rows = _collect_within(10, client, {slow: [spec]}, "the cluster", False, 60.0, resubmit)
     assert rows == [_row(spec)] and client.cancelled == []
+    assert slow.fetches == 3  # two that timed out, then the rows, once a look apart each
+
+
+def test_rows_that_never_come_go_again_after_fetch_tries(monkeypatch):
+    """A finished task whose rows never come (its worker stuck, say), a worker there:
+    after FETCH_TRIES fetches (3) that time out (0.2 s each here) its run goes again as a
+    new task, the old one cancelled; its row comes once."""
+    monkeypatch.setattr(collecting, "FETCH_SECONDS", 0.2)
+    spec = RunSpec(0, ())
+    stuck = FakeFuture("s", "finished", _row(spec), slow=10**6)
+    client = FakeClient()
+    sent = []
+
+    def resubmit(spec: RunSpec) -> FakeFuture:
+        sent.append(spec)
+        return FakeFuture("again", "finished", _row(spec))
+
+    rows = _collect_within(10, client, {stuck: [spec]}, "the cluster", False, 60.0, resubmit)
+    assert rows == [_row(spec)] and sent == [spec] and client.cancelled == [stuck]
+    assert stuck.fetches == collecting.FETCH_TRIES
+
+
+def test_a_lost_result_waits_for_a_worker_and_goes_again_when_one_comes():
+    """A result lost with the only worker, no worker there for 1 s, then one joins (a
+    nanny's new worker): the parked future is taken again at the look that finds it, and
+    its run goes again as a new task; its row comes once, no run failed."""
+    spec = RunSpec(0, ())
+    lost = FakeFuture("k", "lost")
+    client = FakeClient(workers=0)
+    sent = []
+
+    def resubmit(spec: RunSpec) -> FakeFuture:
+        sent.append(spec)
+        return FakeFuture("again", "finished", _row(spec))
+
+    threading.Timer(1.0, setattr, (client, "workers", 1)).start()
+    rows = _collect_within(10, client, {lost: [spec]}, "the cluster", False, 5.0, resubmit)
+    assert rows == [_row(spec)] and sent == [spec] and client.cancelled == [lost]
 
 
 def test_tasks_pending_with_every_worker_idle_are_run_again_after_worker_timeout():

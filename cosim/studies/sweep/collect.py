@@ -38,9 +38,11 @@ NOT_RUN_WORDS = "not run: the sweep was interrupted (Ctrl-C) before this run fin
 # an answer: it takes milliseconds, seconds on a busy machine; one that never comes (a
 # scheduler or a worker stuck or half gone) must not hold the sweep for ever
 ANSWER_SECONDS = 30.0
-# The longest wait for the rows of a task that has finished: they come in milliseconds,
-# unless the worker holding them died meanwhile
+# The longest wait of one fetch of a finished task's rows: they come in milliseconds,
+# unless the worker holding them died meanwhile (or is stuck); after FETCH_TRIES such
+# waits the task's runs go again, as for a result gone with its worker
 FETCH_SECONDS = 5.0
+FETCH_TRIES = 3
 # After Ctrl-C, the least time a fetch of rows is given once the grace is over
 FINAL_FETCH_SECONDS = 0.1
 
@@ -111,10 +113,12 @@ class _Collection:
             fut.add_done_callback(self.finished.put)
         self.rows: list[dict] = []
         self.pending = set(futures)
-        # pending futures to take again at the next look at the cluster: those whose result
-        # went with their worker (Dask's done-callback of a "lost" future fires at once, so
-        # waiting on one again would spin) and those whose rows were slow to come
+        # pending futures to take again at the next look at the cluster, once a worker is
+        # there: those whose result went with their worker while none was there to run
+        # them again (Dask's done-callback of a "lost" future fires at once, so waiting on
+        # one would spin) and those whose rows were slow to come
         self.parked: set = set()
+        self.fetches_timed_out: dict = {}  # future: how many fetches of its rows timed out
         self.alone_since: float | None = None
         self.progress_at = time.monotonic()  # when rows last came (or runs were sent again)
 
@@ -147,10 +151,11 @@ class _Collection:
         GRACE_SECONDS to finish (their rows are kept), then the rest is cancelled; every
         run not done is a NOT_RUN row."""
         deadline = time.monotonic() + GRACE_SECONDS
-        self.take_finished(deadline)
         running = self.running_keys()
         waiting = {f for f in self.pending if f.key in running}
-        self.cancel(self.pending - waiting)
+        done = {f for f in self.pending if f.status == "finished"}
+        self.cancel(self.pending - waiting - done)  # before any fetch: nothing more starts
+        self.take_finished(deadline)
         while waiting and time.monotonic() < deadline:
             try:
                 fut = self.finished.get(timeout=max(0.0, deadline - time.monotonic()))
@@ -220,7 +225,8 @@ class _Collection:
         or pending again): its own, or failed rows saying why; None when it is not done
         after all (see orphaned) or runs again (its worker died: on another worker, or
         split into its runs). deadline (after Ctrl-C): the rows' fetch is given until then
-        (at least FINAL_FETCH_SECONDS), and a future without rows is None, never sent again."""
+        (at least FINAL_FETCH_SECONDS), and a future without rows is None, never sent again
+        (nor is a batch whose worker died)."""
         from distributed.scheduler import KilledWorker
 
         if fut.status in ("lost", "pending"):  # its result gone with its worker since
@@ -235,8 +241,9 @@ class _Collection:
         except TIMEOUTS:
             if deadline is not None:
                 return None
-            if fut.status == "finished":  # slow to come, not gone: asked again later
-                self.parked.add(fut)
+            tries = self.fetches_timed_out[fut] = self.fetches_timed_out.get(fut, 0) + 1
+            if fut.status == "finished" and tries < FETCH_TRIES:  # slow, maybe not gone
+                self.parked.add(fut)  # asked for again at the next look at the cluster
                 return None
             return self.orphaned(fut)
         except CancelledError as exc:
@@ -244,7 +251,7 @@ class _Collection:
                 raise self.scheduler_lost(exc) from exc
             return failed_rows(self.futures[fut], f"cancelled: {exc}")
         except KilledWorker as exc:  # the workers running it died
-            return self.killed(fut, exc)
+            return self.killed(fut, exc, resend=deadline is None)
         except OSError as exc:  # fetching the row: the connection to the scheduler
             raise self.scheduler_lost(exc) from exc
         except Exception as exc:  # noqa: BLE001 - run_one keeps a run's own failures:
@@ -256,26 +263,26 @@ class _Collection:
 
     def orphaned(self, fut) -> None:
         """A future that was done but whose result went with its worker (Dask has marked
-        it lost, or reset it while its rows were fetched): while workers are there, its runs
-        go again as new tasks, since Dask need not ever compute the old one again (waiting
-        for it could last for ever). Otherwise it stays pending: a "pending" one is waited
-        for as any run (Dask's done-callback waits), a "lost" one is parked and looked at
-        again with the cluster, every POLL_SECONDS (its callback would fire at once); with no
-        worker for worker_timeout, look_at_workers fails it with the rest, on one clock."""
+        it lost, or reset it while its rows were fetched, or FETCH_TRIES fetches timed out):
+        while workers are there, its runs go again as new tasks, since Dask need not ever
+        compute the old one again (waiting for it could last for ever). Otherwise it stays
+        pending, parked: taken again at the first look at the cluster that finds a worker
+        (so sent again then, or its rows taken if Dask has computed it again meanwhile);
+        with no worker for worker_timeout, look_at_workers fails it with the rest."""
         if self.resubmit is not None and self.workers_now():
             self.again(fut)
-        elif fut.status == "pending":
-            fut.add_done_callback(self.finished.put)
         else:
             self.parked.add(fut)
 
-    def killed(self, fut, exc: BaseException) -> list[dict] | None:
+    def killed(self, fut, exc: BaseException, resend: bool = True) -> list[dict] | None:
         """A task whose workers died: a batch runs again as its runs, one task each, so
-        that only a run that kills its workers itself becomes a failed row."""
+        that only a run that kills its workers itself becomes a failed row (resend False,
+        after Ctrl-C: None, the batch is not run)."""
         batch = self.futures[fut]
         if len(batch) == 1 or self.resubmit is None:
             return failed_rows(batch, f"KilledWorker: {exc}")
-        self.again(fut)
+        if resend:
+            self.again(fut)
         return None
 
     def again(self, fut) -> None:
@@ -283,6 +290,7 @@ class _Collection:
         future itself cancelled and no longer waited for."""
         self.pending.discard(fut)
         self.parked.discard(fut)
+        self.fetches_timed_out.pop(fut, None)
         self.cancel([fut])
         for spec in self.futures[fut]:
             one = self.resubmit(spec)
