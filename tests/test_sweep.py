@@ -32,6 +32,7 @@ from cosim.studies.sweep import (
     RunSpec,
     SchedulerLost,
     SweepError,
+    SweepInterrupted,
     batch_size,
     describe,
     mismatch_specs,
@@ -913,6 +914,28 @@ def test_rows_that_never_come_go_again_after_fetch_tries(monkeypatch):
     rows = _collect_within(10, client, {stuck: [spec]}, "the cluster", False, 60.0, resubmit)
     assert rows == [_row(spec)] and sent == [spec] and client.cancelled == [stuck]
     assert stuck.fetches == collecting.FETCH_TRIES
+
+
+def test_ctrl_c_takes_a_task_that_ended_as_it_was_looked_at_once():
+    """Ctrl-C while a task is listed as running on a worker and has finished by the time
+    its rows are taken: its rows are kept once (taken with the finished ones, then no
+    longer waited for as running), and the task not started is a not-run row."""
+    from cosim.master.interrupt import INTERRUPTED
+
+    specs = [RunSpec(0, ()), RunSpec(1, ())]
+    ended = FakeFuture("a", "finished", _row(specs[0]))
+    queued = FakeFuture("b", "pending")
+    client = FakeClient()
+    client.processing = lambda: {"tcp://127.0.0.1:1": ["a"]}  # listed still running
+    INTERRUPTED.set()
+    try:
+        with pytest.raises(SweepInterrupted) as caught:
+            _collect_within(10, client, {ended: [specs[0]], queued: [specs[1]]},
+                            "the cluster", False, 60.0, lambda spec: None)
+    finally:
+        INTERRUPTED.clear()
+    assert [(r["run"], r["status"]) for r in caught.value.rows] == [(0, "ok"), (1, "not run")]
+    assert str(caught.value).startswith("sweep interrupted (Ctrl-C): 1 of 2 runs done, 1 not run")
 
 
 def test_a_lost_result_waits_for_a_worker_and_goes_again_when_one_comes():
