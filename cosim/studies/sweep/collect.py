@@ -153,8 +153,8 @@ class _Collection:
         deadline = time.monotonic() + GRACE_SECONDS
         running = self.running_keys()
         waiting = {f for f in self.pending if f.key in running}
-        done = {f for f in self.pending if f.status == "finished"}
-        self.cancel(self.pending - waiting - done)  # before any fetch: nothing more starts
+        ended = {f for f in self.pending if f.status == "finished"}
+        self.cancel(self.pending - waiting - ended)  # before any fetch: nothing more starts
         self.take_finished(deadline)
         waiting &= self.pending  # a task that ended since it was running is taken already
         while waiting and time.monotonic() < deadline:
@@ -162,7 +162,7 @@ class _Collection:
                 fut = self.finished.get(timeout=max(0.0, deadline - time.monotonic()))
             except queue.Empty:
                 break
-            if fut in waiting and fut in self.pending and fut.status in ("finished", "error"):
+            if fut in waiting and fut.status in ("finished", "error"):
                 waiting.discard(fut)
                 done = self.outcome(fut, deadline)
                 if done is not None:  # None: its rows did not come; it stays not run
